@@ -1,0 +1,1 @@
+"""Sub-commands of ``qm-pin`` (one module each, see :mod:`qm_pin.cli`)."""

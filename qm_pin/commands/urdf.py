@@ -1,0 +1,22 @@
+"""``qm-pin urdf``: write the URDF generated from a parameter set."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..params import TABLE_II, Params
+from ..urdf import URDF_PATH, write_urdf
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("urdf", help="generate the URDF from a parameter set (Table II by default)")
+    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    p.add_argument("--out", default=str(URDF_PATH), help="output file (default: %(default)s)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    params = Params.from_toml(args.params) if args.params else TABLE_II
+    path = write_urdf(args.out, params)
+    print(f"wrote {path}")
+    return 0

@@ -1,0 +1,23 @@
+"""Exceptions that signal a user error (bad input), reported by the CLI in one line."""
+
+from __future__ import annotations
+
+
+class QmPinError(Exception):
+    """Base class of every error that the user can fix (bad file, bad value, bad target).
+
+    The command line prints ``qm-pin: error: <message>`` and exits with status 2; it never
+    shows a traceback for these.
+    """
+
+
+class ParameterError(QmPinError, ValueError):
+    """A parameter set (or its TOML file) is malformed: the message names the field."""
+
+
+class ModelError(QmPinError):
+    """A URDF or model file cannot be used: the message names the file and the problem."""
+
+
+class SimulationError(QmPinError):
+    """A simulation stopped on a bad state (NaN, singular tilt); results up to then are kept."""
