@@ -135,3 +135,16 @@ def ee_pose_I_from_q(p: Params, q):
     """End-effector pose in I for a Pinocchio configuration q = [x y z qx qy qz qw th1 th2]."""
     R_IB = M.quat_to_R(q[3], q[4], q[5], q[6])
     return ee_pose_I(p, M.concat(q[0], q[1], q[2]), R_IB, q[7], q[8])
+
+
+def com_B(p: Params, th1, th2):
+    """Centre of mass of the whole system in B, m (body, link 0 and the two rods).
+
+    Link CoMs: link 0 at (0, 0, -L0/2); link 1 at the middle of O_0 O_1; link 2 at the
+    middle of O_1 O_2 (DH frames of eqs. 3-5).
+    """
+    (_, p0), (_, p1), (_, p2) = arm_frames_B(p, th1, th2)
+    c0 = M.vec(0.0, 0.0, -p.L0 / 2)
+    c1 = 0.5 * (p0 + p1)
+    c2 = 0.5 * (p1 + p2)
+    return (p.m0 * c0 + p.m1 * c1 + p.m2 * c2) / p.total_mass
