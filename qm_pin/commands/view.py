@@ -1,0 +1,129 @@
+"""``qm-pin view``: show a results file or a configuration in the browser (Meshcat).
+
+Live (default): a Meshcat server on 127.0.0.1 (another address only with ``--host``, with a
+warning), the URL printed, until Ctrl-C.  ``--html FILE``: one standalone HTML file that
+plays offline, then exit.  Without RESULTS the model is shown at the configuration given by
+``--th1 --th2 --roll --pitch --yaw`` (degrees), for checking the geometry.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+import webbrowser
+from pathlib import Path
+
+from ..errors import QmPinError
+from ..params import TABLE_II, Params
+from ..viewer import (
+    DEFAULT_FPS,
+    configuration,
+    configuration_html,
+    export_html,
+    show_configuration,
+    show_motion,
+    start_live,
+)
+from ..viewer.server import LOOPBACK, is_loopback
+
+ANGLES = ("th1", "th2", "roll", "pitch", "yaw")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "view", help="3-D browser viewer (Meshcat): play a results file or show a configuration",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results", nargs="?", metavar="RESULTS",
+                   help="results .npz (t, q, optional ee_position, ee_desired, targets, "
+                        "rotor_speed or thrust); omit to show one configuration")
+    p.add_argument("--html", metavar="FILE", help="write a standalone HTML file and exit")
+    p.add_argument("--open", action="store_true", help="open the page in the web browser")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="playback speed, 1 = real time (default: %(default)s)")
+    p.add_argument("--fps", type=float, default=DEFAULT_FPS,
+                   help="animation keyframes per second of playback (default: %(default)s)")
+    p.add_argument("--host", default=None,
+                   help=f"address the live server listens on (default: {LOOPBACK} only)")
+    p.add_argument("--port", type=int, default=None,
+                   help="web port of the live server (default: first free from 7000)")
+    p.add_argument("--frames", action="store_true",
+                   help="draw the body, joint and end-effector frames as triads")
+    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    for name in ANGLES:
+        p.add_argument(f"--{name}", type=float, default=None, metavar="DEG",
+                       help=f"{name} in degrees (configuration view only; default 0)")
+    p.set_defaults(func=run)
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.speed <= 0 or not math.isfinite(args.speed):
+        raise QmPinError(f"--speed must be a positive number, got {args.speed}")
+    if args.fps <= 0 or not math.isfinite(args.fps):
+        raise QmPinError(f"--fps must be a positive number, got {args.fps}")
+    given = [f"--{n}" for n in ANGLES if getattr(args, n) is not None]
+    if args.results and given:
+        raise QmPinError(f"{', '.join(given)}: joint angles and attitude are for the "
+                         "configuration view, without RESULTS")
+    if args.port is not None and not 0 < args.port < 65536:
+        raise QmPinError(f"--port must be in 1..65535, got {args.port}")
+
+
+def _q(args: argparse.Namespace):
+    deg = {n: math.radians(getattr(args, n) or 0.0) for n in ANGLES}
+    return configuration(**deg)
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    params = Params.from_toml(args.params) if args.params else TABLE_II
+    if args.html:
+        return _write_html(args, params)
+    return _serve(args, params)
+
+
+def _write_html(args: argparse.Namespace, params: Params) -> int:
+    if args.results:
+        path = export_html(args.results, args.html, speed=args.speed, fps=args.fps,
+                           params=params, frames=args.frames)
+    else:
+        path = configuration_html(_q(args), args.html, params, frames=args.frames)
+    print(f"wrote {path} (standalone: open it in a browser, no server needed)")
+    if args.open:
+        webbrowser.open(Path(path).resolve().as_uri(), new=2)
+    return 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def _serve(args: argparse.Namespace, params: Params) -> int:
+    host = args.host or LOOPBACK
+    if not is_loopback(host):
+        print(f"qm-pin: warning: the viewer listens on {host}: anyone who can reach this "
+              "machine on that address can open it", file=sys.stderr)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    server = None
+    try:
+        server, vis = start_live(host, args.port)
+        if args.results:
+            show_motion(vis, args.results, speed=args.speed, fps=args.fps, params=params,
+                        frames=args.frames)
+        else:
+            show_configuration(vis, _q(args), params, frames=args.frames)
+        print(f"viewer at {server.web_url}  (Ctrl-C to stop)", flush=True)
+        if args.open:
+            webbrowser.open(server.web_url, new=2)
+        while server.process.poll() is None:
+            time.sleep(0.3)
+        raise QmPinError("the viewer server stopped unexpectedly")
+    except KeyboardInterrupt:
+        print("viewer stopped", flush=True)
+        return 0
+    finally:
+        if server is not None:
+            server.stop()
+        signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,111 @@
+"""Headless Chromium (Debian's /usr/bin/chromium, through Python playwright) for viewer pages.
+
+Used by the browser tests and by ``examples/view_model.py --screenshot``; never downloads a
+browser.  The flags below render WebGL with SwiftShader on a machine without a GPU
+(``--use-gl=swiftshader`` would render a blank page).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+from ..errors import QmPinError
+
+CHROMIUM = os.environ.get("QM_PIN_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+                 "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+
+#: JavaScript: walk viewer.scene_tree.children (never find(), which creates nodes) and
+#: return {path: world matrix (16 numbers)} of every node whose path starts with a prefix.
+SCENE_MATRICES_JS = """(prefixes) => {
+  const out = {};
+  const walk = (node, path) => {
+    for (const [name, child] of Object.entries(node.children)) {
+      const p = path + "/" + name;
+      if (prefixes.some(x => p.startsWith(x))) {
+        child.object.updateMatrixWorld(true);
+        out[p] = Array.from(child.object.matrixWorld.elements);
+      }
+      walk(child, p);
+    }
+  };
+  walk(window.viewer.scene_tree, "");
+  return out;
+}"""
+
+
+def chromium_available() -> bool:
+    """True if the Chromium binary exists and is executable."""
+    return os.access(CHROMIUM, os.X_OK) or shutil.which(CHROMIUM) is not None
+
+
+@contextlib.contextmanager
+def chromium_page(width: int = 1024, height: int = 768) -> Iterator:
+    """A playwright page in a fresh headless Chromium profile (closed on exit)."""
+    if not chromium_available():
+        raise QmPinError(f"no Chromium at {CHROMIUM}: apt-get install chromium "
+                         "(or set QM_PIN_CHROMIUM)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        raise QmPinError("playwright is not installed: pip install playwright "
+                         "(no browser download is needed)") from None
+    with tempfile.TemporaryDirectory(prefix="qm-pin-chromium-") as profile, \
+            sync_playwright() as pw:
+        context = pw.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS,
+            viewport={"width": width, "height": height})
+        try:
+            yield context.pages[0] if context.pages else context.new_page()
+        finally:
+            context.close()
+
+
+def wait_for_scene(page, node: str = "/meshcat/pinocchio/visuals", timeout_ms: int = 15000
+                   ) -> None:
+    """Wait for the WebGL canvas and for ``node`` (a scene path) to exist in the scene tree."""
+    page.wait_for_selector("canvas", timeout=timeout_ms)
+    page.wait_for_function(
+        """(path) => {
+          if (!window.viewer) return false;
+          let node = window.viewer.scene_tree;
+          for (const name of path.split("/").filter(x => x)) {
+            node = node.children[name];
+            if (node === undefined) return false;
+          }
+          return Object.keys(node.children).length > 0;
+        }""", arg=node, timeout=timeout_ms)
+    if page.evaluate("() => window.qm_pin_ready !== undefined"):
+        page.evaluate("() => window.qm_pin_ready")
+
+
+def scene_matrices(page, prefixes: list[str]) -> dict[str, list[float]]:
+    """World matrices (column-major, 16 numbers) of scene nodes under ``prefixes``."""
+    return page.evaluate(SCENE_MATRICES_JS, prefixes)
+
+
+def seek(page, time_s: float) -> None:
+    """Pause Meshcat's animation and move it to playback time ``time_s`` (s)."""
+    page.evaluate("(t) => { viewer.animator.pause(); viewer.animator.seek(t); "
+                  "viewer.render(); }", time_s)
+
+
+def screenshot(url: str, png_path: str | Path, time_s: float | None = None,
+               width: int = 1024, height: int = 768) -> Path:
+    """Open ``url`` (file:// or http://), optionally seek the animation, save a PNG."""
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    with chromium_page(width, height) as page:
+        page.goto(url)
+        wait_for_scene(page)
+        if time_s is not None:
+            seek(page, time_s)
+        page.wait_for_timeout(500)
+        page.screenshot(path=str(png_path))
+    return png_path
