@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import casadi as ca
 
+from . import _math as M
 from . import newton_euler as NE
 from .kinematics import R_IB_from_euler
 from .params import TABLE_II, Params
@@ -41,7 +42,7 @@ def exact_functions(p: Params = TABLE_II) -> dict[str, ca.Function]:
     b_expr = ca.substitute(id_expr, a, ca.DM.zeros(NV))
     Mq = ca.substitute(Mq, a, ca.DM.zeros(NV))
     Mq = ca.substitute(Mq, v, ca.DM.zeros(NV))
-    acc = ca.solve(Mq, tau - b_expr)
+    acc = M.spd_solve(Mq, tau - b_expr)  # Cholesky: M is SPD
     tau_u = ca.vertcat(0, 0, u[0], u[1], u[2], u[3], u[4], u[5])
     f = {
         "id": ca.Function("id_exact", [q, v, a], [id_expr], ["q", "v", "a"], ["tau"]),
@@ -69,7 +70,7 @@ def paper_functions(p: Params = TABLE_II,
     R_IB = R_IB_from_euler(x[3], x[4], x[5])
     F_I = ca.mtimes(R_IB, ca.vertcat(0, 0, u[0]))
     gen = ca.vertcat(F_I, u[1], u[2], u[3], u[4], u[5])
-    acc = ca.solve(Mx, gen - b_expr)
+    acc = ca.solve(Mx, gen - b_expr)  # symbolic QR: the paper's M(x) need not be symmetric
     return {
         "id": ca.Function("id_paper", [x, xd, xdd], [id_expr], ["x", "xd", "xdd"], ["tau"]),
         "M": ca.Function("M_paper", [x], [Mx], ["x"], ["M"]),

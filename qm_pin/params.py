@@ -67,8 +67,8 @@ class Params:
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
         positive = {"b", "Kd", "d", "m", "Ix", "Iy", "Iz", "L0", "L1", "L2", "m0", "m1", "m2",
-                    "g", "rod_axial_inertia", "W_max"}
-        nonnegative = {"Ir", "b1", "b2"}
+                    "rod_axial_inertia", "W_max"}
+        nonnegative = {"Ir", "b1", "b2", "g"}  # g = 0: free space (momentum tests)
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -247,12 +247,14 @@ def _erratum_dh(params: Params, rng: np.random.Generator) -> Erratum:
                    "m (end-effector position)")
 
 
-def _euler_state(params: Params, rng: np.random.Generator, tilt: float):
-    """A random state of tilt |phi| = |theta| = tilt, in the paper's and Pinocchio's terms."""
+def _euler_state(params: Params, rng: np.random.Generator, tilt: float, rate: float = 1.0):
+    """A random state of tilt |phi| = |theta| = tilt, Euler rates in [-rate, rate] rad/s,
+    in the paper's terms (x, xd) and Pinocchio's (q, v)."""
     eta = np.array([tilt * rng.choice([-1, 1]), tilt * rng.choice([-1, 1]),
                     rng.uniform(-math.pi, math.pi)])
     x = np.concatenate([rng.uniform(-1, 1, 3), eta, rng.uniform(-1.5, 1.5, 2)])
-    xd = rng.uniform(-1, 1, 8)
+    xd = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-rate, rate, 3),
+                         rng.uniform(-1, 1, 2)])
     R_IB = K.R_IB_from_euler(*eta)
     J = K.euler_rate_jacobian(eta[0], eta[1])
     q = np.concatenate([x[:3], pin.Quaternion(R_IB).coeffs(), x[6:]])
@@ -262,18 +264,19 @@ def _euler_state(params: Params, rng: np.random.Generator, tilt: float):
 
 
 def small_angle_error(params: Params, tilt_deg: float, samples: int = 100,
-                      seed: int = 0) -> tuple[float, float]:
+                      seed: int = 0, rate: float = 1.0) -> tuple[float, float]:
     """Error of eqs. (45-47) (the paper variant) in Euler accelerations, at a given tilt.
 
     Same physical state and inputs for both models: hover thrust, random body moments
-    (|Ta| <= 0.05 N m) and joint torques (|T_m| <= 0.05 N m), Euler rates in [-1, 1] rad/s.
+    (|Ta| <= 0.05 N m) and joint torques (|T_m| <= 0.05 N m), Euler rates in
+    [-rate, rate] rad/s (rate = 0: at rest, the error then comes from J(eta) != I alone).
     Returns (max abs error in rad/s^2, max of |error| / |eta_ddot|).
     """
     rng = np.random.default_rng(seed)
     F_exact, F_paper = exact_functions(params), paper_functions(params)
     worst_abs = worst_rel = 0.0
     for _ in range(samples):
-        x, xd, q, v, R_IB, J = _euler_state(params, rng, math.radians(tilt_deg))
+        x, xd, q, v, R_IB, J = _euler_state(params, rng, math.radians(tilt_deg), rate)
         u = np.concatenate([[params.total_mass * params.g], rng.uniform(-0.05, 0.05, 5)])
         a = np.array(F_exact["fd_u"](q, v, u)).ravel()
         Jd = K.euler_rate_jacobian_dot(x[3], x[4], xd[3], xd[4])
@@ -291,11 +294,15 @@ def _erratum_small_angle(params: Params, seed: int) -> Erratum:
         e_abs, e_rel = small_angle_error(params, tilt, seed=seed)
         detail[f"{tilt}deg_abs"] = e_abs
         detail[f"{tilt}deg_rel"] = e_rel
+        if tilt:
+            detail[f"{tilt}deg_at_rest_rel"] = small_angle_error(params, tilt, samples=30,
+                                                                 seed=seed, rate=0.0)[1]
     return Erratum("eqs. 45-47", False, detail["30deg_abs"],
                    "exact: I_f w_dot + w x I_f w = Ta + gyro + M_mq in body rates w = J(eta) "
                    "eta_dot (eq. 2), eta_ddot = J^-1 (w_dot - J_dot eta_dot); the printed "
                    "equations take Euler rates for body rates (small-angle assumption)",
-                   "rad/s^2 (Euler accelerations, at 30 deg tilt; detail: 0-30 deg)", detail)
+                   "rad/s^2 (Euler accelerations at 30 deg tilt, rates <= 1 rad/s; detail: "
+                   "max abs and relative error at 0-30 deg, and at rest)", detail)
 
 
 def _erratum_constraints(params: Params, seed: int) -> Erratum:
