@@ -108,7 +108,7 @@ def non_loopback_addresses() -> list[str]:
     """This machine's own IPv4 addresses outside 127/8 (from /proc/net/fib_trie)."""
     lines = Path("/proc/net/fib_trie").read_text().splitlines()
     out = []
-    for prev, line in zip(lines, lines[1:]):
+    for prev, line in zip(lines[:-1], lines[1:], strict=True):
         if "/32 host LOCAL" in line:
             addr = prev.split()[-1]
             if not addr.startswith("127.") and addr not in out:

@@ -173,7 +173,7 @@ def draw_markers(vis: meshcat.Visualizer, name: str, points: np.ndarray, color: 
 
 
 def frame_camera(vis: meshcat.Visualizer, points: np.ndarray,
-                 direction=(1.0, -1.3, 0.7), min_distance: float = 1.6) -> None:
+                 direction=(0.5, -1.4, 0.3), min_distance: float = 0.8) -> None:
     """Aim the camera at the centre of ``points`` (N, 3 in I, m) from ``direction``.
 
     The scene root is shifted so that the centre sits at the world origin, where meshcat
@@ -183,7 +183,7 @@ def frame_camera(vis: meshcat.Visualizer, points: np.ndarray,
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     centre = (lo + hi) / 2
     extent = float(np.linalg.norm(hi - lo))
-    dist = max(min_distance, 1.3 * extent)
+    dist = max(min_distance, 0.9 * extent)
     d = np.asarray(direction, dtype=float)
     X, Y, Z = dist * d / np.linalg.norm(d)
     vis.set_transform(tf.translation_matrix(-centre))
