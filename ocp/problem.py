@@ -1,0 +1,153 @@
+"""What the user asks for: end-effector tasks, costs and bounds of the whole-system OCP.
+
+State x = (q, v) (Pinocchio free flyer, geometry.md), controls u = (F1..F4 [N], tau1, tau2
+[N m]).  The objective over N steps of dt = T / N is
+
+    J = sum_k dt ( w_F ||F_k - F_h||^2 + w_tau ||tau_k - tau_h||^2 + w_v ||v_k||^2
+                   + w_a ||a_k||^2 )                                 (effort, smoothness)
+        + sum_targets ( w_p ||p_ee(x_k) - p*||^2 + w_R ||R_ee(x_k) - R*||_F^2 )
+        + w_vN ||v_N||^2  (+ w_T T for a free final time)
+
+with F_h, tau_h the static hover equilibrium (:func:`ocp.model.hover_controls`) and a_k the
+generalised acceleration (the smoothness term: stage-wise, so every solver keeps the stage
+structure).  Bounds: F_min <= F_j <= F_max (from 0 <= W_j <= W_max: F_max = b W_max^2),
+|tau_i| <= tau_max, joint angles, tilt (angle between z_B and Z), body height above a floor
+(the end effector may go lower, down to ``ee_floor``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from qm_pin.errors import QmPinError
+from qm_pin.params import TABLE_II, Params
+
+from .model import NX, hover_state
+
+
+class OcpError(QmPinError):
+    """An optimal control problem is ill-posed or its target cannot be reached."""
+
+
+@dataclass(frozen=True)
+class EndEffectorTarget:
+    """End-effector position p* (m, in I) and optional orientation R* (R_I_ee) at a time.
+
+    ``time`` (s) of None means the final time; otherwise the nearest knot is used.
+    """
+
+    position: tuple[float, float, float]
+    time: float | None = None
+    orientation: tuple[tuple[float, ...], ...] | None = None
+    weight_position: float = 1e4
+    weight_orientation: float = 1e2
+
+    def knot(self, horizon: float, knots: int) -> int:
+        """Knot index of this target on a grid of ``knots`` steps over ``horizon`` s."""
+        if self.time is None:
+            return knots
+        return int(round(self.time / horizon * knots))
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Weights of the running and terminal costs (see the module docstring)."""
+
+    thrust: float = 1.0            #: w_F, 1 / N^2 / s
+    torque: float = 10.0           #: w_tau, 1 / (N m)^2 / s
+    velocity: float = 0.01         #: w_v, on the whole v (m/s, rad/s)
+    acceleration: float = 0.0      #: w_a, smoothness (m/s^2, rad/s^2)
+    final_velocity: float = 100.0  #: w_vN
+    time: float = 1.0              #: w_T, only with a free final time
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Box and path bounds; None switches one off."""
+
+    thrust_min: float = 0.0                   #: N per rotor (0 <= W_j)
+    thrust_max: float = 3.7                   #: N per rotor (W_j <= W_max)
+    torque_max: float = 0.5                   #: N m per joint
+    joint_min: tuple[float, float] | None = None  #: rad (th1, th2)
+    joint_max: tuple[float, float] | None = None  #: rad
+    tilt_max: float | None = None             #: rad, angle between z_B and Z
+    body_floor: float | None = None           #: m, lowest height of B's origin
+    ee_floor: float | None = None             #: m, lowest height of the end effector
+
+    @staticmethod
+    def thrust_from_rotor_speed(p: Params, W_max: float | None = None) -> float:
+        """F_max = b W_max^2 (N) for a rotor-speed limit (rad/s; default p.W_max)."""
+        W = p.W_max if W_max is None else W_max
+        return p.b * W * W
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A whole-system optimal control problem on the foundation's model."""
+
+    targets: tuple[EndEffectorTarget, ...]
+    horizon: float = 2.0                      #: T, s (initial guess if free_time)
+    knots: int = 50                           #: N
+    params: Params = TABLE_II
+    x0: tuple[float, ...] = field(default_factory=lambda: tuple(hover_state()))
+    weights: Weights = Weights()
+    bounds: Bounds = Bounds()
+    step: str = "euler"                       #: 'euler' (semi-implicit) or 'rk4'
+    stationary_final: bool = False            #: impose v_N = 0
+    free_time: bool = False                   #: optimise T within time_bounds
+    time_bounds: tuple[float, float] = (0.2, 10.0)
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @property
+    def dt(self) -> float:
+        return self.horizon / self.knots
+
+    def with_(self, **changes) -> "Problem":
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+def validate(pb: Problem) -> None:
+    """Clear one-line errors for a malformed problem (before any solver runs)."""
+    if pb.knots < 2:
+        raise OcpError(f"the number of knots must be >= 2, got {pb.knots}")
+    if not (math.isfinite(pb.horizon) and pb.horizon > 0):
+        raise OcpError(f"the horizon must be a positive number of seconds, got {pb.horizon}")
+    if len(pb.x0) != NX or not np.all(np.isfinite(pb.x0)):
+        raise OcpError(f"the initial state must be {NX} finite numbers (q, v)")
+    if not pb.targets:
+        raise OcpError("the problem has no end-effector target")
+    b = pb.bounds
+    if b.thrust_max <= b.thrust_min or b.thrust_min < 0:
+        raise OcpError(f"thrust bounds must satisfy 0 <= min < max, got "
+                       f"[{b.thrust_min}, {b.thrust_max}] N")
+    for t in pb.targets:
+        _validate_target(t, pb)
+
+
+def _validate_target(t: EndEffectorTarget, pb: Problem) -> None:
+    p = np.asarray(t.position, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise OcpError(f"end-effector target must be 3 finite numbers (m), got {t.position}")
+    if t.time is not None and not (0 < t.time <= pb.horizon):
+        raise OcpError(f"via-point time {t.time} s is outside the horizon (0, {pb.horizon}] s")
+    if pb.bounds.ee_floor is not None and p[2] < pb.bounds.ee_floor - 1e-9:
+        raise OcpError(f"end-effector target z = {p[2]:.3f} m is below the floor "
+                       f"({pb.bounds.ee_floor:.3f} m): unreachable")
+    if t.orientation is not None:
+        R = np.asarray(t.orientation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+            raise OcpError("end-effector orientation must be a 3x3 rotation matrix")
+
+
+def rotation_from_rpy_deg(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) from ZYX angles in degrees."""
+    from qm_pin.kinematics import R_IB_from_euler
+
+    return np.asarray(R_IB_from_euler(*np.radians([roll, pitch, yaw])), dtype=float)

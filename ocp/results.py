@@ -1,0 +1,159 @@
+"""The outcome of a solve: trajectories, solver report, checks done on the solution itself.
+
+Everything reported is recomputed from the returned X, U (never trusted from the solver):
+the cost J (:mod:`ocp.costs`), the largest violation of the dynamics (the shooting defects
+``x_{k+1} - F(x_k, u_k)`` with the problem's step) and of every bound, the end-effector
+error at each target, and the list of bounds active at the optimum.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from qm_pin.kinematics import ee_pose_I_from_q
+
+from . import costs
+from .model import NQ, step_function
+from .problem import Problem
+from .transcription import path_constraints
+
+#: A bound is reported active when the solution lies within this of it (relative units).
+ACTIVE_TOL = 1e-4
+
+
+@dataclass
+class Solution:
+    """Optimal (or best-found) motion and the solver's honest report."""
+
+    problem: Problem
+    X: np.ndarray              #: (N+1, 17) states (q, v)
+    U: np.ndarray              #: (N, 6) controls (F1..F4 N, tau1 tau2 N m)
+    horizon: float             #: T, s
+    solver: str
+    status: str                #: the solver's own status word
+    success: bool
+    iterations: int
+    solve_time_s: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.linspace(0.0, self.horizon, self.problem.knots + 1)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.X[:, :NQ]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.X[:, NQ:]
+
+    def ee_position(self) -> np.ndarray:
+        """(N+1, 3) end-effector positions p_ee_I, m."""
+        f = _ee_function(self.problem)
+        return np.array(f(self.q.T)).T
+
+    def cost(self) -> float:
+        return evaluate_cost(self.problem, self.X, self.U, self.horizon)
+
+    def max_defect(self) -> float:
+        return max_dynamics_defect(self.problem, self.X, self.U, self.horizon)
+
+    def ee_errors(self) -> list[float]:
+        """Distance (m) between the end effector and each target at its knot."""
+        p = self.ee_position()
+        out = []
+        for tg in self.problem.targets:
+            k = tg.knot(self.horizon, self.problem.knots)
+            out.append(float(np.linalg.norm(p[k] - np.asarray(tg.position))))
+        return out
+
+    def summary(self) -> dict:
+        """The figures of summary.json."""
+        viol, active = bound_report(self.problem, self.X, self.U)
+        errs = self.ee_errors()
+        return {
+            "problem": self.problem.name, "solver": self.solver, "status": self.status,
+            "success": bool(self.success), "iterations": int(self.iterations),
+            "solve_time_s": float(self.solve_time_s), "cost": float(self.cost()),
+            "ee_final_error_m": float(errs[-1]), "ee_target_errors_m": errs,
+            "max_constraint_violation": float(max(viol, self.max_defect())),
+            "max_dynamics_defect": float(self.max_defect()),
+            "max_bound_violation": float(viol), "active_bounds": active,
+            "horizon_s": float(self.horizon), "knots": int(self.problem.knots),
+            "step": self.problem.step, **self.extra,
+        }
+
+
+def _ee_function(pb: Problem) -> ca.Function:
+    q = ca.SX.sym("q", NQ)
+    _, p_ee_I = ee_pose_I_from_q(pb.params, q)
+    return ca.Function("p_ee", [q], [p_ee_I]).map(pb.knots + 1)
+
+
+def evaluate_cost(pb: Problem, X: np.ndarray, U: np.ndarray, horizon: float) -> float:
+    """J of the module :mod:`ocp.costs` (plus w_T T for a free final time)."""
+    N, dt = pb.knots, horizon / pb.knots
+    P = costs.knot_parameters(pb)
+    r_run, r_term = costs.running_residual(pb), costs.terminal_residual(pb)
+    J = sum(float(ca.sumsqr(r_run(X[k], U[k], dt, P[k]))) for k in range(N))
+    J += float(ca.sumsqr(r_term(X[N], P[N])))
+    if pb.free_time:
+        J += pb.weights.time * horizon
+    return J
+
+
+def max_dynamics_defect(pb: Problem, X: np.ndarray, U: np.ndarray, horizon: float) -> float:
+    """max_k |x_{k+1} - F(x_k, u_k, dt)|_inf with the problem's step (collocation included)."""
+    F = step_function(pb.params, pb.step).map(pb.knots)
+    Xn = np.array(F(X[:-1].T, U.T, horizon / pb.knots)).T
+    return float(np.abs(Xn - X[1:]).max())
+
+
+def bound_report(pb: Problem, X: np.ndarray, U: np.ndarray) -> tuple[float, list[str]]:
+    """(largest bound violation, names of active bounds) measured on the solution."""
+    b = pb.bounds
+    viol, active = 0.0, []
+
+    def check(name: str, slack: np.ndarray, scale: float) -> None:
+        nonlocal viol
+        viol = max(viol, float(np.max(-slack, initial=0.0)))
+        if np.any(slack <= ACTIVE_TOL * max(scale, 1.0)):
+            active.append(name)
+
+    check("thrust_min", U[:, :4] - b.thrust_min, b.thrust_max)
+    check("thrust_max", b.thrust_max - U[:, :4], b.thrust_max)
+    check("torque_max", b.torque_max - np.abs(U[:, 4:6]), b.torque_max)
+    if b.joint_min is not None:
+        check("joint_min", X[:, 7:9] - np.asarray(b.joint_min), math.pi)
+    if b.joint_max is not None:
+        check("joint_max", np.asarray(b.joint_max) - X[:, 7:9], math.pi)
+    names = [n for n, on in (("tilt_max", b.tilt_max), ("body_floor", b.body_floor),
+                             ("ee_floor", b.ee_floor)) if on is not None]
+    if names:
+        G = np.array([[float(g) for g in path_constraints(pb, ca.DM(x))] for x in X[1:]])
+        for j, name in enumerate(names):
+            check(name, G[:, j], 1.0)
+    return viol, active
+
+
+def save(sol: Solution, out_dir: str | Path) -> dict[str, Path]:
+    """Write trajectory.npz, summary.json and states_controls.png into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"npz": out / "trajectory.npz", "summary": out / "summary.json",
+             "figure": out / "trajectory.png"}
+    targets = np.array([tg.position for tg in sol.problem.targets], dtype=float)
+    np.savez(paths["npz"], t=sol.t, q=sol.q, v=sol.v, thrust=sol.U[:, :4],
+             joint_torque=sol.U[:, 4:6], ee_position=sol.ee_position(), targets=targets)
+    paths["summary"].write_text(json.dumps(sol.summary(), indent=2) + "\n", encoding="utf-8")
+    from .plots import plot_solution
+
+    plot_solution(sol, paths["figure"])
+    return paths
