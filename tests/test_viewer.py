@@ -354,3 +354,39 @@ def _state(pid: int) -> str:
 
 def test_user_errors_are_qmpinerrors():
     assert issubclass(ResultsError, QmPinError)
+
+
+def test_frames_option_draws_and_animates_triads(tmp_path):
+    path = export_html(synthetic(), tmp_path / "frames.html", frames=True)
+    cmds = decoded_commands(path.read_text())
+    objects = {c["path"] for c in cmds if c["type"] == "set_object"}
+    for name in ("base", "joint1", "joint2", "ee"):
+        assert f"/meshcat/pinocchio/frames/{name}" in objects
+    clips = {a["path"] for a in cmds[-1]["animations"]}
+    assert "/meshcat/pinocchio/frames/ee" in clips
+
+
+def test_long_run_stays_small(tmp_path):
+    t = np.linspace(0.0, 10.0, 10001)  # 10 s at 1 kHz
+    q = np.zeros((len(t), 9))
+    q[:, 6], q[:, 7] = 1.0, np.sin(t)
+    small = export_html({"t": t[:301], "q": q[:301]}, tmp_path / "a.html").stat().st_size
+    big = export_html({"t": t, "q": q}, tmp_path / "b.html").stat().st_size
+    assert big < small + 2_000_000  # 301 keyframes, not 10001
+
+
+def test_cli_warns_when_not_on_loopback(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "qm_pin.cli", "view", "--host", "0.0.0.0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        warning = proc.stderr.readline()
+        line = proc.stdout.readline()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "warning" in warning and "0.0.0.0" in warning
+    assert line.startswith("viewer at http://127.0.0.1:")  # a URL the browser can open
+    assert proc.returncode == 0
