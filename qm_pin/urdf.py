@@ -33,8 +33,9 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 URDF_PATH = REPO_ROOT / "urdf" / "qm_pin.urdf"
 #: Mesh of the hector quadrotor, as example-robot-data ships it (package:// path).
 HECTOR_MESH = "package://example-robot-data/robots/hector_description/meshes/quadrotor/quadrotor_base.dae"
-#: Visual scale of the hector mesh (its half-span is 0.396 m); looks only.
-HECTOR_MESH_SCALE = 0.8
+#: Visual scale of the hector mesh, looks only: at 0.63 its rotor discs sit near d = 0.25 m
+#: (at scale 1 they are about 0.5 m out; the mesh's half-span is 0.396 m).
+HECTOR_MESH_SCALE = 0.63
 #: Visual radius of the arm's cylinders, m; looks only.
 ROD_RADIUS = 0.008
 #: Joint limits written into the URDF (rad, N m, rad/s).

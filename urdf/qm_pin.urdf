@@ -12,7 +12,7 @@
     </inertial>
     <visual>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><mesh filename="package://example-robot-data/robots/hector_description/meshes/quadrotor/quadrotor_base.dae" scale="0.8 0.8 0.8"/></geometry>
+      <geometry><mesh filename="package://example-robot-data/robots/hector_description/meshes/quadrotor/quadrotor_base.dae" scale="0.63 0.63 0.63"/></geometry>
     </visual>
   </link>
   <joint name="link0_fixed" type="fixed">
