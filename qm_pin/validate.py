@@ -215,8 +215,8 @@ def _id_with(params: Params, mp: NE.Misprints, s: States) -> np.ndarray:
 
 
 def _random_euler(rng: np.random.Generator, n: int, max_tilt: float = math.pi / 2) -> np.ndarray:
-    return np.column_stack([rng.uniform(-max_tilt, max_tilt, n), rng.uniform(-max_tilt, max_tilt, n),
-                            rng.uniform(-math.pi, math.pi, n)])
+    tilt = rng.uniform(-max_tilt, max_tilt, (n, 2))
+    return np.column_stack([tilt, rng.uniform(-math.pi, math.pi, n)])
 
 
 def _erratum_eq1(rng: np.random.Generator) -> Erratum:
