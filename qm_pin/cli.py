@@ -17,13 +17,15 @@ from .errors import QmPinError
 COMMANDS = ("urdf", "validate", "simulate", "optimize", "view")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``only`` a known command name, just that sub-command is imported
+    (the viewer's and the optimiser's imports take seconds; `qm-pin validate` need not pay)."""
     parser = argparse.ArgumentParser(
         prog="qm-pin",
         description="Quadrotor manipulation system: URDF, Pinocchio cross-validation of the "
                     "paper's Newton-Euler model, simulation, optimal trajectories, viewer.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
+    for name in COMMANDS if only not in COMMANDS else (only,):
         try:
             module = importlib.import_module(f"qm_pin.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -35,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

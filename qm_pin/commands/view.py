@@ -18,17 +18,9 @@ from pathlib import Path
 
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
-from ..viewer import (
-    DEFAULT_FPS,
-    configuration,
-    configuration_html,
-    export_html,
-    show_configuration,
-    show_motion,
-    start_live,
-)
-from ..viewer.server import LOOPBACK, is_loopback
 
+# The viewer (meshcat, pinocchio.visualize) takes ~2 s to import: it is imported inside the
+# functions that need it, so that `qm-pin validate` and the others start fast.
 ANGLES = ("th1", "th2", "roll", "pitch", "yaw")
 
 
@@ -43,10 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--open", action="store_true", help="open the page in the web browser")
     p.add_argument("--speed", type=float, default=1.0,
                    help="playback speed, 1 = real time (default: %(default)s)")
-    p.add_argument("--fps", type=float, default=DEFAULT_FPS,
-                   help="animation keyframes per second of playback (default: %(default)s)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="animation keyframes per second of playback (default: "
+                        "qm_pin.viewer.DEFAULT_FPS)")
     p.add_argument("--host", default=None,
-                   help=f"address the live server listens on (default: {LOOPBACK} only)")
+                   help="address the live server listens on (default: 127.0.0.1 only)")
     p.add_argument("--port", type=int, default=None,
                    help="web port of the live server (default: first free from 7000)")
     p.add_argument("--frames", action="store_true",
@@ -61,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _check(args: argparse.Namespace) -> None:
     if args.speed <= 0 or not math.isfinite(args.speed):
         raise QmPinError(f"--speed must be a positive number, got {args.speed}")
-    if args.fps <= 0 or not math.isfinite(args.fps):
+    if args.fps is not None and (args.fps <= 0 or not math.isfinite(args.fps)):
         raise QmPinError(f"--fps must be a positive number, got {args.fps}")
     given = [f"--{n}" for n in ANGLES if getattr(args, n) is not None]
     if args.results and given:
@@ -72,12 +65,18 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def _q(args: argparse.Namespace):
+    from ..viewer import configuration
+
     deg = {n: math.radians(getattr(args, n) or 0.0) for n in ANGLES}
     return configuration(**deg)
 
 
 def run(args: argparse.Namespace) -> int:
     _check(args)
+    if args.fps is None:
+        from ..viewer import DEFAULT_FPS
+
+        args.fps = DEFAULT_FPS
     params = Params.from_toml(args.params) if args.params else TABLE_II
     if args.html:
         return _write_html(args, params)
@@ -85,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_html(args: argparse.Namespace, params: Params) -> int:
+    from ..viewer import configuration_html, export_html
+
     if args.results:
         path = export_html(args.results, args.html, speed=args.speed, fps=args.fps,
                            params=params, frames=args.frames)
@@ -101,6 +102,9 @@ def _interrupt(signum, frame) -> None:
 
 
 def _serve(args: argparse.Namespace, params: Params) -> int:
+    from ..viewer import show_configuration, show_motion, start_live
+    from ..viewer.server import LOOPBACK, is_loopback
+
     host = args.host or LOOPBACK
     if not is_loopback(host):
         print(f"qm-pin: warning: the viewer listens on {host}: anyone who can reach this "
