@@ -1,0 +1,252 @@
+"""Build (once) and cache the C++ generator of :mod:`qm_pin.pincasadi`, from pip wheels only.
+
+What the build uses, all found in the Python environment:
+
+* the system C++ compiler (``$CXX``, else ``g++``, ``c++`` or ``clang++`` on ``PATH``);
+* Pinocchio's templated headers and ``libpinocchio_parsers`` (the ``libpinocchio`` wheel),
+  Boost (``cmeel-boost``), urdfdom's ``urdf_model/model.h`` (``cmeel-urdfdom-headers``),
+  all under ``site-packages/cmeel.prefix``;
+* CasADi's headers, ``libcasadi`` and Eigen 3.4 (``casadi/include/eigen3``) from the casadi
+  wheel.
+
+The compile definitions are read from ``cmeel.prefix/lib/cmake/pinocchio/pinocchioTargets.cmake``
+(``INTERFACE_COMPILE_DEFINITIONS`` of ``pinocchio_headers`` and ``pinocchio_parsers``).  No
+``-march=native`` (it breaks Eigen's alignment across Pinocchio's pre-built libraries).
+
+The executable is cached under :func:`cache_root` in a folder keyed by the versions of pin and
+casadi, the compiler, the flags and the generator source, so it is built once per machine and
+environment.  A build takes a few minutes and several GB of memory (see benchmarks/README.md);
+it runs under ``nice`` and an exclusive file lock (one build at a time).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+from ..errors import QmPinError
+
+GENERATOR_SOURCE = Path(__file__).with_name("generator.cpp")
+EXECUTABLE = "qm_pin_pincasadi_gen"
+#: Optimisation level of the generator (it runs once per URDF, in well under a second, so
+#: a cheap build matters more than a fast executable).  Override with QM_PIN_PINCASADI_OPT.
+DEFAULT_OPT = "-O1"
+#: Definitions of pinocchioTargets.cmake that the generator must not take (no collision
+#: support is compiled in; generator expressions are CMake-only).
+_SKIPPED_DEFINITIONS = ("PINOCCHIO_WITH_COLLISION", "PINOCCHIO_WITH_HPP_FCL")
+
+
+class PinCasadiUnavailable(QmPinError):
+    """The generator cannot be built here: a compiler, header or library is missing."""
+
+
+class PinCasadiBuildError(QmPinError):
+    """The compiler or the generator failed."""
+
+
+@dataclass(frozen=True)
+class Toolchain:
+    """Everything the build needs, located in this environment."""
+
+    compiler: str
+    cmeel_prefix: Path
+    casadi_dir: Path
+    include_dirs: tuple[Path, ...]
+    definitions: tuple[str, ...]
+
+    def flags(self, opt: str) -> list[str]:
+        """Compiler and linker arguments (without source and output)."""
+        lib = self.cmeel_prefix / "lib"
+        return ["-std=c++17", opt, "-w",
+                *(f"-D{d}" for d in self.definitions),
+                *(f"-I{p}" for p in self.include_dirs),
+                f"-L{self.casadi_dir}", "-lcasadi", f"-L{lib}",
+                "-lpinocchio_parsers", "-lpinocchio_default",
+                f"-Wl,-rpath,{self.casadi_dir}", f"-Wl,-rpath,{lib}"]
+
+
+def cache_root() -> Path:
+    """``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``, else ``~/.cache/qm-pin``."""
+    if os.environ.get("QM_PIN_CACHE_DIR"):
+        return Path(os.environ["QM_PIN_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "qm-pin"
+
+
+def find_compiler() -> str | None:
+    """The C++ compiler to use, or None."""
+    for name in (os.environ.get("CXX"), "g++", "c++", "clang++"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def find_cmeel_prefix() -> Path | None:
+    """``site-packages/cmeel.prefix`` holding Pinocchio's headers, or None."""
+    candidates = []
+    try:
+        import pinocchio
+
+        candidates.append(Path(pinocchio.__file__).resolve().parents[4])
+    except ImportError:
+        pass
+    candidates += [Path(p) / "cmeel.prefix" for p in sys.path if p]
+    for c in candidates:
+        if (c / "include" / "pinocchio").is_dir():
+            return c
+    return None
+
+
+def find_casadi_dir() -> Path | None:
+    """The casadi wheel's folder (libcasadi and include/), or None."""
+    try:
+        import casadi
+    except ImportError:
+        return None
+    d = Path(casadi.__file__).resolve().parent
+    return d if (d / "include" / "casadi" / "casadi.hpp").is_file() else None
+
+
+def _include_dirs(prefix: Path, casadi_dir: Path) -> tuple[Path, ...]:
+    inc = prefix / "include"
+    dirs = [inc, inc / "urdfdom_headers", casadi_dir / "include",
+            casadi_dir / "include" / "eigen3", inc / "eigen3"]
+    return tuple(d for d in dirs if d.is_dir())
+
+
+#: (file looked for, where it comes from) -- checked in the include folders.
+_REQUIRED_HEADERS = (
+    ("pinocchio/autodiff/casadi.hpp", "pip install libpinocchio (comes with pin)"),
+    ("urdf_model/model.h", "pip install cmeel-urdfdom-headers"),
+    ("boost/version.hpp", "pip install cmeel-boost (comes with pin)"),
+    ("casadi/casadi.hpp", "pip install casadi"),
+    ("Eigen/Core", "pip install casadi (ships Eigen under casadi/include/eigen3)"),
+)
+
+
+def _missing(prefix: Path, casadi_dir: Path, dirs: tuple[Path, ...]) -> list[str]:
+    """What is missing, one entry per item, each with the fix."""
+    out = [f"header {h} ({fix})" for h, fix in _REQUIRED_HEADERS
+           if not any((d / h).is_file() for d in dirs)]
+    libs = [(casadi_dir, "libcasadi.so"), (prefix / "lib", "libpinocchio_parsers.so"),
+            (prefix / "lib", "libpinocchio_default.so")]
+    out += [f"library {d / n}" for d, n in libs if not (d / n).exists()]
+    if not _targets_file(prefix).is_file():
+        out.append(f"file {_targets_file(prefix)} (pip install libpinocchio)")
+    return out
+
+
+def _targets_file(prefix: Path) -> Path:
+    return prefix / "lib" / "cmake" / "pinocchio" / "pinocchioTargets.cmake"
+
+
+def compile_definitions(prefix: Path) -> tuple[str, ...]:
+    """INTERFACE_COMPILE_DEFINITIONS of pinocchio_headers and pinocchio_parsers."""
+    text = _targets_file(prefix).read_text(encoding="utf-8")
+    defs: list[str] = []
+    for target in ("pinocchio_headers", "pinocchio_parsers"):
+        block = re.search(rf"set_target_properties\(pinocchio::{target} PROPERTIES(.*?)\n\)",
+                          text, re.S)
+        m = block and re.search(r'INTERFACE_COMPILE_DEFINITIONS "([^"]*)"', block.group(1))
+        for d in (m.group(1).split(";") if m else []):
+            if d and "$<" not in d and d not in _SKIPPED_DEFINITIONS and d not in defs:
+                defs.append(d)
+    return tuple(defs)
+
+
+def toolchain() -> Toolchain:
+    """Locate compiler, headers and libraries; :class:`PinCasadiUnavailable` names what is not."""
+    compiler, prefix, casadi_dir = find_compiler(), find_cmeel_prefix(), find_casadi_dir()
+    missing = [] if compiler else ["a C++ compiler (g++: apt-get install g++, or set CXX)"]
+    if prefix is None:
+        missing.append("Pinocchio's headers (site-packages/cmeel.prefix/include/pinocchio: "
+                       "pip install pin)")
+    if casadi_dir is None:
+        missing.append("CasADi's headers (casadi/include/casadi/casadi.hpp: pip install casadi)")
+    if prefix is not None and casadi_dir is not None:
+        missing += _missing(prefix, casadi_dir, _include_dirs(prefix, casadi_dir))
+    if missing:
+        raise PinCasadiUnavailable("cannot build the Pinocchio-CasADi generator: missing "
+                                   + "; ".join(missing))
+    assert compiler and prefix and casadi_dir
+    return Toolchain(compiler, prefix, casadi_dir, _include_dirs(prefix, casadi_dir),
+                     compile_definitions(prefix))
+
+
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "none"
+
+
+def _compiler_version(compiler: str) -> str:
+    out = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=False)
+    return out.stdout.splitlines()[0] if out.stdout else compiler
+
+
+def generator_key(tc: Toolchain, opt: str) -> str:
+    """Cache key: pin, libpinocchio and casadi versions, compiler, flags, generator source."""
+    h = hashlib.sha256()
+    for part in (_version("pin"), _version("libpinocchio"), _version("casadi"),
+                 _compiler_version(tc.compiler), " ".join(tc.flags(opt))):
+        h.update(part.encode() + b"\0")
+    h.update(GENERATOR_SOURCE.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _opt_level() -> str:
+    opt = os.environ.get("QM_PIN_PINCASADI_OPT", DEFAULT_OPT)
+    if not re.fullmatch(r"-O[0-3sg]", opt):
+        raise QmPinError(f"QM_PIN_PINCASADI_OPT must be -O0..-O3, -Os or -Og, got '{opt}'")
+    return opt
+
+
+def generator(verbose: bool = True) -> Path:
+    """Path of the generator executable, building it first if it is not cached."""
+    tc = toolchain()
+    opt = _opt_level()
+    folder = cache_root() / f"generator-{generator_key(tc, opt)}"
+    exe = folder / EXECUTABLE
+    if exe.is_file():
+        return exe
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it right now
+        if not exe.is_file():
+            _compile(tc, opt, exe, verbose)
+    return exe
+
+
+def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:
+    """Compile generator.cpp to ``exe`` (atomically: a temporary file renamed at the end)."""
+    tmp = exe.with_name(exe.name + f".tmp{os.getpid()}")
+    cmd = [tc.compiler, str(GENERATOR_SOURCE), "-o", str(tmp), *tc.flags(opt)]
+    if shutil.which("nice"):
+        cmd = ["nice", "-n", "10", *cmd]
+    if verbose:
+        print(f"qm-pin: building the Pinocchio-CasADi generator once ({opt}; a few minutes "
+              f"and several GB of memory) into {exe.parent}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    log = exe.with_name("build.log")
+    log.write_text(" ".join(cmd) + "\n\n" + res.stdout + res.stderr, encoding="utf-8")
+    if res.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        first = next((ln for ln in res.stderr.splitlines() if "error" in ln),
+                     res.stderr.strip()[-300:] or f"exit status {res.returncode}")
+        raise PinCasadiBuildError(f"building the Pinocchio-CasADi generator failed: {first} "
+                                  f"(full log: {log})")
+    os.replace(tmp, exe)
+    (exe.parent / "build_seconds.txt").write_text(f"{time.perf_counter() - t0:.1f}\n")
+    if verbose:
+        print(f"qm-pin: generator built in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
