@@ -1,0 +1,171 @@
+"""The benchmark problems in Crocoddyl (runs in its own venv: setup_crocoddyl_env.sh).
+
+Never imported by qm-pin: bench_ocp.py starts this file as a subprocess in the Crocoddyl
+environment and talks to it by JSON lines on stdin/stdout:
+
+    {"cmd": "check", "x": [[17]...], "u": [[6]...]}          -> {"a": [[8]...], "versions": ...}
+    {"cmd": "solve", "problem": {...}, "maxiter": k, "repeats": r, "warmup": w}
+        -> {"times_s": [...], "iterations": n, "cost": J, "costs": [J_1..J_n],
+            "ee_final_error_m": e, "X": ..., "U": ...}
+    {"cmd": "quit"}
+
+The model is built from the committed urdf/qm_pin.urdf on a free-flyer root.  Actuation:
+ActuationModelFloatingBaseThrusters with four Thrusters ("+" layout of geometry.md: rotor j
+at d * ROTOR_POSITIONS_D[j], drag torque coefficient Kd / b, spin direction from the yaw
+sign), which also passes the two joint torques through.  Costs (Crocoddyl's quadratic
+activation is 0.5 ||r||^2_W, so every weight is doubled to give the README's J):
+
+    running:  dt (||F - F_h||^2 + 10 ||tau - tau_h||^2 + 0.01 ||v||^2)
+    terminal: 1e4 ||p_ee - p*||^2 + 100 ||v_N||^2
+
+IntegratedActionModelEuler (semi-implicit: v+ = v + a dt, q+ = q (+) v+ dt), SolverBoxFDDP
+warm-started at hover, control box from the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+
+URDF = Path(__file__).resolve().parents[1] / "urdf" / "qm_pin.urdf"
+
+
+def build_model() -> pin.Model:
+    return pin.buildModelFromUrdf(str(URDF), pin.JointModelFreeFlyer())
+
+
+def actuation(state, cfg: dict):
+    """Four thrusters (+ layout) and the two joint torques, as in ocp.model.thrust_map."""
+    thrusters = []
+    for pos, yaw_sign in zip(cfg["rotor_positions"], cfg["yaw_signs"], strict=True):
+        M = pin.SE3(np.eye(3), np.asarray(pos, dtype=float))
+        # Crocoddyl 3.2.1: a CW thruster gives +ctorque * F about z_B, a CCW one -ctorque * F
+        # (checked by bench_ocp.check_models against ocp.model.thrust_map).
+        kind = crocoddyl.ThrusterType.CW if yaw_sign > 0 else crocoddyl.ThrusterType.CCW
+        thrusters.append(crocoddyl.Thruster(M, cfg["ctorque"], kind,
+                                            cfg["thrust_min"], cfg["thrust_max"]))
+    return crocoddyl.ActuationModelFloatingBaseThrusters(state, thrusters)
+
+
+def differential_models(model: pin.Model, cfg: dict):
+    """(running, terminal) DifferentialActionModelFreeFwdDynamics of the problem."""
+    state = crocoddyl.StateMultibody(model)
+    act = actuation(state, cfg)
+    nu = act.nu
+    x_ref = np.asarray(cfg["x0"], dtype=float)
+    u_ref = np.asarray(cfg["u_hover"], dtype=float)
+    w = cfg["weights"]
+    ee = model.getFrameId("ee")
+    run, term = crocoddyl.CostModelSum(state, nu), crocoddyl.CostModelSum(state, nu)
+    wu = 2.0 * np.r_[[w["thrust"]] * 4, [w["torque"]] * 2]
+    run.addCost("u", crocoddyl.CostModelResidual(
+        state, crocoddyl.ActivationModelWeightedQuad(wu),
+        crocoddyl.ResidualModelControl(state, u_ref)), 1.0)
+    wv = 2.0 * np.r_[np.zeros(state.nv), [w["velocity"]] * state.nv]
+    run.addCost("v", crocoddyl.CostModelResidual(
+        state, crocoddyl.ActivationModelWeightedQuad(wv),
+        crocoddyl.ResidualModelState(state, x_ref, nu)), 1.0)
+    term.addCost("ee", crocoddyl.CostModelResidual(
+        state, crocoddyl.ResidualModelFrameTranslation(state, ee, np.asarray(cfg["target"]),
+                                                       nu)), 2.0 * cfg["weight_position"])
+    wvN = 2.0 * np.r_[np.zeros(state.nv), [w["final_velocity"]] * state.nv]
+    term.addCost("vN", crocoddyl.CostModelResidual(
+        state, crocoddyl.ActivationModelWeightedQuad(wvN),
+        crocoddyl.ResidualModelState(state, x_ref, nu)), 1.0)
+    dams = []
+    for costs in (run, term):
+        dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs)
+        lb = np.r_[[cfg["thrust_min"]] * 4, [-cfg["torque_max"]] * 2]
+        ub = np.r_[[cfg["thrust_max"]] * 4, [cfg["torque_max"]] * 2]
+        dam.u_lb, dam.u_ub = lb, ub
+        dams.append(dam)
+    return dams
+
+
+def shooting_problem(model: pin.Model, cfg: dict) -> crocoddyl.ShootingProblem:
+    dam_run, dam_term = differential_models(model, cfg)
+    N, dt = cfg["knots"], cfg["horizon"] / cfg["knots"]
+    running = crocoddyl.IntegratedActionModelEuler(dam_run, dt)
+    terminal = crocoddyl.IntegratedActionModelEuler(dam_term, 0.0)
+    return crocoddyl.ShootingProblem(np.asarray(cfg["x0"], dtype=float), [running] * N,
+                                     terminal)
+
+
+def check(model: pin.Model, cfg: dict, xs: list, us: list) -> dict:
+    """Accelerations a(x, u) of the running differential model (for the model check)."""
+    dam, _ = differential_models(model, cfg)
+    data = dam.createData()
+    acc = []
+    for x, u in zip(xs, us, strict=True):
+        dam.calc(data, np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+        acc.append(np.array(data.xout).tolist())
+    return {"a": acc, "versions": {"crocoddyl": crocoddyl.__version__,
+                                   "pinocchio": pin.__version__}}
+
+
+class _Costs(crocoddyl.CallbackAbstract):
+    """Records the cost after every iteration (probing runs only, not timed)."""
+
+    def __init__(self) -> None:
+        crocoddyl.CallbackAbstract.__init__(self)
+        self.costs: list[float] = []
+
+    def __call__(self, solver) -> None:
+        self.costs.append(float(solver.cost))
+
+
+def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
+          record: bool) -> dict:
+    problem = shooting_problem(model, cfg)
+    solver = crocoddyl.SolverBoxFDDP(problem)
+    solver.th_stop = cfg.get("th_stop", 1e-12)
+    N = cfg["knots"]
+    xs0 = [np.asarray(cfg["x0"], dtype=float)] * (N + 1)
+    us0 = [np.asarray(cfg["u_hover"], dtype=float)] * N
+    rec = None
+    if record:
+        rec = _Costs()
+        solver.setCallbacks([rec])
+        solver.solve(xs0, us0, maxiter, False)
+        solver.setCallbacks([])
+    times = []
+    for i in range(warmup + repeats):
+        t0 = time.perf_counter()
+        solver.solve(xs0, us0, maxiter, False)
+        dt = time.perf_counter() - t0
+        if i >= warmup:
+            times.append(dt)
+    data = model.createData()
+    xN = np.array(solver.xs[-1])
+    pin.framesForwardKinematics(model, data, xN[:model.nq])
+    p_ee = data.oMf[model.getFrameId("ee")].translation
+    return {"times_s": times, "iterations": int(solver.iter), "cost": float(solver.cost),
+            "costs": rec.costs if rec else [],
+            "ee_final_error_m": float(np.linalg.norm(p_ee - np.asarray(cfg["target"]))),
+            "X": np.array(solver.xs).tolist(), "U": np.array(solver.us).tolist()}
+
+
+def main() -> int:
+    model = build_model()
+    for line in sys.stdin:
+        msg = json.loads(line)
+        if msg["cmd"] == "quit":
+            break
+        if msg["cmd"] == "check":
+            out = check(model, msg["problem"], msg["x"], msg["u"])
+        else:
+            out = solve(model, msg["problem"], int(msg["maxiter"]), int(msg.get("repeats", 1)),
+                        int(msg.get("warmup", 0)), bool(msg.get("record", False)))
+        sys.stdout.write(json.dumps(out) + "\n")
+        sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,145 @@
+/* Backward Riccati recursion and forward pass of the Gauss-Newton LQ subproblem
+ * (see ocp/gauss_newton.py for the math).  Dense, column-major (CasADi's layout).
+ *
+ * stage: N blocks of L = nx*nx + nx*nu + nx + nx*nx + nu*nx + nu*nu + nx + nu + 1 doubles,
+ *        in the order A, B, f, Q, S, R, qx, qu, l (each column-major).
+ * term:  P_N (nx*nx), p_N (nx), l_N.
+ * out:   dX ((N+1) x nx, stage-major), dU (N x nu).
+ * work:  N * (nu*nx + nu) + 4*nx*nx + 4*nx*nu + 2*nu*nu + 8*nx doubles.
+ * Returns 0, or k+1 if Q_uu of stage k is not positive definite.
+ */
+#include <math.h>
+#include <string.h>
+
+#define IDX(i, j, ld) ((i) + (j) * (ld))
+
+static int cholesky(int n, double *M) { /* in place, lower triangle: M = L L' */
+  for (int j = 0; j < n; ++j) {
+    double d = M[IDX(j, j, n)];
+    for (int k = 0; k < j; ++k) d -= M[IDX(j, k, n)] * M[IDX(j, k, n)];
+    if (!(d > 0.0)) return -1;
+    d = sqrt(d);
+    M[IDX(j, j, n)] = d;
+    for (int i = j + 1; i < n; ++i) {
+      double s = M[IDX(i, j, n)];
+      for (int k = 0; k < j; ++k) s -= M[IDX(i, k, n)] * M[IDX(j, k, n)];
+      M[IDX(i, j, n)] = s / d;
+    }
+  }
+  return 0;
+}
+
+static void chol_solve(int n, const double *L, double *b) { /* b <- (L L')^-1 b */
+  for (int i = 0; i < n; ++i) {
+    double s = b[i];
+    for (int k = 0; k < i; ++k) s -= L[IDX(i, k, n)] * b[k];
+    b[i] = s / L[IDX(i, i, n)];
+  }
+  for (int i = n - 1; i >= 0; --i) {
+    double s = b[i];
+    for (int k = i + 1; k < n; ++k) s -= L[IDX(k, i, n)] * b[k];
+    b[i] = s / L[IDX(i, i, n)];
+  }
+}
+
+/* C (m x n) = A' (k x m)' * B (k x n), column-major */
+static void gemm_tn(int m, int n, int k, const double *A, const double *B, double *C) {
+  for (int j = 0; j < n; ++j)
+    for (int i = 0; i < m; ++i) {
+      double s = 0.0;
+      const double *a = A + i * k, *b = B + j * k;
+      for (int l = 0; l < k; ++l) s += a[l] * b[l];
+      C[IDX(i, j, m)] = s;
+    }
+}
+
+/* C (m x n) = A (m x k) * B (k x n) */
+static void gemm_nn(int m, int n, int k, const double *A, const double *B, double *C) {
+  for (int j = 0; j < n; ++j) {
+    double *c = C + j * m;
+    for (int i = 0; i < m; ++i) c[i] = 0.0;
+    for (int l = 0; l < k; ++l) {
+      const double b = B[IDX(l, j, k)];
+      const double *a = A + l * m;
+      for (int i = 0; i < m; ++i) c[i] += a[i] * b;
+    }
+  }
+}
+
+int gn_riccati(int N, int nx, int nu, const double *stage, const double *term, double mu,
+               double *dX, double *dU, double *work) {
+  const int L = 2 * nx * nx + 2 * nx * nu + nu * nu + 2 * nx + nu + 1;
+  double *Ks = work;                       /* N * nu * nx */
+  double *ks = Ks + N * nu * nx;           /* N * nu */
+  double *P = ks + N * nu, *PA = P + nx * nx, *Qxx = PA + nx * nx, *tmp = Qxx + nx * nx;
+  double *PB = tmp + nx * nx, *Qux = PB + nx * nu, *KQ = Qux + nx * nu, *spare = KQ + nx * nu;
+  double *Quu = spare + nx * nu, *col = Quu + nu * nu;
+  double *p = col + nu * nu, *h = p + nx, *Qx = h + nx, *Qu = Qx + nx, *rhs = Qu + nx;
+  memcpy(P, term, sizeof(double) * nx * nx);
+  memcpy(p, term + nx * nx, sizeof(double) * nx);
+  for (int k = N - 1; k >= 0; --k) {
+    const double *A = stage + (size_t)k * L, *B = A + nx * nx, *f = B + nx * nu;
+    const double *Q = f + nx, *S = Q + nx * nx, *R = S + nu * nx, *qx = R + nu * nu;
+    const double *qu = qx + nx;
+    gemm_nn(nx, nx, nx, P, A, PA);
+    gemm_nn(nx, nu, nx, P, B, PB);
+    gemm_tn(nx, nx, nx, A, PA, Qxx);
+    gemm_tn(nu, nx, nx, B, PA, Qux);
+    gemm_tn(nu, nu, nx, B, PB, Quu);
+    for (int i = 0; i < nx * nx; ++i) Qxx[i] += Q[i];
+    for (int i = 0; i < nu * nx; ++i) Qux[i] += S[i];
+    for (int i = 0; i < nu * nu; ++i) Quu[i] += R[i];
+    for (int i = 0; i < nu; ++i) Quu[IDX(i, i, nu)] += mu;
+    for (int i = 0; i < nx; ++i) {
+      double s = p[i];
+      for (int j = 0; j < nx; ++j) s += P[IDX(i, j, nx)] * f[j];
+      h[i] = s;
+    }
+    gemm_tn(nx, 1, nx, A, h, Qx);
+    gemm_tn(nu, 1, nx, B, h, Qu);
+    for (int i = 0; i < nx; ++i) Qx[i] += qx[i];
+    for (int i = 0; i < nu; ++i) Qu[i] += qu[i];
+    if (cholesky(nu, Quu)) return k + 1;
+    double *K = Ks + (size_t)k * nu * nx, *kk = ks + (size_t)k * nu;
+    for (int j = 0; j < nx; ++j) {
+      for (int i = 0; i < nu; ++i) rhs[i] = Qux[IDX(i, j, nu)];
+      chol_solve(nu, Quu, rhs);
+      for (int i = 0; i < nu; ++i) K[IDX(i, j, nu)] = -rhs[i];
+    }
+    for (int i = 0; i < nu; ++i) rhs[i] = Qu[i];
+    chol_solve(nu, Quu, rhs);
+    for (int i = 0; i < nu; ++i) kk[i] = -rhs[i];
+    gemm_tn(nx, nx, nu, Qux, K, tmp);          /* Qux' K */
+    for (int j = 0; j < nx; ++j)
+      for (int i = 0; i < nx; ++i)
+        P[IDX(i, j, nx)] = Qxx[IDX(i, j, nx)] +
+                           0.5 * (tmp[IDX(i, j, nx)] + tmp[IDX(j, i, nx)]);
+    for (int j = 0; j < nx; ++j)             /* symmetrise Qxx part too */
+      for (int i = j + 1; i < nx; ++i) {
+        double s = 0.5 * (P[IDX(i, j, nx)] + P[IDX(j, i, nx)]);
+        P[IDX(i, j, nx)] = P[IDX(j, i, nx)] = s;
+      }
+    gemm_tn(nx, 1, nu, Qux, kk, p);
+    for (int i = 0; i < nx; ++i) p[i] += Qx[i];
+  }
+  memset(dX, 0, sizeof(double) * nx);
+  for (int k = 0; k < N; ++k) {
+    const double *A = stage + (size_t)k * L, *B = A + nx * nx, *f = B + nx * nu;
+    const double *K = Ks + (size_t)k * nu * nx, *kk = ks + (size_t)k * nu;
+    const double *dx = dX + (size_t)k * nx;
+    double *du = dU + (size_t)k * nu, *dxn = dX + (size_t)(k + 1) * nx;
+    for (int i = 0; i < nu; ++i) {
+      double s = kk[i];
+      for (int j = 0; j < nx; ++j) s += K[IDX(i, j, nu)] * dx[j];
+      du[i] = s;
+    }
+    for (int i = 0; i < nx; ++i) {
+      double s = f[i];
+      for (int j = 0; j < nx; ++j) s += A[IDX(i, j, nx)] * dx[j];
+      for (int j = 0; j < nu; ++j) s += B[IDX(i, j, nx)] * du[j];
+      dxn[i] = s;
+    }
+  }
+  (void)spare;
+  return 0;
+}

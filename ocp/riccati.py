@@ -1,0 +1,53 @@
+"""Python binding (ctypes) of riccati.c: the Gauss-Newton LQ solve of :mod:`ocp.gauss_newton`.
+
+The C code is compiled once with gcc -O3 -ffast-math -march=native and cached on disk
+(:mod:`ocp.compiled`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .compiled import compiled_c_library
+
+_SOURCE = Path(__file__).with_name("riccati.c")
+#: -ffast-math lets gcc vectorise the dot products (no NaN or inf can reach them: the
+#: Cholesky test rejects a non-positive pivot first).
+_FLAGS = ("-O3", "-ffast-math", "-march=native")
+_DOUBLE_P = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+
+
+def stage_length(nx: int, nu: int) -> int:
+    """Doubles per stage block: A, B, f, Q, S, R, qx, qu, l."""
+    return 2 * nx * nx + 2 * nx * nu + nu * nu + 2 * nx + nu + 1
+
+
+@lru_cache(maxsize=1)
+def _library():
+    lib = compiled_c_library(_SOURCE, _FLAGS)
+    fn = lib.gn_riccati
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, _DOUBLE_P, _DOUBLE_P,
+                   ctypes.c_double, _DOUBLE_P, _DOUBLE_P, _DOUBLE_P]
+    return fn
+
+
+class RiccatiSolver:
+    """Preallocated buffers for one (N, nx, nu)."""
+
+    def __init__(self, N: int, nx: int, nu: int) -> None:
+        self.N, self.nx, self.nu = N, nx, nu
+        self.dX = np.zeros((N + 1, nx))
+        self.dU = np.zeros((N, nu))
+        self.work = np.zeros(N * (nu * nx + nu) + 4 * nx * nx + 4 * nx * nu + 2 * nu * nu
+                             + 8 * nx)
+        self._fn = _library()
+
+    def solve(self, stage: np.ndarray, term: np.ndarray, mu: float) -> int:
+        """Fill dX, dU; returns 0 or k+1 if Q_uu of stage k is not positive definite."""
+        return int(self._fn(self.N, self.nx, self.nu, stage, term, mu, self.dX, self.dU,
+                            self.work))
