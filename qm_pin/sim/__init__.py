@@ -1,0 +1,16 @@
+"""Closed-loop simulation of the paper's controller on the Pinocchio plant (Section III-IV).
+
+Modules: :mod:`.trajectory` (quintics), :mod:`.reference` (phi_d, theta_d from eqs. 56-57,
+exact derivatives), :mod:`.controller` (eqs. 55-71), :mod:`.plant` (pin.aba + rotors, RK4),
+:mod:`.closed_loop` (the compiled CasADi loop), :mod:`.engines` (time stepping),
+:mod:`.simulate` (API), :mod:`.outputs` (files and figure).
+"""
+
+from .controller import ControllerConfig, controller_errata
+from .outputs import save_results
+from .plant import PlantConfig
+from .api import SimConfig, SimResult, simulate
+from .trajectory import Quintic, Reference, paper_reference
+
+__all__ = ["ControllerConfig", "PlantConfig", "Quintic", "Reference", "SimConfig",
+           "SimResult", "controller_errata", "paper_reference", "save_results", "simulate"]

@@ -1,0 +1,276 @@
+"""Python API of the closed-loop simulation (what ``qm-pin simulate`` runs)::
+
+    from qm_pin.sim import SimConfig, simulate, save_results
+    result = simulate(SimConfig(controller="exact"))
+    save_results(result, "out/")          # results.npz, summary.json, fig7.png/.svg, HTML
+
+Scenario ``paper`` (Section IV): quintics 0 -> 1 (m, rad) for X, Y, Z, th1, th2 and
+0 -> 0.1 rad for psi, all over ``duration`` seconds from ``t_start``; simulated for
+``t_final`` seconds.  Plant: Pinocchio (pin.aba) of ``load_robot(params)``, through the
+compiled CasADi twin (engine ``casadi``, proven equal to the Pinocchio step by the tests) or
+directly (engine ``pinocchio``: plain Python loop, also the only one with a payload or the
+adaptive integrator).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..errors import QmPinError
+from ..params import TABLE_II, TABLE_III, Gains, Params
+from .closed_loop import RECORD, LoopSpec
+from .controller import ControllerConfig, euler_from_R
+from .engines import Rollout, progress_bar, run_casadi, run_pinocchio
+from .plant import PlantConfig
+from .reference import ref_index, sample_reference
+from .trajectory import Reference, paper_reference
+
+SCENARIOS = ("paper",)
+ENGINES = ("casadi", "pinocchio")
+INTEGRATORS = ("rk4", "adaptive")
+STARTS = ("reference", "rest")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulation options (times in s).
+
+    Attributes:
+        scenario: reference scenario (``paper``).
+        controller: controller model, ``paper`` or ``exact``.
+        duration, t_start: duration and start time of every quintic.
+        t_final: simulated time.
+        dt: RK4 step.  control_every: plant steps per controller sample.
+        integrator: ``rk4`` (fixed step) or ``adaptive`` (step doubling, Pinocchio engine).
+        adaptive_tol: local error tolerance of the adaptive integrator.
+        engine: ``casadi`` (compiled closed loop) or ``pinocchio`` (Python loop, pin.aba).
+        start: ``reference`` (state of the reference at t = 0, including the attitude rate
+            the quintics' initial jerk needs) or ``rest`` (all velocities zero).
+        xy_feedback: (Kp, Kd) of an outer X/Y position loop, or None (paper: open loop).
+        saturation, motor_lag, payload: plant options (:class:`PlantConfig`).
+        settle: tracking errors are measured for t >= settle.
+        tilt_min: stop when |cos(phi) cos(theta)| < tilt_min.
+        chunk: control steps per call of the compiled loop.
+        gains: PID gains per channel (default Table III).
+    """
+
+    scenario: str = "paper"
+    controller: str = "exact"
+    duration: float = 5.0
+    t_start: float = 0.0
+    t_final: float = 7.0
+    dt: float = 1e-3
+    control_every: int = 1
+    integrator: str = "rk4"
+    adaptive_tol: float = 1e-10
+    engine: str = "casadi"
+    start: str = "reference"
+    xy_feedback: tuple[float, float] | None = None
+    saturation: bool = False
+    motor_lag: float | None = None
+    payload: float = 0.0
+    settle: float = 0.1
+    tilt_min: float = 0.05
+    chunk: int = 500
+    gains: Gains = field(default_factory=lambda: TABLE_III)
+    params: Params = field(default=TABLE_II, repr=False)
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("scenario", SCENARIOS), ("engine", ENGINES),
+                              ("integrator", INTEGRATORS), ("start", STARTS)):
+            if getattr(self, name) not in allowed:
+                raise QmPinError(f"unknown {name} '{getattr(self, name)}' "
+                                 f"(choose {', '.join(allowed)})")
+        for name in ("dt", "duration", "t_final", "adaptive_tol"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise QmPinError(f"{name} must be a number > 0, got {value!r}")
+        if not (math.isfinite(self.t_start) and self.t_start >= 0):
+            raise QmPinError(f"t_start must be >= 0 s, got {self.t_start!r}")
+        if self.dt > 0.05:
+            raise QmPinError(f"dt = {self.dt} s is too coarse for RK4 on this system "
+                             "(use <= 0.05 s)")
+        if not (isinstance(self.control_every, int) and self.control_every >= 1):
+            raise QmPinError(f"control_every must be an integer >= 1, got "
+                             f"{self.control_every!r}")
+        if not (isinstance(self.chunk, int) and self.chunk >= 1):
+            raise QmPinError(f"chunk must be an integer >= 1, got {self.chunk!r}")
+        if not 0 < self.tilt_min < 1:
+            raise QmPinError(f"tilt_min must be in (0, 1), got {self.tilt_min!r}")
+        if self.engine == "casadi" and (self.payload or self.integrator == "adaptive"):
+            raise QmPinError("a payload and the adaptive integrator need engine 'pinocchio'")
+        self.controller_config()
+        self.plant_config()
+
+    def controller_config(self) -> ControllerConfig:
+        return ControllerConfig(model=self.controller, gains=self.gains,
+                                xy_feedback=self.xy_feedback,
+                                period=self.dt * self.control_every)
+
+    def plant_config(self) -> PlantConfig:
+        return PlantConfig(saturation=self.saturation, motor_lag=self.motor_lag,
+                           payload=self.payload)
+
+    def reference(self) -> Reference:
+        return paper_reference(self.duration, self.t_start)
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("params")
+        return d
+
+
+@dataclass
+class SimResult:
+    """Arrays of the run (results.npz keys), the summary, and the configuration."""
+
+    arrays: dict[str, np.ndarray]
+    summary: dict
+    config: SimConfig
+
+
+# ----------------------------------------------------------------------------- set-up
+def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
+    """x0 = [q, v, xi = 0, W_m]: on the reference at t = 0, or at rest there."""
+    from ..kinematics import R_IB_from_euler, euler_rate_jacobian
+    import pinocchio as pin
+
+    p = cfg.params
+    eta = [r0[ref_index(c)] for c in ("phi", "theta", "psi")]
+    R_IB = R_IB_from_euler(*eta)
+    q = np.concatenate([[r0[ref_index(c)] for c in "xyz"], pin.Quaternion(R_IB).coeffs(),
+                        [r0[ref_index("th1")], r0[ref_index("th2")]]])
+    v = np.zeros(8)
+    if cfg.start == "reference":
+        pd_I = np.array([r0[ref_index(c, 1)] for c in "xyz"])
+        eta_d = np.array([r0[ref_index(c, 1)] for c in ("phi", "theta", "psi")])
+        v[:3] = R_IB.T @ pd_I
+        v[3:6] = euler_rate_jacobian(eta[0], eta[1]) @ eta_d
+        v[6:8] = [r0[ref_index("th1", 1)], r0[ref_index("th2", 1)]]
+    W_hover = math.sqrt(p.total_mass * p.g / (4 * p.b))
+    W_m = np.full(cfg.plant_config().n_motor, W_hover)
+    return np.concatenate([q, v, np.zeros(6), W_m])
+
+
+def _time_grid(cfg: SimConfig) -> np.ndarray:
+    """Control instants, s (the last at or just before t_final)."""
+    t_ctrl = cfg.dt * cfg.control_every
+    n = int(math.floor(cfg.t_final / t_ctrl + 1e-9)) + 1
+    return np.arange(n) * t_ctrl
+
+
+# ----------------------------------------------------------------------------- run
+def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
+    """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
+    t_ctrl = _time_grid(cfg)
+    R = sample_reference(cfg.params, cfg.reference(), t_ctrl, cfg.controller)
+    x0 = initial_state(cfg, R[0])
+    bar = progress_bar(t_ctrl[-1] + cfg.dt * cfg.control_every) if progress else None
+    rollout = _run_engine(cfg, x0, R, bar)
+    arrays = _arrays(cfg, rollout, R)
+    summary = _summary(cfg, rollout, arrays)
+    return SimResult(arrays, summary, cfg)
+
+
+def _run_engine(cfg: SimConfig, x0: np.ndarray, R: np.ndarray, bar) -> Rollout:
+    ctrl, plant = cfg.controller_config(), cfg.plant_config()
+    if cfg.engine == "casadi":
+        spec = LoopSpec(cfg.params, ctrl, plant, cfg.dt, cfg.control_every, cfg.chunk)
+        return run_casadi(spec, x0, R, cfg.tilt_min, bar)
+    tol = cfg.adaptive_tol if cfg.integrator == "adaptive" else None
+    return run_pinocchio(cfg.params, ctrl, plant, cfg.dt, cfg.control_every, x0, R,
+                         cfg.tilt_min, bar, tol)
+
+
+def _split(records: np.ndarray) -> dict[str, np.ndarray]:
+    out, i = {}, 0
+    for name, n in RECORD:
+        out[name] = records[:, i:i + n]
+        i += n
+    return out
+
+
+def _arrays(cfg: SimConfig, rollout: Rollout, R: np.ndarray) -> dict[str, np.ndarray]:
+    """results.npz arrays (see :func:`qm_pin.sim.outputs.save_results`)."""
+    from ..robot import load_robot
+    from .outputs import ee_positions
+
+    t = rollout.t
+    rec = _split(rollout.records) if len(t) else {n: np.zeros((0, k)) for n, k in RECORD}
+    ref = cfg.reference()
+    desired = ref.values(t) if len(t) else np.zeros((0, 6))
+    rows = np.minimum((t / (cfg.dt * cfg.control_every) + 1e-9).astype(int), len(R) - 1)
+    Rk = R[rows] if len(t) else np.zeros((0, R.shape[1]))
+    att_d = Rk[:, [ref_index("phi"), ref_index("theta")]]
+    q_des = _reference_configurations(desired, att_d)
+    robot = load_robot(cfg.params)
+    return {
+        "t": t, "q": rec["q"], "v": rec["v"], "rotor_speed": rec["rotor_speed"],
+        "joint_torque": rec["joint_torque"], "desired": desired,
+        "attitude_desired": att_d, "ee_position": ee_positions(robot, rec["q"]),
+        "ee_desired": ee_positions(robot, q_des), "euler": _euler(rec["q"]),
+        "saturated": _saturated(cfg, rec),
+    }
+
+
+def _reference_configurations(desired: np.ndarray, att_d: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    from ..kinematics import R_IB_from_euler
+
+    q = np.zeros((len(desired), 9))
+    for k, (d, a) in enumerate(zip(desired, att_d)):
+        quat = pin.Quaternion(R_IB_from_euler(a[0], a[1], d[3])).coeffs()
+        q[k] = np.concatenate([d[:3], quat, d[4:6]])
+    return q
+
+
+def _euler(q: np.ndarray) -> np.ndarray:
+    """(K, 3) ZYX Euler angles (phi, theta, psi) of the configurations, rad."""
+    from ..kinematics import R_IB_from_euler  # noqa: F401  (same convention)
+    from .._math import quat_to_R
+
+    return np.array([euler_from_R(quat_to_R(*qq[3:7])) for qq in q]).reshape(len(q), 3)
+
+
+def _saturated(cfg: SimConfig, rec: dict[str, np.ndarray]) -> np.ndarray:
+    """Per step: a demanded W^2 < 0 (clipped to 0) or, with saturation, W_cmd > W_max."""
+    low = rec["W2_min"][:, 0] < 0.0
+    high = rec["W_cmd_max"][:, 0] > cfg.params.W_max if cfg.saturation else False
+    return low | high
+
+
+def tracking_errors(arrays: dict[str, np.ndarray], settle: float) -> dict:
+    """{"x"|...|"th2": {"rms", "max"}} of actual - desired for t >= settle (m, rad)."""
+    t, q, des = arrays["t"], arrays["q"], arrays["desired"]
+    keep = t >= settle
+    actual = np.column_stack([q[:, 0], q[:, 1], q[:, 2], arrays["euler"][:, 2], q[:, 7],
+                              q[:, 8]]) if len(t) else np.zeros((0, 6))
+    err = (actual - des)[keep]
+    out = {}
+    for j, name in enumerate(("x", "y", "z", "psi", "th1", "th2")):
+        e = err[:, j]
+        out[name] = {"rms": float(np.sqrt(np.mean(e ** 2))) if e.size else None,
+                     "max": float(np.max(np.abs(e))) if e.size else None}
+    return out
+
+
+def _summary(cfg: SimConfig, rollout: Rollout, arrays: dict[str, np.ndarray]) -> dict:
+    t = arrays["t"]
+    step = cfg.dt if cfg.integrator == "rk4" else cfg.dt * cfg.control_every
+    return {
+        "status": "ok" if rollout.bad is None else f"diverged: {rollout.bad}",
+        "tracking": tracking_errors(arrays, cfg.settle),
+        "tracking_from_s": cfg.settle,
+        "sim_time_s": float(t[-1] + step) if len(t) else 0.0,
+        "wall_time_s": rollout.wall_time_s,
+        "real_time_factor": (float(t[-1] + step) / rollout.wall_time_s
+                             if len(t) and rollout.wall_time_s > 0 else None),
+        "max_rotor_speed": float(np.max(arrays["rotor_speed"])) if len(t) else None,
+        "max_joint_torque": float(np.max(np.abs(arrays["joint_torque"]))) if len(t) else None,
+        "saturated_time_s": float(np.sum(arrays["saturated"]) * step),
+        "config": cfg.as_dict(),
+    }

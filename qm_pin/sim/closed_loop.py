@@ -1,0 +1,76 @@
+"""The whole closed loop (controller + RK4 plant steps) as one compiled CasADi function.
+
+One *control step* evaluates the controller (:func:`qm_pin.sim.controller.control` on the
+exact CasADi model) at the sampled state, then holds its commands over ``n_sub`` RK4 plant
+steps (:func:`qm_pin.sim.plant.casadi_step`).  ``Function.mapaccum`` chains ``chunk`` control
+steps; the result is compiled (:mod:`qm_pin.sim.compile`) and called chunk by chunk, so the
+caller can check for divergence and report progress between chunks.
+
+State vector ``x = [q (9), v (8), xi (6), W_m (0 or 4)]``; per plant step a record
+``[q, v (state at its start), W applied (4), tau_joint (2), cos(phi)cos(theta), min W^2,
+max W_cmd]`` (see :data:`RECORD`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+
+from ..dynamics import exact_functions
+from ..params import Params
+from .compile import compiled
+from .controller import ControllerConfig, casadi_mass_bias, control
+from .plant import PlantConfig, applied_speeds, casadi_step
+from .reference import N_REF
+
+#: Record fields of one plant step and their widths.
+RECORD = (("q", 9), ("v", 8), ("rotor_speed", 4), ("joint_torque", 2), ("tilt_cos", 1),
+          ("W2_min", 1), ("W_cmd_max", 1))
+RECORD_SIZE = sum(n for _, n in RECORD)
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """Everything the compiled loop depends on (hashable: functions are memoised on it)."""
+
+    params: Params
+    controller: ControllerConfig
+    plant: PlantConfig
+    dt: float
+    n_sub: int
+    chunk: int
+
+
+def state_size(plant: PlantConfig) -> int:
+    return 9 + 8 + 6 + plant.n_motor
+
+
+def control_step(spec: LoopSpec) -> ca.Function:
+    """``(x, r) -> (x_next, records (n_sub * RECORD_SIZE))`` of one control period."""
+    p, n_m = spec.params, spec.plant.n_motor
+    x = ca.SX.sym("x", state_size(spec.plant))
+    r = ca.SX.sym("r", N_REF)
+    q, v, xi, W_m = x[0:9], x[9:17], x[17:23], x[23:23 + n_m]
+    u = control(p, spec.controller, q, v, xi, r, casadi_mass_bias(p))
+    fd = exact_functions(p)["fd"]
+    W_app = applied_speeds(p, spec.plant, u["W"])
+    records = []
+    for _ in range(spec.n_sub):
+        W_rec = W_m if n_m else W_app
+        records += [q, v, W_rec, u["tau_joint"], u["tilt_cos"], ca.mmin(u["W2"]),
+                    ca.mmax(u["W"])]
+        q, v, W_m = casadi_step(p, spec.plant, fd, q, v, W_m, u["W"], u["tau_joint"], spec.dt)
+    xi_next = xi + spec.controller.period * u["e"]
+    out = ca.cse(ca.vertcat(q, v, xi_next, W_m, *records))
+    nx = state_size(spec.plant)
+    return ca.Function("qm_control_step", [x, r], [out[:nx], out[nx:]], ["x", "r"],
+                       ["x_next", "records"])
+
+
+@lru_cache(maxsize=8)
+def rollout_function(spec: LoopSpec, native: bool = True) -> ca.Function:
+    """``(x0, R (N_REF x chunk)) -> (X (nx x chunk), records (.. x chunk))``, compiled."""
+    f = control_step(spec).mapaccum("qm_closed_loop", spec.chunk)
+    return compiled(f) if native else f
