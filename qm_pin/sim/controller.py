@@ -26,8 +26,8 @@ and the inputs are chosen so that c_dd = U_c in the controller's model:
   the rotors cannot act on (body x and y force = 0); the remaining rows give T, Ta, T_m.
 
 Rotor gyroscopic torque (eqs. 62, 64: ``Ir Omega``) depends on the rotor speeds it helps to
-set; the loop is closed by two fixed-point passes of the mixer (its gain Ir/Ix ~ 1e-2 per
-pass).  An optional outer loop adds position feedback on X and Y to the desired
+set; the loop is closed by four fixed-point passes of the mixer (each pass shrinks the
+residual by ~1e-5 near hover).  An optional outer loop adds position feedback on X and Y to the desired
 accelerations of eqs. (56)-(57) (the paper leaves X, Y open loop).
 """
 
@@ -52,7 +52,7 @@ from .reference import asin, atan2, attitude_from_constraints, ref_index
 CONTROLLED = ("z", "phi", "theta", "psi", "th1", "th2")
 MODELS = ("paper", "exact")
 #: Fixed-point passes of the mixer that close the rotor-gyroscopic loop.
-GYRO_PASSES = 2
+GYRO_PASSES = 4
 
 MassBias = Callable[[object, object], tuple[object, object]]
 
