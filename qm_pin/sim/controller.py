@@ -27,8 +27,8 @@ and the inputs are chosen so that c_dd = U_c in the controller's model:
 
 Rotor gyroscopic torque (eqs. 62, 64: ``Ir Omega``) depends on the rotor speeds it helps to
 set; the loop is closed by four fixed-point passes of the mixer (each pass shrinks the
-residual by ~1e-5 near hover).  An optional outer loop adds position feedback on X and Y to the desired
-accelerations of eqs. (56)-(57) (the paper leaves X, Y open loop).
+residual by ~1e-5 near hover).  An optional outer loop adds position feedback on X and Y
+to the desired accelerations of eqs. (56)-(57) (the paper leaves X, Y open loop).
 """
 
 from __future__ import annotations

@@ -1,0 +1,42 @@
+"""Rotor-speed saturation: the paper scenario at several speeds, limits off and on.
+
+With W in [0, W_max] (Params.W_max = 352.1 rad/s, 3.7 N per rotor) a faster quintic
+demands more than the rotors give; the summary counts the time spent saturated.
+
+    python examples/sim_saturation.py [--controller exact] [--w-max 352.1]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from qm_pin.params import TABLE_II
+from qm_pin.sim import SimConfig, simulate
+
+CH = ("x", "y", "z", "psi", "th1", "th2")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", default="exact", choices=["exact", "paper"])
+    ap.add_argument("--w-max", type=float, default=TABLE_II.W_max)
+    args = ap.parse_args()
+    params = TABLE_II.replace(W_max=args.w_max)
+    print(f"{args.controller} controller, W_max = {args.w_max} rad/s, "
+          "max |error| for t >= 0.1 s (m or rad)")
+    print(f"{'T (s)':>6} {'sat':>4} " + " ".join(f"{c:>9}" for c in CH)
+          + f" {'max W':>7} {'sat (s)':>8}  status")
+    for duration in (5.0, 2.5, 2.0):
+        for sat in (False, True):
+            res = simulate(SimConfig(controller=args.controller, duration=duration,
+                                     t_final=duration + 2.0, saturation=sat, params=params))
+            tr, s = res.summary["tracking"], res.summary
+            errs = " ".join(f"{tr[c]['max']:9.2e}" if tr[c]["max"] is not None else
+                            f"{'-':>9}" for c in CH)
+            print(f"{duration:6.1f} {'on' if sat else 'off':>4} {errs} "
+                  f"{s['max_rotor_speed'] or 0:7.1f} {s['saturated_time_s']:8.3f}  "
+                  f"{s['status']}")
+
+
+if __name__ == "__main__":
+    main()
