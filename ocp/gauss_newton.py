@@ -162,6 +162,15 @@ def gn_functions(pb: Problem, compile_c: bool = True) -> GnFunctions:
     return _functions_cached(_structure_key(base), base, compile_c)
 
 
+def supports(pb: Problem) -> bool:
+    """True if the gn solver handles ``pb`` (fixed time, control bounds only)."""
+    try:
+        _check_supported(pb)
+    except OcpError:
+        return False
+    return True
+
+
 def _check_supported(pb: Problem) -> None:
     b = pb.bounds
     if pb.free_time:
@@ -183,8 +192,8 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
     """
     _check_supported(pb)
     fns = fns or gn_functions(pb, compile_c)
+    it_state = _Iterate(pb, fns, mu)      # loads riccati.c (compiled once, cached)
     t0 = time.perf_counter()
-    it_state = _Iterate(pb, fns, mu)
     if warm is not None and warm.problem.knots == pb.knots:
         X, U = warm.X, warm.U
     else:

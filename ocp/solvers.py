@@ -11,8 +11,6 @@ returned :class:`ocp.results.Solution` are recomputed from its X, U.
 from __future__ import annotations
 
 import time
-from typing import Callable
-
 import casadi as ca
 import numpy as np
 
@@ -52,7 +50,11 @@ def build_nlp_solver(pb: Problem, solver: str = "ipopt", method: str = "shooting
                        "(use --solver ipopt for collocation or a free final time)")
     nlp = transcribe(pb, method)
     opts = _options(solver, nlp, tol, max_iter, verbose, jit)
-    return ca.nlpsol(f"ocp_{solver}", solver, nlp.nlp, opts), nlp
+    try:
+        return ca.nlpsol(f"ocp_{solver}", solver, nlp.nlp, opts), nlp
+    except RuntimeError as exc:
+        last = str(exc).strip().splitlines()[-1][:160]
+        raise OcpError(f"{solver} could not be set up for this problem: {last}") from None
 
 
 def solve_nlp(pb: Problem, solver: str = "ipopt", method: str = "shooting",
@@ -72,6 +74,8 @@ def solve_nlp(pb: Problem, solver: str = "ipopt", method: str = "shooting",
     X, U, T = nlp.unpack(np.array(res["x"]))
     status = str(st.get("return_status", "unknown"))
     success = bool(st.get("success", False)) or status in _SUCCESS
+    if solver == "fatrop":
+        status = "Solve_Succeeded" if success else f"fatrop return code {status}"
     iters = int(st.get("iter_count", st.get("iterations", {}).get("iter", [-1])[-1]
                        if isinstance(st.get("iterations"), dict) else -1))
     return Solution(problem=pb, X=X, U=U, horizon=T if T is not None else pb.horizon,
@@ -89,5 +93,3 @@ def solve(pb: Problem, solver: str = "ipopt", **kwargs) -> Solution:
         return solve_gn(pb, **kwargs)
     return solve_nlp(pb, solver, **kwargs)
 
-
-Callback = Callable[[Solution], None]

@@ -169,10 +169,13 @@ def transcribe(pb: Problem, method: str = "shooting") -> Nlp:
             x_end = _collocation_interval(B, pb, xs[k], u, dt, k, coll_idx)
         x, idx = B.var(f"x{k + 1}", NX, x_lb, x_ub)
         B.eq(x - x_end)
-        for g in path_constraints(pb, x):
-            B.geq0(g)
+        if k > 0:          # stage k's path constraints after its gap (fatrop's layout)
+            for g in path_constraints(pb, xs[k]):
+                B.geq0(g)
         xs.append(x)
         x_idx.append(idx)
+    for g in path_constraints(pb, xs[N]):
+        B.geq0(g)
     J += ca.sumsqr(r_term(xs[N], P[N]))
     if pb.stationary_final:
         B.eq(xs[N][NQ:])

@@ -1,0 +1,70 @@
+"""One optimisation as the command line runs it: solve, check, save, report.
+
+``optimize(problem, solver)`` solves, writes trajectory.npz / summary.json / the figure (and
+the viewer's HTML when :mod:`qm_pin.viewer` is importable), and raises :class:`OcpError`
+with the solver's status and the best-found end-effector error, after saving, when the
+target is not reached or a bound is violated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .gauss_newton import supports
+from .problem import OcpError, Problem
+from .results import Solution, save
+from .solvers import solve
+
+#: End-effector error (m) above which a target counts as not reached.
+EE_TOLERANCE = 1e-3
+#: Constraint violation (dynamics defects and bounds, SI units) counted as feasible.
+FEASIBILITY_TOLERANCE = 1e-6
+
+
+@dataclass
+class Outcome:
+    solution: Solution
+    paths: dict[str, Path]
+    notes: list[str]
+
+
+def choose_solver(pb: Problem, solver: str) -> str:
+    """'auto': the gn solver when it supports the problem, else IPOPT."""
+    if solver != "auto":
+        return solver
+    return "gn" if supports(pb) else "ipopt"
+
+
+def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_out",
+             method: str = "shooting", max_iter: int = 300, html: bool = True,
+             ee_tolerance: float = EE_TOLERANCE) -> Outcome:
+    """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure."""
+    name = choose_solver(pb, solver)
+    kwargs = {"max_iter": max_iter}
+    if name != "gn":
+        kwargs["method"] = method
+    sol = solve(pb, name, **kwargs)
+    paths = save(sol, out_dir)
+    notes = [_export_viewer(paths["npz"], pb) if html else "viewer export skipped"]
+    summary = sol.summary()
+    err, viol = summary["ee_final_error_m"], summary["max_constraint_violation"]
+    worst = max(summary["ee_target_errors_m"])
+    if not sol.success or worst > ee_tolerance or viol > FEASIBILITY_TOLERANCE:
+        raise OcpError(
+            f"target not reached: solver {name} ended with status '{sol.status}' after "
+            f"{sol.iterations} iterations; best end-effector error {worst:.4g} m "
+            f"(final {err:.4g} m, tolerance {ee_tolerance:g} m), constraint violation "
+            f"{viol:.2g}; the target may lie outside the workspace or the rotor limits "
+            f"(partial results in {Path(out_dir)})")
+    return Outcome(sol, paths, notes)
+
+
+def _export_viewer(npz: Path, pb: Problem) -> str:
+    try:
+        from qm_pin.viewer import export_html
+    except ImportError:
+        return "qm_pin.viewer not available: no HTML written"
+    html = npz.with_name("trajectory.html")
+    export_html(npz, html, params=pb.params)
+    return f"wrote {html}"

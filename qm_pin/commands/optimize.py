@@ -1,0 +1,104 @@
+"""``qm-pin optimize``: optimal end-effector motion of the whole system (package ocp)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from ..errors import QmPinError
+from ..params import TABLE_II, Params
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "optimize", help="optimal end-effector trajectory (CasADi OCP)",
+        description="Solve an optimal control problem of the whole system (states q, v; "
+                    "controls the four rotor thrusts and two joint torques). No options: "
+                    "the canonical benchmark problem of the README.")
+    p.add_argument("--problem", choices=("canonical", "demining"), default="canonical")
+    p.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"),
+                   help="end-effector target at the final time, m in I")
+    p.add_argument("--orientation", nargs=3, type=float, metavar=("ROLL", "PITCH", "YAW"),
+                   help="end-effector orientation at the final time, ZYX angles in degrees")
+    p.add_argument("--via", nargs=4, type=float, action="append", metavar=("T", "X", "Y", "Z"),
+                   help="via-point: end effector at (X, Y, Z) m at time T s (repeatable)")
+    p.add_argument("--horizon", type=float, help="final time T, s (default 2)")
+    p.add_argument("--knots", type=int, help="number of steps N (default 50)")
+    p.add_argument("--solver", choices=("auto", "gn", "ipopt", "fatrop"), default="auto",
+                   help="auto: the fast Gauss-Newton Riccati solver when it supports the "
+                        "problem (control bounds only), else IPOPT")
+    p.add_argument("--step", choices=("euler", "rk4"), default="euler",
+                   help="discretisation: semi-implicit Euler (as Crocoddyl's) or RK4")
+    p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
+    p.add_argument("--free-time", action="store_true", help="optimise the final time too")
+    p.add_argument("--stationary", action="store_true", help="impose v_N = 0")
+    p.add_argument("--thrust-max", type=float, help="upper rotor thrust, N")
+    p.add_argument("--tilt-max", type=float, help="largest tilt of z_B from Z, degrees")
+    p.add_argument("--floor", type=float, help="lowest body height, m")
+    p.add_argument("--max-iter", type=int, default=300)
+    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    p.add_argument("--out", default="optimize_out", metavar="DIR",
+                   help="output folder (default optimize_out)")
+    p.add_argument("--no-html", action="store_true", help="skip the viewer's HTML page")
+    p.add_argument("--track", action="store_true",
+                   help="track the optimal motion in closed loop with the paper's "
+                        "controller on the Pinocchio plant and report the EE error")
+    p.set_defaults(func=run)
+
+
+def build_problem(args: argparse.Namespace):
+    """The ocp.Problem described by the command-line options."""
+    from dataclasses import replace
+
+    from ocp import PROBLEMS, EndEffectorTarget, OcpError
+    from ocp.problem import rotation_from_rpy_deg
+
+    params = Params.from_toml(args.params) if args.params else TABLE_II
+    if args.knots is not None and args.knots < 2:
+        raise OcpError(f"--knots must be >= 2, got {args.knots}")
+    if args.horizon is not None and not (math.isfinite(args.horizon) and args.horizon > 0):
+        raise OcpError(f"--horizon must be a positive number of seconds, got {args.horizon}")
+    pb = PROBLEMS[args.problem](knots=args.knots or 50, horizon=args.horizon or 2.0,
+                                step=args.step, params=params)
+    final = pb.targets[-1]
+    if args.target is not None:
+        final = replace(final, position=tuple(args.target))
+    if args.orientation is not None:
+        R = rotation_from_rpy_deg(*args.orientation)
+        final = replace(final, orientation=tuple(map(tuple, R)))
+    vias = tuple(EndEffectorTarget(position=(x, y, z), time=t) for t, x, y, z in args.via or ())
+    bounds = pb.bounds
+    if args.thrust_max is not None:
+        bounds = replace(bounds, thrust_max=args.thrust_max)
+    if args.tilt_max is not None:
+        bounds = replace(bounds, tilt_max=math.radians(args.tilt_max))
+    if args.floor is not None:
+        bounds = replace(bounds, body_floor=args.floor)
+    return pb.with_(targets=vias + (final,), bounds=bounds, free_time=args.free_time,
+                    stationary_final=args.stationary)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ocp.run import optimize
+
+    if args.max_iter < 1:
+        raise QmPinError(f"--max-iter must be >= 1, got {args.max_iter}")
+    pb = build_problem(args)
+    outcome = optimize(pb, args.solver, args.out, method=args.transcription,
+                       max_iter=args.max_iter, html=not args.no_html)
+    s = outcome.solution.summary()
+    print(f"{pb.name}: solver {s['solver']} status {s['status']}, {s['iterations']} "
+          f"iterations, {s['solve_time_s']:.3f} s; cost {s['cost']:.6g}; end-effector error "
+          f"{s['ee_final_error_m']:.3g} m; max constraint violation "
+          f"{s['max_constraint_violation']:.2g}; active bounds: "
+          f"{', '.join(s['active_bounds']) or 'none'}")
+    for path in outcome.paths.values():
+        print(f"wrote {path}")
+    for note in outcome.notes:
+        print(note)
+    if args.track:
+        from ocp.tracking import track
+
+        report = track(outcome.solution, args.out)
+        print(report.text())
+    return 0

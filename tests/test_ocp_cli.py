@@ -1,0 +1,47 @@
+"""``qm-pin optimize``: files, their contents, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from qm_pin.cli import main
+
+
+def test_optimize_writes_trajectory_summary_and_figure(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["optimize", "--knots", "10", "--out", str(out), "--no-html"])
+    assert rc == 0
+    data = np.load(out / "trajectory.npz")
+    N = 10
+    shapes = {"t": (N + 1,), "q": (N + 1, 9), "v": (N + 1, 8), "thrust": (N, 4),
+              "joint_torque": (N, 2), "ee_position": (N + 1, 3)}
+    for key, shape in shapes.items():
+        assert data[key].shape == shape, key
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("status", "success", "iterations", "solve_time_s", "cost", "ee_final_error_m",
+                "max_constraint_violation", "active_bounds"):
+        assert key in summary
+    assert summary["success"] and summary["ee_final_error_m"] < 1e-3
+    assert np.linalg.norm(data["ee_position"][-1] - [0.6, -0.3, 0.4]) < 1e-3
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    assert "end-effector error" in capsys.readouterr().out
+
+
+def test_optimize_unreachable_target_exits_with_one_line(tmp_path, capsys):
+    rc = main(["optimize", "--knots", "10", "--target", "50", "0", "0", "--out",
+               str(tmp_path), "--no-html"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and err.startswith("qm-pin: error: target not reached")
+    assert (tmp_path / "summary.json").exists()
+
+
+def test_optimize_refuses_bad_options(tmp_path, capsys):
+    assert main(["optimize", "--knots", "1", "--out", str(tmp_path)]) == 2
+    assert main(["optimize", "--horizon", "-1", "--out", str(tmp_path)]) == 2
+    assert main(["optimize", "--solver", "gn", "--problem", "demining",
+                 "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "knots" in err and "horizon" in err and "ipopt" in err
