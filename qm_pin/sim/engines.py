@@ -24,6 +24,8 @@ from .controller import ControllerConfig, control, pinocchio_mass_bias
 from .plant import PinocchioPlant, PlantConfig, applied_speeds
 
 Progress = Callable[[float], None]
+#: A state entry beyond this (SI units) counts as a blown-up run.
+BLOW_UP = 1e6
 
 
 @dataclass
@@ -39,14 +41,14 @@ class Rollout:
 def first_bad_row(records: np.ndarray, tilt_min: float) -> tuple[int, str] | None:
     """Index and reason of the first record with a non-finite state or a near-90 deg tilt."""
     state = records[:, :17]
-    finite = np.all(np.isfinite(state), axis=1)
+    finite = np.all(np.abs(state) < BLOW_UP, axis=1)  # False for NaN and inf too
     tilt = records[:, 23]
     bad = ~finite | ~(np.abs(tilt) >= tilt_min)
     if not bad.any():
         return None
     k = int(np.argmax(bad))
     if not finite[k]:
-        return k, "non-finite state (NaN or inf)"
+        return k, f"state non-finite or beyond {BLOW_UP:g} (m, rad, m/s, rad/s)"
     return k, f"cos(phi)cos(theta) = {tilt[k]:.3g} below {tilt_min:g} (eq. 59 singular)"
 
 
