@@ -45,8 +45,12 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
     if name != "gn":
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)
+    notes = []
+    if solver == "auto" and name == "gn" and sol.status == "control_bound_active":
+        notes.append("gn ended on a control bound: solved again by IPOPT from its result")
+        sol = solve(pb, "ipopt", warm=sol, max_iter=max_iter, method=method)
     paths = save(sol, out_dir)
-    notes = [_export_viewer(paths["npz"], pb) if html else "viewer export skipped"]
+    notes.append(_export_viewer(paths["npz"], pb) if html else "viewer export skipped")
     summary = sol.summary()
     err, viol = summary["ee_final_error_m"], summary["max_constraint_violation"]
     worst = max(summary["ee_target_errors_m"])

@@ -1,0 +1,318 @@
+"""Benchmark: our OCP solvers against Crocoddyl's BoxFDDP on the README's problems.
+
+Usage (after ``bash benchmarks/setup_crocoddyl_env.sh``)::
+
+    /tmp/venv/bin/python benchmarks/bench_ocp.py [--knots 25 50 100 200] [--repeats 20]
+        [--croc-python /tmp/qm-pin-croc/bin/python] [--json out.json]
+
+Protocol, all in one run, interleaved per horizon N:
+
+1. Model check: Crocoddyl's forward dynamics and ours (ocp.model) must give the same
+   acceleration at hover and at seeded random states (else the run stops).
+2. Reference: each solver solves to its tightest tolerance; J* = the lower of the two costs.
+3. Same accuracy: each solver's iteration count is the first at which its cost lies within
+   1e-6 relative of J* (from per-iteration cost records); the timed solves then run exactly
+   that many iterations (Crocoddyl: maxiter; ours: max_iter with tol = 0), warm-started
+   at hover.
+4. Timing: after a warm-up, the median wall time of ``--repeats`` solves of each, both in
+   this run, alternating in ``--blocks`` blocks (Crocoddyl in its own venv via
+   benchmarks/crocoddyl_problem.py, single-threaded like ours unless --croc-threads).
+   Our compiled code is built (or loaded from the cache) before timing: a timed solve
+   compiles nothing.
+
+Printed: the machine (CPU model, cores), a table per problem (time, iterations, cost, final
+end-effector error) and the time ratio ours / Crocoddyl.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ocp import canonical, demining  # noqa: E402
+from ocp.model import NQ, acceleration_function, hover_controls  # noqa: E402
+from qm_pin.actuation import ROTOR_POSITIONS_D, YAW_SIGNS  # noqa: E402
+
+ACCURACY = 1e-6
+DEFAULT_CROC = os.environ.get("QM_PIN_CROC_PYTHON", "/tmp/qm-pin-croc/bin/python")
+
+
+def machine() -> str:
+    """CPU model and core count (lscpu), for the table header."""
+    model = platform.processor() or "unknown CPU"
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name"):
+                model = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def croc_config(pb) -> dict:
+    """The problem as crocoddyl_problem.py reads it."""
+    p, b, w = pb.params, pb.bounds, pb.weights
+    tg = pb.targets[-1]
+    return {"knots": pb.knots, "horizon": pb.horizon, "x0": list(pb.x0),
+            "u_hover": hover_controls(p).tolist(), "target": list(tg.position),
+            "weight_position": tg.weight_position,
+            "weights": {"thrust": w.thrust, "torque": w.torque, "velocity": w.velocity,
+                        "final_velocity": w.final_velocity},
+            "thrust_min": b.thrust_min, "thrust_max": b.thrust_max, "torque_max": b.torque_max,
+            "rotor_positions": (np.asarray(ROTOR_POSITIONS_D) * p.d).tolist(),
+            "yaw_signs": list(YAW_SIGNS), "ctorque": p.Kd / p.b}
+
+
+class Croc:
+    """The Crocoddyl subprocess (JSON lines)."""
+
+    def __init__(self, python: str, threads: int = 1) -> None:
+        if not Path(python).exists():
+            raise SystemExit(f"no Crocoddyl environment at {python}: run "
+                             "bash benchmarks/setup_crocoddyl_env.sh")
+        env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+        self.proc = subprocess.Popen([python, str(ROOT / "benchmarks" / "crocoddyl_problem.py")],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                     env=env)
+
+    def ask(self, msg: dict) -> dict:
+        assert self.proc.stdin and self.proc.stdout
+        self.proc.stdin.write(json.dumps(msg) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit("the Crocoddyl process died (see its error above)")
+        return json.loads(line)
+
+    def close(self) -> None:
+        try:
+            self.ask({"cmd": "quit"})
+        except (SystemExit, BrokenPipeError):
+            pass
+        self.proc.wait(timeout=10)
+
+
+def check_models(croc: Croc, pb, seed: int = 0) -> float:
+    """Largest |a_croc - a_ours| over hover and seeded random states; stops if > 1e-8."""
+    rng = np.random.default_rng(seed)
+    xs, us = [np.asarray(pb.x0)], [hover_controls(pb.params)]
+    for _ in range(5):
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        x = np.r_[rng.uniform(-1, 1, 3), quat, rng.uniform(-np.pi, np.pi, 2),
+                  rng.uniform(-2, 2, 8)]
+        xs.append(x)
+        us.append(np.r_[rng.uniform(0, 3.7, 4), rng.uniform(-0.5, 0.5, 2)])
+    out = croc.ask({"cmd": "check", "problem": croc_config(pb), "x": [x.tolist() for x in xs],
+                    "u": [u.tolist() for u in us]})
+    acc = acceleration_function(pb.params)
+    ours = [np.array(acc(x[:NQ], x[NQ:], u)).ravel() for x, u in zip(xs, us, strict=True)]
+    err = max(float(np.abs(np.asarray(a) - o).max()) for a, o in zip(out["a"], ours,
+                                                                    strict=True))
+    hover_acc = float(np.abs(ours[0]).max())
+    print(f"model check: max |a_crocoddyl - a_ours| = {err:.2e} over hover + 5 random "
+          f"states (|a| at hover = {hover_acc:.1e}); {out['versions']}")
+    if err > 1e-8:
+        raise SystemExit("the two models disagree: not timing")
+    return err
+
+
+def iterations_to_accuracy(costs: list[float], J_star: float) -> int | None:
+    """First iteration (1-based) whose cost lies within ACCURACY relative of J_star."""
+    for k, J in enumerate(costs, start=1):
+        if abs(J - J_star) <= ACCURACY * abs(J_star):
+            return k
+    return None
+
+
+def ours_record(pb, max_iter: int = 200) -> tuple[list[float], object]:
+    """Our fast solver run long (tol 0): per-iteration costs and the final solution."""
+    from ocp.gauss_newton import gn_functions, solve_gn
+
+    fns = gn_functions(pb)
+    sol = solve_gn(pb, fns=fns, max_iter=max_iter, tol=1e-13)
+    return sol.extra["cost_history"], sol
+
+
+def time_ours(pb, iters: int, repeats: int, warmup: int) -> tuple[list[float], object]:
+    from ocp.gauss_newton import gn_functions, solve_gn
+
+    fns = gn_functions(pb)
+    times, sol = [], None
+    for i in range(warmup + repeats):
+        t0 = time.perf_counter()
+        sol = solve_gn(pb, fns=fns, max_iter=iters, tol=0.0)
+        elapsed = time.perf_counter() - t0
+        if i >= warmup:
+            times.append(elapsed)
+    return times, sol
+
+
+def time_ipopt(pb, repeats: int, warmup: int) -> tuple[list[float], object]:
+    """IPOPT (exact Hessian, built once) solved to tol 1e-10 from hover, repeatedly."""
+    from ocp.solvers import build_nlp_solver, solve_nlp
+
+    built = build_nlp_solver(pb, "ipopt", tol=1e-10)
+    times, sol = [], None
+    for i in range(warmup + repeats):
+        t0 = time.perf_counter()
+        sol = solve_nlp(pb, "ipopt", built=built)
+        elapsed = time.perf_counter() - t0
+        if i >= warmup:
+            times.append(elapsed)
+    return times, sol
+
+
+def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
+                  ours: str = "gn") -> dict:
+    """Both solvers on one problem, same accuracy, interleaved timing blocks.
+
+    ``ours = 'gn'``: iterations to the common accuracy from per-iteration costs;
+    ``ours = 'ipopt'``: IPOPT solved to tol 1e-10 (its iterates are not monotone), and its
+    cost checked against the common accuracy.
+    """
+    cfg = croc_config(pb)
+    rec = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": 300, "repeats": 0,
+                    "warmup": 0, "record": True})
+    if ours == "gn":
+        costs_ours, _ = ours_record(pb)
+    else:
+        _, ref = time_ipopt(pb, 1, 0)
+        costs_ours = [ref.cost()]
+    J_star = min(min(costs_ours), min(rec["costs"]))
+    k_ours = iterations_to_accuracy(costs_ours, J_star)
+    k_croc = iterations_to_accuracy(rec["costs"], J_star)
+    row = {"N": pb.knots, "solver": ours, "J_star": J_star, "iters_ours": k_ours,
+           "iters_croc": k_croc, "times_ours": [], "times_croc": []}
+    if k_ours is None or k_croc is None:
+        row["note"] = (f"no common accuracy: best costs ours {min(costs_ours):.7g}, "
+                       f"Crocoddyl {min(rec['costs']):.7g}")
+        return row
+    per_block = max(1, repeats // blocks)
+    croc_out = sol = None
+    for _ in range(blocks):
+        if ours == "gn":
+            t, sol = time_ours(pb, k_ours, per_block, warmup)
+        else:
+            t, sol = time_ipopt(pb, per_block, warmup)
+        row["times_ours"] += t
+        croc_out = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": k_croc,
+                             "repeats": per_block, "warmup": warmup})
+        row["times_croc"] += croc_out["times_s"]
+    s = sol.summary()
+    if ours != "gn":
+        row["iters_ours"] = s["iterations"]
+    row.update(cost_ours=s["cost"], cost_croc=croc_out["cost"],
+               ee_ours=s["ee_final_error_m"], ee_croc=croc_out["ee_final_error_m"],
+               defect_ours=s["max_dynamics_defect"], active_ours=s["active_bounds"],
+               active_croc=_active_croc(pb, np.asarray(croc_out["U"])))
+    row["t_ours"] = statistics.median(row["times_ours"])
+    row["t_croc"] = statistics.median(row["times_croc"])
+    return row
+
+
+def _active_croc(pb, U: np.ndarray) -> list[str]:
+    b, names = pb.bounds, []
+    if np.any(U[:, :4] <= b.thrust_min + 1e-4):
+        names.append("thrust_min")
+    if np.any(U[:, :4] >= b.thrust_max - 1e-4):
+        names.append("thrust_max")
+    if np.any(np.abs(U[:, 4:]) >= b.torque_max - 1e-4):
+        names.append("torque_max")
+    return names
+
+
+def format_rows(title: str, rows: list[dict]) -> str:
+    head = (f"\n{title}\n"
+            "|   N | ours (ms) | Crocoddyl BoxFDDP (ms) | ratio | iterations ours / croc |"
+            " cost ours | cost croc | EE error ours (m) | EE error croc (m) |\n"
+            "|----:|----------:|-----------------------:|------:|:----------------------:|"
+            "----------:|----------:|------------------:|------------------:|")
+    lines = [head]
+    for r in rows:
+        if "t_ours" not in r:
+            lines.append(f"| {r['N']:3d} | {r.get('note', 'n/a')} |")
+            continue
+        lines.append(
+            f"| {r['N']:3d} | {1e3 * r['t_ours']:9.2f} | {1e3 * r['t_croc']:22.2f} | "
+            f"{r['t_ours'] / r['t_croc']:5.2f} | {r['iters_ours']:>10d} / {r['iters_croc']:<9d} |"
+            f" {r['cost_ours']:.7g} | {r['cost_croc']:.7g} | {r['ee_ours']:.2e} | "
+            f"{r['ee_croc']:.2e} |")
+    return "\n".join(lines)
+
+
+def growth(rows: list[dict], key: str) -> str:
+    """Log-log slope of time against N (1 = linear)."""
+    pts = [(r["N"], r[key]) for r in rows if key in r]
+    if len(pts) < 2:
+        return "n/a"
+    n, t = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return f"{np.polyfit(n, t, 1)[0]:.2f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--knots", nargs="+", type=int, default=[25, 50, 100, 200])
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--blocks", type=int, default=4, help="interleaved timing blocks")
+    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--croc-python", default=DEFAULT_CROC)
+    ap.add_argument("--croc-threads", type=int, default=1,
+                    help="OMP_NUM_THREADS of the Crocoddyl process (ours is single-threaded)")
+    ap.add_argument("--skip-box", action="store_true", help="skip the active-bounds problem")
+    ap.add_argument("--json", help="also write every figure as JSON")
+    args = ap.parse_args(argv)
+    print(f"machine: {machine()}")
+    print(f"Crocoddyl process: OMP_NUM_THREADS={args.croc_threads}; load average before the "
+          f"run: {os.getloadavg()[0]:.2f} (other jobs on the machine inflate both columns)")
+    croc = Croc(args.croc_python, args.croc_threads)
+    try:
+        check_models(croc, canonical())
+        results = {"machine": machine(), "canonical": [], "box": []}
+        for N in args.knots:
+            results["canonical"].append(bench_problem(croc, canonical(knots=N), args.repeats,
+                                                      args.warmup, args.blocks))
+        print(format_rows("canonical problem (README): median wall time of a solve at the "
+                          "same accuracy (cost within 1e-6 of the best)", results["canonical"]))
+        rows = results["canonical"]
+        print(f"time growth exponent in N (1 = linear): ours gn {growth(rows, 't_ours')}, "
+              f"Crocoddyl {growth(rows, 't_croc')}")
+        if not args.skip_box:
+            pb = box_reach(knots=50)
+            results["box"].append(bench_problem(croc, pb, max(2, args.repeats // 4),
+                                                args.warmup, min(2, args.blocks), "ipopt"))
+            print(format_rows("active-bounds problem (demining reach, control box only), ours "
+                              "= IPOPT (gn does not certify active bounds)", results["box"]))
+            r = results["box"][0]
+            print(f"active bounds: ours {r.get('active_ours')}, Crocoddyl {r.get('active_croc')}")
+    finally:
+        croc.close()
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2, default=float) + "\n")
+    return 0
+
+
+def box_reach(knots: int = 50):
+    """The demining reach with only its control bounds (BoxFDDP has no state constraints)."""
+    from dataclasses import replace
+
+    pb = demining(knots=knots)
+    return pb.with_(bounds=replace(pb.bounds, tilt_max=None, body_floor=None, ee_floor=None),
+                    name="demining-box")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
