@@ -92,6 +92,22 @@ def test_generator_key_follows_source_and_flags(tmp_path, monkeypatch):
     assert build.generator_key(tc, "-O1") != k0
 
 
+def test_failed_build_names_the_error_and_is_not_retried(tmp_path, monkeypatch):
+    count = tmp_path / "count"
+    cxx = tmp_path / "fake-g++"
+    cxx.write_text(f"#!/bin/sh\ncase \"$*\" in *-o*) echo x >> {count};; esac\n"
+                   "echo 'generator.cpp:1:1: error: boom' >&2\nexit 1\n")
+    cxx.chmod(0o755)
+    tc = build.Toolchain(str(cxx), tmp_path, tmp_path, (tmp_path,), ())
+    monkeypatch.setattr(build, "toolchain", lambda: tc)
+    monkeypatch.setenv("QM_PIN_CACHE_DIR", str(tmp_path / "cache"))
+    for _ in range(2):
+        with pytest.raises(build.PinCasadiBuildError, match="error: boom.*full log"):
+            build.generator(verbose=False)
+    assert count.read_text().count("x") == 1
+    assert not list((tmp_path / "cache").glob("*/" + build.EXECUTABLE))
+
+
 def test_bad_optimisation_level_is_a_user_error(monkeypatch):
     monkeypatch.setenv("QM_PIN_PINCASADI_OPT", "-march=native")
     with pytest.raises(build.QmPinError, match="QM_PIN_PINCASADI_OPT"):
@@ -160,11 +176,14 @@ def test_falling_body_accelerates_at_g(borinot_funcs):
     np.testing.assert_allclose(a[:3], [0, 0, -9.81], atol=1e-9)  # free fall, level base
 
 
-def test_functions_are_cached_by_urdf_content(paper_funcs, monkeypatch):
+def test_functions_are_cached_by_urdf_content(paper_funcs, tmp_path, monkeypatch):
     from qm_pin import pincasadi
     from qm_pin.robot import load_robot
 
-    xml = load_robot(TABLE_II).urdf_xml
+    exe = build.generator()
+    monkeypatch.setenv("QM_PIN_CACHE_DIR", str(tmp_path))  # empty cache, same generator
+    (tmp_path / exe.parent.name).mkdir()
+    (tmp_path / exe.parent.name / build.EXECUTABLE).symlink_to(exe)
     calls = []
     real_run = subprocess.run
 
@@ -174,12 +193,14 @@ def test_functions_are_cached_by_urdf_content(paper_funcs, monkeypatch):
         return real_run(cmd, *a, **k)
 
     monkeypatch.setattr(pincasadi.subprocess, "run", run)
+    xml = load_robot(TABLE_II).urdf_xml
+    first = pincasadi.pinocchio_functions(xml, "free-flyer", ("ee",))
     again = pincasadi.pinocchio_functions(xml, "free-flyer", ("ee",))
-    assert not calls and again.urdf_sha256 == paper_funcs.urdf_sha256
+    assert len(calls) == 1 and again.urdf_sha256 == first.urdf_sha256 == paper_funcs.urdf_sha256
     heavier = xml.replace('<mass value="0.486"', '<mass value="0.972"', 1)
     assert heavier != xml
     other = pincasadi.pinocchio_functions(heavier, "free-flyer", ("ee",))
-    assert len(calls) == 1 and other.urdf_sha256 != again.urdf_sha256
+    assert len(calls) == 2 and other.urdf_sha256 != again.urdf_sha256
     q, z = pin.neutral(again.model), np.zeros(8)
     assert float(other.nle(q, z)[2]) > float(again.nle(q, z)[2]) + 4.0  # + 0.486 g
 
@@ -250,3 +271,17 @@ def test_reach_solves_on_borinot(borinot_funcs):
     assert np.all(np.abs(sol.U[:, layout.n:]) <= 2.5 + 1e-8)   # URDF effort limit
     assert np.linalg.norm(sol.V[-1]) < 0.1                       # comes (nearly) to rest
     assert np.all(np.isfinite(sol.Q))
+
+
+def test_reach_reproduces_the_ocp_package_canonical_optimum(paper_funcs):
+    """The generic reach problem is ocp.canonical() (same cost, steps and bounds)."""
+    try:
+        from ocp import canonical, solve
+    except ImportError as exc:
+        pytest.skip(f"ocp package unavailable: {exc}")
+    from qm_pin.pincasadi.reach import solve_reach
+    from qm_pin.pincasadi.vehicles import paper_vehicle
+
+    ref = solve(canonical(), "ipopt", tol=1e-10)
+    sol = solve_reach(paper_vehicle())
+    assert abs(sol.cost - ref.cost()) <= 1e-6 * max(1.0, ref.cost())

@@ -213,6 +213,10 @@ def _opt_level() -> str:
     return opt
 
 
+#: Builds that failed in this process (folder -> message): not retried (minutes each).
+_FAILED: dict[Path, str] = {}
+
+
 def generator(verbose: bool = True) -> Path:
     """Path of the generator executable, building it first if it is not cached."""
     tc = toolchain()
@@ -221,11 +225,17 @@ def generator(verbose: bool = True) -> Path:
     exe = folder / EXECUTABLE
     if exe.is_file():
         return exe
+    if folder in _FAILED:
+        raise PinCasadiBuildError(_FAILED[folder])
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it right now
         if not exe.is_file():
-            _compile(tc, opt, exe, verbose)
+            try:
+                _compile(tc, opt, exe, verbose)
+            except PinCasadiBuildError as exc:
+                _FAILED[folder] = str(exc)
+                raise
     return exe
 
 
