@@ -45,3 +45,15 @@ def test_optimize_refuses_bad_options(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "knots" in err and "horizon" in err and "ipopt" in err
+
+
+def test_optimize_track_reports_closed_loop_end_effector_error(tmp_path, capsys):
+    rc = main(["optimize", "--knots", "20", "--out", str(tmp_path), "--no-html", "--track"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    report = json.loads((tmp_path / "track" / "tracking.json").read_text())
+    assert report["status"] == "ok"
+    # the paper's controller (open-loop X/Y) follows the optimal motion to within 0.2 m
+    assert 0.0 < report["ee_error_max_m"] < 0.2
+    assert "closed-loop tracking" in out
+    assert (tmp_path / "track" / "results.npz").exists()

@@ -43,6 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track", action="store_true",
                    help="track the optimal motion in closed loop with the paper's "
                         "controller on the Pinocchio plant and report the EE error")
+    p.add_argument("--xy-feedback", nargs=2, type=float, metavar=("KP", "KD"),
+                   help="with --track: outer X/Y position loop gains (paper: none)")
     p.set_defaults(func=run)
 
 
@@ -99,6 +101,11 @@ def run(args: argparse.Namespace) -> int:
     if args.track:
         from ocp.tracking import track
 
-        report = track(outcome.solution, args.out)
+        report = track(outcome.solution, args.out,
+                       xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None)
         print(report.text())
+        for path in report.paths.values():
+            print(f"wrote {path}")
+        if not report.status.startswith("ok"):
+            raise QmPinError(f"closed-loop tracking stopped: {report.status}")
     return 0
