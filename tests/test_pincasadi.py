@@ -70,6 +70,14 @@ def test_missing_compiler_is_named(monkeypatch):
         build.toolchain()
 
 
+def test_cli_without_compiler_says_what_is_missing(monkeypatch, capsys):
+    monkeypatch.setattr(build, "find_compiler", lambda: None)
+    assert main(["validate", "--engine", "pinocchio-casadi", "--samples", "5"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("qm-pin: error: cannot build the Pinocchio-CasADi generator")
+    assert "apt-get install g++" in err and "Traceback" not in err
+
+
 def test_compile_definitions_come_from_pinocchio_cmake():
     prefix = build.find_cmeel_prefix()
     if prefix is None or not build._targets_file(prefix).is_file():
