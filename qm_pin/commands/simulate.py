@@ -39,6 +39,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--payload", type=float, default=0.0,
                    help="end-effector payload unknown to the controller, kg (Pinocchio engine)")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    p.add_argument("--rate-jump-window", type=float, default=None, metavar="S",
+                   help="duration of the pulse that realises each jump of the attitude-rate "
+                        "reference (default: qm_pin.sim.reference.RATE_JUMP_WINDOW)")
+    p.add_argument("--no-rate-jumps", action="store_true",
+                   help="drop the attitude-rate jumps (the attitude then lags the reference)")
     p.add_argument("--no-html", action="store_true", help="do not write the viewer HTML")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -55,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
                     engine=engine, start=args.start,
                     xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None,
                     saturation=args.saturation, motor_lag=args.motor_lag,
-                    payload=args.payload, params=params)
+                    payload=args.payload, rate_jumps=not args.no_rate_jumps,
+                    params=params,
+                    **({"rate_jump_window": args.rate_jump_window}
+                       if args.rate_jump_window is not None else {}))
     result = simulate(cfg, progress=not args.no_progress)
     paths = save_results(result, args.out, html=not args.no_html)
     s = result.summary

@@ -25,7 +25,7 @@ from .closed_loop import RECORD, LoopSpec
 from .controller import ControllerConfig, euler_from_R
 from .engines import Rollout, progress_bar, run_casadi, run_pinocchio
 from .plant import PlantConfig
-from .reference import ref_index, sample_reference
+from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
 
 SCENARIOS = ("paper",)
@@ -51,6 +51,9 @@ class SimConfig:
             the quintics' initial jerk needs) or ``rest`` (all velocities zero).
         xy_feedback: (Kp, Kd) of an outer X/Y position loop, or None (paper: open loop).
         saturation, motor_lag, payload: plant options (:class:`PlantConfig`).
+        rate_jumps: realise the jumps of the attitude-rate reference (where the quintics'
+            jerk jumps) as pulses of ``rate_jump_window`` s (see
+            :func:`qm_pin.sim.reference.add_rate_jumps`); False: drop them.
         settle: tracking errors are measured for t >= settle.
         tilt_min: stop when |cos(phi) cos(theta)| < tilt_min.
         chunk: control steps per call of the compiled loop.
@@ -72,6 +75,8 @@ class SimConfig:
     saturation: bool = False
     motor_lag: float | None = None
     payload: float = 0.0
+    rate_jumps: bool = True
+    rate_jump_window: float = RATE_JUMP_WINDOW
     settle: float = 0.1
     tilt_min: float = 0.05
     chunk: int = 500
@@ -84,7 +89,7 @@ class SimConfig:
             if getattr(self, name) not in allowed:
                 raise QmPinError(f"unknown {name} '{getattr(self, name)}' "
                                  f"(choose {', '.join(allowed)})")
-        for name in ("dt", "duration", "t_final", "adaptive_tol"):
+        for name in ("dt", "duration", "t_final", "adaptive_tol", "rate_jump_window"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise QmPinError(f"{name} must be a number > 0, got {value!r}")
@@ -167,6 +172,9 @@ def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
     t_ctrl = _time_grid(cfg)
     R = sample_reference(cfg.params, cfg.reference(), t_ctrl, cfg.controller)
+    if cfg.rate_jumps:
+        R = add_rate_jumps(cfg.params, cfg.reference(), t_ctrl, R, cfg.controller,
+                           window=cfg.rate_jump_window, skip_first=cfg.start == "reference")
     x0 = initial_state(cfg, R[0])
     bar = progress_bar(t_ctrl[-1] + cfg.dt * cfg.control_every) if progress else None
     rollout = _run_engine(cfg, x0, R, bar)

@@ -40,6 +40,8 @@ COORDS = ("x", "y", "z", "phi", "theta", "psi", "th1", "th2")
 N_REF = 3 * len(COORDS) + 3
 #: Default fixed-point iterations of the attitude constraint (see module docstring).
 ITERATIONS = 2
+#: Default duration (s) of the pulse that replaces each attitude-rate jump (add_rate_jumps).
+RATE_JUMP_WINDOW = 0.02
 
 
 def ref_index(coord: str, order: int = 0) -> int:
@@ -148,9 +150,59 @@ def reference_function(p: Params, model: str = "exact",
 
 
 def sample_reference(p: Params, reference: Reference, t: np.ndarray, model: str = "exact",
-                     iterations: int = ITERATIONS) -> np.ndarray:
-    """Reference samples at times ``t``: array ``(len(t), N_REF)`` (SI units, rad)."""
+                     iterations: int = ITERATIONS, side: str = "right") -> np.ndarray:
+    """Reference samples at times ``t``: array ``(len(t), N_REF)`` (SI units, rad).
+
+    ``side`` picks the one-sided limit at the instants where the quintics' jerk jumps.
+    """
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    jets = reference.jets(t).reshape(t.size, -1).T
+    jets = reference.jets(t, side).reshape(t.size, -1).T
     f = reference_function(p, model, iterations)
     return np.asarray(f.map(t.size)(jets)).T
+
+
+def add_rate_jumps(p: Params, reference: Reference, t: np.ndarray, samples: np.ndarray,
+                   model: str = "exact", iterations: int = ITERATIONS,
+                   window: float = RATE_JUMP_WINDOW, skip_first: bool = False) -> np.ndarray:
+    """Realise the jumps of phi_d_dot, theta_d_dot as short acceleration pulses.
+
+    A quintic's jerk jumps where its motion starts and ends (60 (end - start) / T^3), so the
+    attitude that the constraints (56)-(57) demand has a rate that jumps there: its second
+    derivative holds a Dirac impulse ``Delta delta(t - t_j)``, ``Delta`` the exact jump
+    (right minus left limit of the exact derivatives, not a finite difference).  No rotor
+    can deliver it, and dropping it leaves the attitude rate short by ``Delta``, which the
+    open-loop X/Y channels integrate into a drift (about ``g Delta / omega^2`` in velocity,
+    omega the attitude loop's natural frequency).  Here the impulse is spread over
+    ``window`` seconds after ``t_j``: the samples there get ``Delta / window`` added to their
+    acceleration and a rate that ramps from the left limit to the right one.  The attitude
+    then lags the reference by at most ``Delta window / 2`` and oscillates about it with zero
+    mean (no drift).  A pulse over one 1 ms period would need negative thrust in the paper
+    scenario (all six channels start together); 20 ms (the default) keeps every rotor
+    positive.
+
+    The pulse moves the arm, and the arm's reaction kicks the body's velocity (about
+    (m1 + m2) l Delta / (total mass), l the arm's lever): in open-loop X/Y that kick is a
+    residual drift no attitude reference can cancel.  ``skip_first`` leaves a jump at
+    ``t[0]`` alone, for a run that starts on the reference's right-hand limit (rates and all),
+    which needs no pulse and gets no kick.
+
+    Returns a copy of ``samples`` (layout :data:`COORDS`); ``t`` is the uniform control grid.
+    """
+    out = samples.copy()
+    if len(t) < 2:
+        return out
+    period = float(t[1] - t[0])
+    n = max(1, int(round(window / period)))
+    for t_j in reference.jump_times():
+        k0 = int(np.ceil((t_j - t[0]) / period - 1e-9))
+        if not 0 <= k0 < len(t) or (skip_first and k0 == 0):
+            continue
+        left = sample_reference(p, reference, [t_j], model, iterations, "left")[0]
+        right = sample_reference(p, reference, [t_j], model, iterations, "right")[0]
+        for coord in ("phi", "theta"):
+            i1, i2 = ref_index(coord, 1), ref_index(coord, 2)
+            delta = right[i1] - left[i1]
+            for i, k in enumerate(range(k0, min(k0 + n, len(t)))):
+                out[k, i1] -= delta * (1.0 - i / n)
+                out[k, i2] += delta / (n * period)
+    return out

@@ -58,11 +58,14 @@ class Quintic:
     def t_end(self) -> float:
         return self.t0 + self.duration
 
-    def derivative(self, t: np.ndarray | float, order: int = 0) -> np.ndarray:
+    def derivative(self, t: np.ndarray | float, order: int = 0,
+                   side: str = "right") -> np.ndarray:
         """d^order x / dt^order at times ``t`` (s); unit of the channel per s^order.
 
-        Derivatives of order >= 1 are zero outside ``[t0, t0 + duration)``; the jerk and
-        higher derivatives take their right-hand limit at ``t0``.
+        Derivatives of order >= 1 are zero outside the motion; at ``t0`` and ``t0 +
+        duration``, where the jerk and higher derivatives jump, they take their right-hand
+        limit (``side="right"``, the motion is ``[t0, t0 + duration)``) or their left-hand
+        limit (``side="left"``, ``(t0, t0 + duration]``).
         """
         if order < 0:
             raise ValueError("derivative order must be >= 0")
@@ -75,7 +78,12 @@ class Quintic:
         scale = (self.end - self.start) / T ** order
         if order == 0:
             return self.start + scale * value
-        inside = (t >= self.t0) & (t < self.t_end)
+        if side == "right":
+            inside = (t >= self.t0) & (t < self.t_end)
+        elif side == "left":
+            inside = (t > self.t0) & (t <= self.t_end)
+        else:
+            raise ValueError(f"side must be 'right' or 'left', got {side!r}")
         return np.where(inside, scale * value, 0.0)
 
 
@@ -98,14 +106,19 @@ class Reference:
         """When the last channel comes to rest, s."""
         return max(c.t_end for c in self.channels())
 
-    def jets(self, t: np.ndarray | float) -> np.ndarray:
-        """Derivatives 0..5 of every channel: shape ``(len(t), 6 channels, 6 orders)``."""
+    def jets(self, t: np.ndarray | float, side: str = "right") -> np.ndarray:
+        """Derivatives 0..5 of every channel: shape ``(len(t), 6 channels, 6 orders)``
+        (one-sided limits where they jump, see :meth:`Quintic.derivative`)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         out = np.empty((t.size, len(CHANNELS), MAX_ORDER + 1))
         for j, c in enumerate(self.channels()):
             for k in range(MAX_ORDER + 1):
-                out[:, j, k] = c.derivative(t, k)
+                out[:, j, k] = c.derivative(t, k, side)
         return out
+
+    def jump_times(self) -> list[float]:
+        """Times (s) where some channel's jerk jumps: the start and end of each motion."""
+        return sorted({t for c in self.channels() for t in (c.t0, c.t_end)})
 
     def values(self, t: np.ndarray | float, order: int = 0) -> np.ndarray:
         """``(len(t), 6)`` array of the ``order``-th derivative of X, Y, Z, psi, th1, th2."""

@@ -1,0 +1,54 @@
+"""The attitude-rate jumps of the reference (quintic jerk jumps) and their pulses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qm_pin.params import TABLE_II
+from qm_pin.sim import SimConfig, simulate
+from qm_pin.sim.reference import add_rate_jumps, ref_index, sample_reference
+from qm_pin.sim.trajectory import Quintic, paper_reference
+
+
+def test_one_sided_limits_of_the_jerk():
+    q = Quintic(0.0, 1.0, 1.0, 2.0)
+    jerk = 60.0 / 2.0 ** 3
+    assert q.derivative(1.0, 3, "right") == pytest.approx(jerk)
+    assert q.derivative(1.0, 3, "left") == 0.0
+    assert q.derivative(3.0, 3, "left") == pytest.approx(jerk)
+    assert q.derivative(3.0, 3, "right") == 0.0
+    # position, velocity, acceleration are continuous: both sides agree
+    for order in (0, 1, 2):
+        for t in (1.0, 3.0):
+            assert q.derivative(t, order, "left") == pytest.approx(q.derivative(t, order))
+
+
+def test_pulses_carry_exactly_the_rate_jump():
+    ref = paper_reference(2.0)
+    t = np.arange(0, 3.0, 1e-3)
+    R = sample_reference(TABLE_II, ref, t)
+    R2 = add_rate_jumps(TABLE_II, ref, t, R, window=0.02)
+    for t_j in ref.jump_times():
+        left = sample_reference(TABLE_II, ref, [t_j], side="left")[0]
+        right = sample_reference(TABLE_II, ref, [t_j], side="right")[0]
+        k0 = int(round(t_j / 1e-3))
+        for c in ("phi", "theta"):
+            delta = right[ref_index(c, 1)] - left[ref_index(c, 1)]
+            assert abs(delta) > 1e-3  # the quintics' jerk does make the rate jump
+            assert R2[k0, ref_index(c, 1)] == pytest.approx(left[ref_index(c, 1)], abs=1e-12)
+            window = slice(k0, k0 + 20)
+            assert (R2[window, ref_index(c, 2)] - R[window, ref_index(c, 2)]).sum() * 1e-3 \
+                == pytest.approx(delta, rel=1e-12)
+    # outside the windows nothing changes; angles never change
+    np.testing.assert_array_equal(R2[:, ref_index("theta")], R[:, ref_index("theta")])
+    np.testing.assert_array_equal(R2[1000:1990], R[1000:1990])
+
+
+def test_pulses_reduce_the_open_loop_drift():
+    """Short paper scenario (2 s quintics, 3 s simulated): Y drifts less with the pulses."""
+    base = dict(duration=2.0, t_final=3.0)
+    on = simulate(SimConfig(**base)).summary["tracking"]
+    off = simulate(SimConfig(rate_jumps=False, **base)).summary["tracking"]
+    assert on["y"]["max"] < 0.5 * off["y"]["max"]
+    assert on["x"]["max"] < off["x"]["max"]
