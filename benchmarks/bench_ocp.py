@@ -46,6 +46,8 @@ from ocp.model import NQ, acceleration_function, hover_controls  # noqa: E402
 from qm_pin.actuation import ROTOR_POSITIONS_D, YAW_SIGNS  # noqa: E402
 
 ACCURACY = 1e-6
+#: Threads of Crocoddyl's ShootingProblem (set from --croc-threads).
+CROC_THREADS = [1]
 DEFAULT_CROC = os.environ.get("QM_PIN_CROC_PYTHON", "/tmp/qm-pin-croc/bin/python")
 
 
@@ -73,7 +75,7 @@ def croc_config(pb) -> dict:
                         "final_velocity": w.final_velocity},
             "thrust_min": b.thrust_min, "thrust_max": b.thrust_max, "torque_max": b.torque_max,
             "rotor_positions": (np.asarray(ROTOR_POSITIONS_D) * p.d).tolist(),
-            "yaw_signs": list(YAW_SIGNS), "ctorque": p.Kd / p.b}
+            "yaw_signs": list(YAW_SIGNS), "ctorque": p.Kd / p.b, "threads": CROC_THREADS[0]}
 
 
 class Croc:
@@ -276,8 +278,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="also write every figure as JSON")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
-    print(f"Crocoddyl process: OMP_NUM_THREADS={args.croc_threads}; load average before the "
+    print(f"Crocoddyl: {args.croc_threads} thread(s) (ShootingProblem.nthreads, "
+          f"OMP_NUM_THREADS); load average before the "
           f"run: {os.getloadavg()[0]:.2f} (other jobs on the machine inflate both columns)")
+    CROC_THREADS[0] = args.croc_threads
     croc = Croc(args.croc_python, args.croc_threads)
     try:
         check_models(croc, canonical())

@@ -93,8 +93,12 @@ def shooting_problem(model: pin.Model, cfg: dict) -> crocoddyl.ShootingProblem:
     N, dt = cfg["knots"], cfg["horizon"] / cfg["knots"]
     running = crocoddyl.IntegratedActionModelEuler(dam_run, dt)
     terminal = crocoddyl.IntegratedActionModelEuler(dam_term, 0.0)
-    return crocoddyl.ShootingProblem(np.asarray(cfg["x0"], dtype=float), [running] * N,
-                                     terminal)
+    problem = crocoddyl.ShootingProblem(np.asarray(cfg["x0"], dtype=float), [running] * N,
+                                        terminal)
+    # One thread, like ours: the wheel's default of 2 OpenMP threads spins for a core that a
+    # loaded 2-core machine does not have (measured 10-20x slower solves).
+    problem.nthreads = int(cfg.get("threads", 1))
+    return problem
 
 
 def check(model: pin.Model, cfg: dict, xs: list, us: list) -> dict:
