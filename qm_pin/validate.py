@@ -185,6 +185,9 @@ def errata(samples: int = 200, seed: int = 0, params: Params = TABLE_II) -> list
     out.append(_erratum_small_angle(params, seed))
     out.append(_erratum_constraints(params, seed))
     out.append(_erratum_mixer(params, rng))
+    from .sim.controller import controller_errata  # eqs. 59-71, stated by the controller
+
+    out += controller_errata()
     return out
 
 

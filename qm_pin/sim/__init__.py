@@ -3,7 +3,7 @@
 Modules: :mod:`.trajectory` (quintics), :mod:`.reference` (phi_d, theta_d from eqs. 56-57,
 exact derivatives), :mod:`.controller` (eqs. 55-71), :mod:`.plant` (pin.aba + rotors, RK4),
 :mod:`.closed_loop` (the compiled CasADi loop), :mod:`.engines` (time stepping),
-:mod:`.simulate` (API), :mod:`.outputs` (files and figure).
+:mod:`.api` (the API: SimConfig, simulate), :mod:`.outputs` (files and figure).
 """
 
 from .controller import ControllerConfig, controller_errata

@@ -295,7 +295,7 @@ def controller_errata() -> list:
                 "model (eqs. 45-46) has theta_dot psi_dot and phi_dot psi_dot",
                 "not evaluable as printed (psi is an angle, not a rate)"),
         Erratum("eq. 59", True, None,
-                "m is the quadrotor's mass (0.486 kg): the arm enters through F_mq, "
+                "m is the quadrotor's own mass (Table II's m): the arm enters through F_mq, "
                 "evaluated at the commanded accelerations", ""),
         Erratum("eqs. 62, 64, 66", False, None,
                 "exact only for small angles (Euler rates taken as body rates, eqs. 45-47); "
