@@ -48,8 +48,12 @@ class OptimalReference:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return np.stack([c.derivative(t, order) for c in self._channels], axis=1)
 
-    def jets(self, t) -> np.ndarray:
-        """Derivatives 0..5 of every channel: ``(len(t), 6, 6)``."""
+    def jump_times(self) -> list[float]:
+        """No derivative up to the 4th jumps inside the span (C4 spline)."""
+        return []
+
+    def jets(self, t, side: str = "right") -> np.ndarray:
+        """Derivatives 0..5 of every channel: ``(len(t), 6, 6)`` (``side``: unused, C4)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         out = np.empty((t.size, 6, MAX_ORDER + 1))
         for j, c in enumerate(self._channels):
