@@ -1,6 +1,6 @@
 """Python binding (ctypes) of riccati.c: the Gauss-Newton LQ solve of :mod:`ocp.gauss_newton`.
 
-The C code is compiled once with gcc -O3 -ffast-math -march=native and cached on disk
+The C code is compiled once with gcc -O3 -march=native (reassociating) and cached on disk
 (:mod:`ocp.compiled`).
 """
 
@@ -15,9 +15,11 @@ import numpy as np
 from .compiled import compiled_c_library
 
 _SOURCE = Path(__file__).with_name("riccati.c")
-#: -ffast-math lets gcc vectorise the dot products (no NaN or inf can reach them: the
-#: Cholesky test rejects a non-positive pivot first).
-_FLAGS = ("-O3", "-ffast-math", "-march=native")
+#: Reassociation lets gcc vectorise the dot products.  Not -ffast-math: a shared library
+#: built with it links crtfastmath.o, which switches the whole process to flush-to-zero
+#: arithmetic when the library loads (denormals then vanish in numpy too).
+_FLAGS = ("-O3", "-march=native", "-fassociative-math", "-fno-signed-zeros",
+          "-fno-trapping-math", "-fno-math-errno")
 _DOUBLE_P = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 
 
