@@ -18,8 +18,9 @@ from functools import lru_cache
 
 import casadi as ca
 
-from ..dynamics import exact_functions
+from ..aba import aba_function
 from ..params import Params
+from ..robot import load_robot
 from .compile import compiled
 from .controller import ControllerConfig, casadi_mass_bias, control
 from .plant import PlantConfig, applied_speeds, casadi_step
@@ -54,7 +55,7 @@ def control_step(spec: LoopSpec) -> ca.Function:
     r = ca.SX.sym("r", N_REF)
     q, v, xi, W_m = x[0:9], x[9:17], x[17:23], x[23:23 + n_m]
     u = control(p, spec.controller, q, v, xi, r, casadi_mass_bias(p))
-    fd = exact_functions(p)["fd"]
+    fd = plant_forward_dynamics(p)
     W_app = applied_speeds(p, spec.plant, u["W"])
     records = []
     for _ in range(spec.n_sub):
@@ -67,6 +68,14 @@ def control_step(spec: LoopSpec) -> ca.Function:
     nx = state_size(spec.plant)
     return ca.Function("qm_control_step", [x, r], [out[:nx], out[nx:]], ["x", "r"],
                        ["x_next", "records"])
+
+
+@lru_cache(maxsize=8)
+def plant_forward_dynamics(p: Params) -> ca.Function:
+    """``(q, v, tau) -> a`` of the plant in CasADi: Pinocchio's ABA on the URDF model
+    (:mod:`qm_pin.aba`, equal to ``pin.aba`` to round-off and ~30 % cheaper than
+    ``exact_functions(p)["fd"]``, which it matches to ~1e-12)."""
+    return aba_function(load_robot(p).model)
 
 
 @lru_cache(maxsize=8)

@@ -17,8 +17,8 @@ Integration: classical RK4 in the tangent space at the step's start,
 ``q+ = integrate(q, dt/6 (k1 + 2 k2 + 2 k3 + k4))`` with stages at
 ``integrate(q, c dt k)`` (pin.integrate; the free flyer's SE(3) exponential).  The same step
 exists twice: :class:`PinocchioPlant` (pin.aba, the reference) and :func:`casadi_step`
-(CasADi, :func:`qm_pin.dynamics.exact_functions` ``fd`` and an SE(3) exponential), which a
-test proves equal to 1e-9.
+(CasADi: any ``fd(q, v, tau)``; the compiled loop passes :mod:`qm_pin.aba`, Pinocchio's ABA
+ported to CasADi, and an SE(3) exponential), which a test proves equal to 1e-9.
 """
 
 from __future__ import annotations
