@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from . import costs, lie
-from .compiled import compiled
+from qm_pin.compile import compiled
 from .model import NDX, NQ, NU, NX, hover_controls, step_function
 from .problem import OcpError, Problem
 from .results import Solution

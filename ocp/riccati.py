@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .compiled import compiled_c_library
+from qm_pin.compile import compiled_c_library
 
 _SOURCE = Path(__file__).with_name("riccati.c")
 #: Reassociation lets gcc vectorise the dot products.  Not -ffast-math: a shared library

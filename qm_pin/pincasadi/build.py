@@ -34,6 +34,7 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
+from ..compile import cache_root  # one cache folder for the whole project
 from ..errors import QmPinError
 
 GENERATOR_SOURCE = Path(__file__).with_name("generator.cpp")
@@ -75,12 +76,6 @@ class Toolchain:
                 f"-Wl,-rpath,{self.casadi_dir}", f"-Wl,-rpath,{lib}"]
 
 
-def cache_root() -> Path:
-    """``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``, else ``~/.cache/qm-pin``."""
-    if os.environ.get("QM_PIN_CACHE_DIR"):
-        return Path(os.environ["QM_PIN_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "qm-pin"
 
 
 def find_compiler() -> str | None:

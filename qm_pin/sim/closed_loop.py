@@ -3,7 +3,7 @@
 One *control step* evaluates the controller (:func:`qm_pin.sim.controller.control` on the
 exact CasADi model) at the sampled state, then holds its commands over ``n_sub`` RK4 plant
 steps (:func:`qm_pin.sim.plant.casadi_step`).  ``Function.mapaccum`` chains ``chunk`` control
-steps; the result is compiled (:mod:`qm_pin.sim.compile`) and called chunk by chunk, so the
+steps; the result is compiled (:mod:`qm_pin.compile`) and called chunk by chunk, so the
 caller can check for divergence and report progress between chunks.
 
 State vector ``x = [q (9), v (8), xi (6), W_m (0 or 4)]``; per plant step a record
@@ -21,7 +21,7 @@ import casadi as ca
 from ..aba import aba_function
 from ..params import Params
 from ..robot import load_robot
-from .compile import compiled
+from ..compile import compiled
 from .controller import ControllerConfig, casadi_mass_bias, control
 from .plant import PlantConfig, applied_speeds, casadi_step
 from .reference import N_REF
@@ -82,4 +82,4 @@ def plant_forward_dynamics(p: Params) -> ca.Function:
 def rollout_function(spec: LoopSpec, native: bool = True) -> ca.Function:
     """``(x0, R (N_REF x chunk)) -> (X (nx x chunk), records (.. x chunk))``, compiled."""
     f = control_step(spec).mapaccum("qm_closed_loop", spec.chunk)
-    return compiled(f) if native else f
+    return compiled(f, key="sim", fallback=True) if native else f
