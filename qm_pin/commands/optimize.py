@@ -45,6 +45,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "controller on the Pinocchio plant and report the EE error")
     p.add_argument("--xy-feedback", nargs=2, type=float, metavar=("KP", "KD"),
                    help="with --track: outer X/Y position loop gains (paper: none)")
+    other = p.add_argument_group(
+        "another vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; the reach "
+        "problem with the canonical weights, IPOPT; builds the generator on first use)")
+    other.add_argument("--urdf", metavar="FILE", help="URDF of the vehicle (free-flyer root)")
+    other.add_argument("--thrusters", metavar="TOML",
+                       help="its thruster layout (see qm_pin.pincasadi.thrusters."
+                            "layout_from_toml)")
+    other.add_argument("--ee", metavar="FRAME", help="end-effector frame of the URDF")
+    other.add_argument("--vehicle", choices=("borinot",),
+                       help="a vehicle of example-robot-data with a known layout")
     p.set_defaults(func=run)
 
 
@@ -85,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.max_iter < 1:
         raise QmPinError(f"--max-iter must be >= 1, got {args.max_iter}")
+    if args.urdf or args.thrusters or args.ee or args.vehicle:
+        return run_other_vehicle(args)
     pb = build_problem(args)
     outcome = optimize(pb, args.solver, args.out, method=args.transcription,
                        max_iter=args.max_iter, html=not args.no_html)
@@ -108,4 +120,54 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {path}")
         if not report.status.startswith("ok"):
             raise QmPinError(f"closed-loop tracking stopped: {report.status}")
+    return 0
+
+
+_PAPER_ONLY = ("orientation", "via", "free_time", "stationary", "thrust_max", "tilt_max",
+               "floor", "track", "params")
+
+
+def run_other_vehicle(args: argparse.Namespace) -> int:
+    """The reach problem on a URDF + thruster layout (or --vehicle), qm_pin.pincasadi."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..pincasadi import pinocchio_functions
+    from ..pincasadi.reach import ReachProblem, solve_reach
+    from ..pincasadi.thrusters import layout_from_toml
+    from ..pincasadi.vehicles import borinot_vehicle, urdf_vehicle
+
+    given = [f"--{n.replace('_', '-')}" for n in _PAPER_ONLY if getattr(args, n)]
+    if args.problem != "canonical" or args.solver not in ("auto", "ipopt") or given:
+        raise QmPinError("with --urdf/--vehicle only --target, --horizon, --knots, --max-iter "
+                         f"and --out apply (got {', '.join(given) or args.problem})")
+    if args.vehicle:
+        veh = borinot_vehicle()
+    elif not (args.urdf and args.thrusters and args.ee):
+        raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
+    else:
+        funcs = pinocchio_functions(args.urdf, "free-flyer", (args.ee,))
+        veh = urdf_vehicle(funcs, layout_from_toml(args.thrusters), args.ee)
+    pb = ReachProblem(**{k: v for k, v in (("target", tuple(args.target or ())),
+                                          ("horizon", args.horizon), ("knots", args.knots))
+                         if v})
+    sol = solve_reach(veh, pb, max_iter=args.max_iter)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ee = np.array([np.array(veh.ee(q)).ravel() for q in sol.Q])
+    err = float(np.linalg.norm(sol.ee_final - sol.target))
+    n = veh.n_thrusters
+    np.savez(out / "trajectory.npz", t=sol.t, q=sol.Q, v=sol.V, thruster_force=sol.U[:, :n],
+             joint_torque=sol.U[:, n:], ee_position=ee, targets=sol.target[None])
+    summary = {"vehicle": sol.vehicle, "status": sol.status, "success": sol.success,
+               "iterations": sol.iterations, "solve_time_s": sol.solve_time_s,
+               "cost": sol.cost, "ee_final_error_m": err}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    print(sol.summary())
+    print(f"wrote {out / 'trajectory.npz'}\nwrote {out / 'summary.json'}")
+    if not sol.success:
+        raise QmPinError(f"the reach problem was not solved: IPOPT {sol.status}, end-effector "
+                         f"error {err:.3g} m (results written to {out})")
     return 0

@@ -121,3 +121,56 @@ def borinot_layout() -> ThrusterLayout:
                  0.0, BORINOT_C_F * BORINOT_W_MAX ** 2)
         for pos, direction in BORINOT_ROTORS)
     return ThrusterLayout("Borinot hexarotor", thrusters)
+
+
+_THRUSTER_KEYS = {"position", "axis", "spin", "c_f", "c_m", "f_min", "f_max"}
+
+
+def layout_from_toml(path) -> ThrusterLayout:
+    """A thruster layout from a TOML file (SI units, vectors in the base frame B)::
+
+        name = "my hexarotor"
+        [[thruster]]
+        position = [0.2, 0.0, 0.05]   # m
+        axis = [0.0, 0.0, 1.0]        # unit vector
+        spin = 1                      # +1 counter-clockwise about axis, -1 clockwise
+        c_f = 3.8e-6                  # N s^2   (f = c_f W^2)
+        c_m = 6.5e-8                  # N m s^2 (drag moment c_m W^2)
+        f_min = 0.0                   # N
+        f_max = 19.0                  # N
+
+    Raises :class:`qm_pin.errors.ParameterError` naming the thruster and field at fault.
+    """
+    import tomllib
+    from pathlib import Path
+
+    from ..errors import ParameterError
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ParameterError(f"cannot read thruster file {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    rows = data.get("thruster")
+    if not isinstance(rows, list) or not rows:
+        raise ParameterError(f"{path}: no [[thruster]] tables")
+    thrusters = []
+    for j, row in enumerate(rows, start=1):
+        missing, unknown = _THRUSTER_KEYS - set(row), set(row) - _THRUSTER_KEYS
+        if missing or unknown:
+            raise ParameterError(f"{path}: thruster {j}: missing {sorted(missing)} / "
+                                 f"unknown {sorted(unknown)} keys")
+        try:
+            vec = {k: tuple(float(x) for x in row[k]) for k in ("position", "axis")}
+            if any(len(v) != 3 or not np.all(np.isfinite(v)) for v in vec.values()):
+                raise ValueError("position and axis must be 3 finite numbers")
+            nums = {k: float(row[k]) for k in ("c_f", "c_m", "f_min", "f_max")}
+            if not all(np.isfinite(list(nums.values()))):
+                raise ValueError("c_f, c_m, f_min, f_max must be finite")
+            thrusters.append(Thruster(vec["position"], vec["axis"], int(row["spin"]),
+                                      nums["c_f"], nums["c_m"], nums["f_min"], nums["f_max"]))
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"{path}: thruster {j}: {exc}") from None
+    return ThrusterLayout(str(data.get("name", path.stem)), tuple(thrusters))
