@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -45,23 +44,14 @@ from ocp import canonical, demining  # noqa: E402
 from ocp.model import NQ, acceleration_function, hover_controls  # noqa: E402
 from qm_pin.actuation import ROTOR_POSITIONS_D, YAW_SIGNS  # noqa: E402
 
+from machine import machine  # noqa: E402  (benchmarks/machine.py)
+
 ACCURACY = 1e-6
 #: Threads of Crocoddyl's ShootingProblem (set from --croc-threads).
 CROC_THREADS = [1]
 DEFAULT_CROC = os.environ.get("QM_PIN_CROC_PYTHON", "/tmp/qm-pin-croc/bin/python")
 
 
-def machine() -> str:
-    """CPU model and core count (lscpu), for the table header."""
-    model = platform.processor() or "unknown CPU"
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                model = line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def croc_config(pb) -> dict:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -37,15 +36,9 @@ from qm_pin.pincasadi import PinFunctions, build, paper_vehicle_functions, pinoc
 from qm_pin.pincasadi.validate import aba_derivatives, draw_states
 from qm_pin.pincasadi.vehicles import BORINOT_EE, borinot_urdf
 
+from machine import machine  # benchmarks/machine.py
 
-def machine() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        name = next(ln.split(":", 1)[1].strip() for ln in out.splitlines()
-                    if ln.startswith("Model name"))
-    except (OSError, subprocess.CalledProcessError, StopIteration):
-        name = platform.processor() or "unknown CPU"
-    return f"{name}, {os.cpu_count()} cores"
+
 
 
 def best(fn, repeat: int) -> float:

@@ -13,9 +13,6 @@ the model build, the reference or the compilation), best of --repeat.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import subprocess
 import time
 
 import numpy as np
@@ -26,15 +23,9 @@ from qm_pin.sim.closed_loop import LoopSpec, rollout_function
 from qm_pin.sim.engines import run_casadi, run_pinocchio
 from qm_pin.sim.reference import sample_reference
 
+from machine import machine  # benchmarks/machine.py
 
-def machine() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        model = next(ln.split(":", 1)[1].strip() for ln in out.splitlines()
-                     if ln.startswith("Model name"))
-    except (OSError, subprocess.CalledProcessError, StopIteration):
-        model = platform.processor() or "unknown CPU"
-    return f"{model}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
+
 
 
 def main() -> None:

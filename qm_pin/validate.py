@@ -376,15 +376,21 @@ def run(samples: int = 1000, seed: int = 0, params: Params = TABLE_II) -> dict[s
             "passed": all(c.passed for c in checks)}
 
 
+def format_checks(checks: list[dict[str, Any]]) -> list[str]:
+    """Lines of the table of checks: quantity, max abs and rel error, tolerance, result."""
+    w = max(len(c["name"]) for c in checks)
+    lines = [f"{'quantity':<{w}}  {'max abs err':>11}  {'max rel err':>11}  {'tol':>7}  result"]
+    for c in checks:
+        lines.append(f"{c['name']:<{w}}  {c['max_abs_error']:11.3e}  {c['max_rel_error']:11.3e}  "
+                     f"{c['tolerance']:7.0e}  {'pass' if c['passed'] else 'FAIL'}")
+    return lines
+
+
 def format_report(report: dict[str, Any]) -> str:
     """Readable tables of checks and errata."""
     lines = [f"Cross-validation: exact Newton-Euler model vs Pinocchio "
              f"({report['samples']} random states, seed {report['seed']})", ""]
-    w = max(len(c["name"]) for c in report["checks"])
-    lines.append(f"{'quantity':<{w}}  {'max abs err':>11}  {'max rel err':>11}  {'tol':>7}  result")
-    for c in report["checks"]:
-        lines.append(f"{c['name']:<{w}}  {c['max_abs_error']:11.3e}  {c['max_rel_error']:11.3e}  "
-                     f"{c['tolerance']:7.0e}  {'pass' if c['passed'] else 'FAIL'}")
+    lines += format_checks(report["checks"])
     lines += ["", "Errata: printed equations checked against Pinocchio / the corrected model", ""]
     for e in report["errata"]:
         err = "n/a" if e["error_as_printed"] is None else f"{e['error_as_printed']:.3e}"

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..params import TABLE_II, Params
-from ..validate import Check, _check, _columns
+from ..validate import Check, _check, _columns, format_checks
 from . import PinFunctions, paper_vehicle_functions, pinocchio_functions
 
 TOLERANCE = 1e-10
@@ -189,11 +189,7 @@ def format_report(report: dict[str, Any]) -> str:
     """Readable table of the checks."""
     lines = [f"Cross-validation: Pinocchio-CasADi Functions vs pin and the hand-derived model "
              f"({report['samples']} random states per vehicle, seed {report['seed']})", ""]
-    w = max(len(c["name"]) for c in report["checks"])
-    lines.append(f"{'quantity':<{w}}  {'max abs err':>11}  {'max rel err':>11}  {'tol':>7}  result")
-    for c in report["checks"]:
-        lines.append(f"{c['name']:<{w}}  {c['max_abs_error']:11.3e}  {c['max_rel_error']:11.3e}  "
-                     f"{c['tolerance']:7.0e}  {'pass' if c['passed'] else 'FAIL'}")
+    lines += format_checks(report["checks"])
     status = "PASS" if report["passed"] else "FAIL"
     t = report["timing_s"]
     lines += ["", f"{status}: Pinocchio-CasADi Functions within tolerance (loading/generating "
