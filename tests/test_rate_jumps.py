@@ -7,7 +7,7 @@ import pytest
 
 from qm_pin.params import TABLE_II
 from qm_pin.sim import SimConfig, simulate
-from qm_pin.sim.reference import add_rate_jumps, ref_index, sample_reference
+from qm_pin.sim.reference import add_rate_jumps, kick_velocity, ref_index, sample_reference
 from qm_pin.sim.trajectory import Quintic, paper_reference
 
 
@@ -28,7 +28,7 @@ def test_pulses_carry_exactly_the_rate_jump():
     ref = paper_reference(2.0)
     t = np.arange(0, 3.0, 1e-3)
     R = sample_reference(TABLE_II, ref, t)
-    R2 = add_rate_jumps(TABLE_II, ref, t, R, window=0.02)
+    R2 = add_rate_jumps(TABLE_II, ref, t, R, window=0.02, kick_time=None)
     for t_j in ref.jump_times():
         left = sample_reference(TABLE_II, ref, [t_j], side="left")[0]
         right = sample_reference(TABLE_II, ref, [t_j], side="right")[0]
@@ -45,10 +45,39 @@ def test_pulses_carry_exactly_the_rate_jump():
     np.testing.assert_array_equal(R2[1000:1990], R[1000:1990])
 
 
-def test_pulses_reduce_the_open_loop_drift():
-    """Short paper scenario (2 s quintics, 3 s simulated): Y drifts less with the pulses."""
-    base = dict(duration=2.0, t_final=3.0)
-    on = simulate(SimConfig(**base)).summary["tracking"]
+def test_pulses_and_kick_compensation_reduce_the_open_loop_drift():
+    """Short paper scenario (2 s quintics, 4 s simulated): X and Y drift less with the
+    pulses and the kick compensation than without them."""
+    base = dict(duration=2.0, t_final=4.0)
+    full = simulate(SimConfig(**base)).summary["tracking"]
     off = simulate(SimConfig(rate_jumps=False, **base)).summary["tracking"]
-    assert on["y"]["max"] < 0.5 * off["y"]["max"]
-    assert on["x"]["max"] < off["x"]["max"]
+    for c in ("x", "y"):
+        assert full[c]["max"] < 0.5 * off[c]["max"], c
+
+
+def test_kick_velocity_conserves_pinocchio_momentum(robot, rng):
+    """A body-rate jump dw, joints still, at zero momentum: the body velocity dv that keeps
+    Pinocchio's linear momentum zero is kick_velocity's."""
+    import pinocchio as pin
+
+    from qm_pin.kinematics import R_IB_from_euler, euler_rate_jacobian
+
+    model, data = robot.model, robot.data()
+    ref = paper_reference(5.0)
+    for t_j in (0.0, 5.0, 2.3):
+        sample = sample_reference(TABLE_II, ref, [t_j])[0]
+        eta = [sample[ref_index(c)] for c in ("phi", "theta", "psi")]
+        d_rates = rng.uniform(-0.1, 0.1, 2)
+        R_IB = R_IB_from_euler(*eta)
+        q = np.concatenate([[0, 0, 0], pin.Quaternion(R_IB).coeffs(),
+                            [sample[ref_index("th1")], sample[ref_index("th2")]]])
+        dw_B = euler_rate_jacobian(eta[0], eta[1]) @ [*d_rates, 0.0]
+        # linear momentum is linear in v: solve h_lin(v_B, dw_B) = 0 for v_B
+        def h_lin(v_B, q=q, dw_B=dw_B):
+            v = np.concatenate([v_B, dw_B, [0.0, 0.0]])
+            return pin.computeCentroidalMomentum(model, data, q, v).linear.copy()
+        base = h_lin(np.zeros(3))
+        Jm = np.column_stack([h_lin(e) - base for e in np.eye(3)])
+        v_B = np.linalg.solve(Jm, -base)
+        np.testing.assert_allclose(kick_velocity(TABLE_II, sample, *d_rates), R_IB @ v_B,
+                                   atol=1e-12)

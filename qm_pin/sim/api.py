@@ -174,7 +174,8 @@ def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     R = sample_reference(cfg.params, cfg.reference(), t_ctrl, cfg.controller)
     if cfg.rate_jumps:
         R = add_rate_jumps(cfg.params, cfg.reference(), t_ctrl, R, cfg.controller,
-                           window=cfg.rate_jump_window, skip_first=cfg.start == "reference")
+                           window=cfg.rate_jump_window, skip_first=cfg.start == "reference",
+                           gains=cfg.gains)
     x0 = initial_state(cfg, R[0])
     bar = progress_bar(t_ctrl[-1] + cfg.dt * cfg.control_every) if progress else None
     rollout = _run_engine(cfg, x0, R, bar)

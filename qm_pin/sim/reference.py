@@ -32,7 +32,7 @@ import numpy as np
 from .. import _math as M
 from .. import newton_euler as NE
 from ..kinematics import R_IB_from_euler, euler_rate_jacobian, euler_rate_jacobian_dot
-from ..params import Params
+from ..params import TABLE_III, Gains, Params
 from .trajectory import CHANNELS, MAX_ORDER, Reference
 
 #: Layout of a reference sample: 8 coordinates x [value, 1st, 2nd derivative], then F_mq/m.
@@ -42,6 +42,8 @@ N_REF = 3 * len(COORDS) + 3
 ITERATIONS = 2
 #: Default duration (s) of the pulse that replaces each attitude-rate jump (add_rate_jumps).
 RATE_JUMP_WINDOW = 0.02
+#: Default duration (s) of the attitude bump that cancels the arm's kick (add_rate_jumps).
+KICK_TIME = 0.2
 
 
 def ref_index(coord: str, order: int = 0) -> int:
@@ -163,7 +165,9 @@ def sample_reference(p: Params, reference: Reference, t: np.ndarray, model: str 
 
 def add_rate_jumps(p: Params, reference: Reference, t: np.ndarray, samples: np.ndarray,
                    model: str = "exact", iterations: int = ITERATIONS,
-                   window: float = RATE_JUMP_WINDOW, skip_first: bool = False) -> np.ndarray:
+                   window: float = RATE_JUMP_WINDOW, skip_first: bool = False,
+                   kick_time: float | None = KICK_TIME,
+                   gains: Gains = TABLE_III) -> np.ndarray:
     """Realise the jumps of phi_d_dot, theta_d_dot as short acceleration pulses.
 
     A quintic's jerk jumps where its motion starts and ends (60 (end - start) / T^3), so the
@@ -180,11 +184,15 @@ def add_rate_jumps(p: Params, reference: Reference, t: np.ndarray, samples: np.n
     scenario (all six channels start together); 20 ms (the default) keeps every rotor
     positive.
 
-    The pulse moves the arm, and the arm's reaction kicks the body's velocity (about
-    (m1 + m2) l Delta / (total mass), l the arm's lever): in open-loop X/Y that kick is a
-    residual drift no attitude reference can cancel.  ``skip_first`` leaves a jump at
-    ``t[0]`` alone, for a run that starts on the reference's right-hand limit (rates and all),
-    which needs no pulse and gets no kick.
+    The pulse turns the arm with the body, and the arm's reaction kicks the body: over the
+    short pulse the system's momentum is conserved, so the body's velocity changes by
+    ``dv_I = -R_IB (dw_B x c_B)``, ``dw_B = J(eta) (dphi_dot, dtheta_dot, 0)`` the jump of
+    body rates and ``c_B`` the system's CoM in B (:func:`kick_velocity`).  The quintic
+    reference, whose X and Y have no such kick, cannot be tracked through it in open loop;
+    with ``kick_time`` set, a smooth attitude bump over ``kick_time`` seconds after the
+    pulse tilts the thrust to take the kick back (:func:`_add_kick_compensation`).
+    ``skip_first`` leaves a jump at ``t[0]`` alone, for a run that starts on the reference's
+    right-hand limit (rates and all), which needs no pulse and gets no kick.
 
     Returns a copy of ``samples`` (layout :data:`COORDS`); ``t`` is the uniform control grid.
     """
@@ -205,4 +213,54 @@ def add_rate_jumps(p: Params, reference: Reference, t: np.ndarray, samples: np.n
             for i, k in enumerate(range(k0, min(k0 + n, len(t)))):
                 out[k, i1] -= delta * (1.0 - i / n)
                 out[k, i2] += delta / (n * period)
+        if kick_time:
+            lag = {c: (right[ref_index(c)] - left[ref_index(c)]
+                       + (right[ref_index(c, 1)] - left[ref_index(c, 1)]) * n * period / 2)
+                   * getattr(gains, c).Kd / getattr(gains, c).Kp for c in ("phi", "theta")}
+            _add_kick_compensation(p, out, t, k0, left, right, kick_time, lag)
     return out
+
+
+def kick_velocity(p: Params, sample: np.ndarray, d_phi_dot: float,
+                  d_theta_dot: float) -> np.ndarray:
+    """Jump of the body's velocity in I (m/s) when its attitude rates jump at ``sample``.
+
+    Momentum is conserved over the jump: ``m_tot dv + dw x (m_tot c) = 0`` with ``c`` the
+    system's CoM relative to the body origin, so ``dv_I = -R_IB (dw_B x c_B)``.
+    """
+    from ..kinematics import com_B
+
+    phi, theta, psi = (sample[ref_index(c)] for c in ("phi", "theta", "psi"))
+    R_IB = np.asarray(R_IB_from_euler(phi, theta, psi), dtype=float)
+    dw_B = np.asarray(euler_rate_jacobian(phi, theta), dtype=float) @ [d_phi_dot,
+                                                                          d_theta_dot, 0.0]
+    c_B = np.asarray(com_B(p, sample[ref_index("th1")], sample[ref_index("th2")]), dtype=float)
+    return -R_IB @ np.cross(dw_B, c_B)
+
+
+def _add_kick_compensation(p: Params, out: np.ndarray, t: np.ndarray, k0: int,
+                           left: np.ndarray, right: np.ndarray, duration: float,
+                           lag: dict[str, float]) -> None:
+    """Add to phi_d, theta_d (and their rates and accelerations) the bump
+    ``b(s) = A (1 - cos 2 pi s) / duration``, ``s = (t - t_j) / duration``, whose integral
+    ``A`` tilts the thrust (acceleration ``g`` per radian, small angles, heading psi) by just
+    enough to cancel :func:`kick_velocity` in X and Y, plus ``lag[coord]`` (rad s): the
+    integral of the attitude error the loop leaves after the pulse (error ``e0`` right after
+    it, then the PD response: ``int e dt = e0 Kd / Kp``), which the open-loop X/Y would
+    integrate too."""
+    if k0 >= len(t):
+        return
+    d_rates = [right[ref_index(c, 1)] - left[ref_index(c, 1)] for c in ("phi", "theta")]
+    dv = -kick_velocity(p, right, *d_rates)  # velocity to give back, m/s
+    psi = right[ref_index("psi")]
+    c, s_ = np.cos(psi), np.sin(psi)
+    # a_x = g (theta c + phi s), a_y = g (theta s - phi c)  (R_IB e_z at small tilt)
+    area = {"theta": (c * dv[0] + s_ * dv[1]) / p.g + lag["theta"],
+            "phi": (s_ * dv[0] - c * dv[1]) / p.g + lag["phi"]}
+    k1 = min(len(t), k0 + int(round(duration / float(t[1] - t[0]))))
+    s = (t[k0:k1] - t[k0]) / duration
+    w = 2.0 * np.pi
+    for coord, A in area.items():
+        out[k0:k1, ref_index(coord)] += A * (1.0 - np.cos(w * s)) / duration
+        out[k0:k1, ref_index(coord, 1)] += A * w * np.sin(w * s) / duration ** 2
+        out[k0:k1, ref_index(coord, 2)] += A * w * w * np.cos(w * s) / duration ** 3
