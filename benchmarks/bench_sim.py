@@ -20,7 +20,7 @@ import numpy as np
 from qm_pin.sim import SimConfig
 from qm_pin.sim.api import _time_grid, initial_state
 from qm_pin.sim.closed_loop import LoopSpec, rollout_function
-from qm_pin.sim.engines import run_casadi, run_pinocchio
+from qm_pin.sim.engines import balanced_chunk, run_casadi, run_pinocchio
 from qm_pin.sim.reference import sample_reference
 
 from machine import machine  # benchmarks/machine.py
@@ -43,7 +43,7 @@ def main() -> None:
     t_ref = time.perf_counter() - tic
     x0 = initial_state(cfg, R[0])
     spec = LoopSpec(cfg.params, cfg.controller_config(), cfg.plant_config(), cfg.dt, 1,
-                    cfg.chunk)
+                    balanced_chunk(len(R), cfg.chunk))
     tic = time.perf_counter()
     rollout_function(spec)
     t_build = time.perf_counter() - tic

@@ -23,7 +23,7 @@ from ..errors import QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
 from .closed_loop import RECORD, LoopSpec
 from .controller import ControllerConfig, euler_from_R
-from .engines import Rollout, progress_bar, run_casadi, run_pinocchio
+from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
 from .plant import PlantConfig
 from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
@@ -187,7 +187,8 @@ def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
 def _run_engine(cfg: SimConfig, x0: np.ndarray, R: np.ndarray, bar) -> Rollout:
     ctrl, plant = cfg.controller_config(), cfg.plant_config()
     if cfg.engine == "casadi":
-        spec = LoopSpec(cfg.params, ctrl, plant, cfg.dt, cfg.control_every, cfg.chunk)
+        spec = LoopSpec(cfg.params, ctrl, plant, cfg.dt, cfg.control_every,
+                        balanced_chunk(len(R), cfg.chunk))
         return run_casadi(spec, x0, R, cfg.tilt_min, bar)
     tol = cfg.adaptive_tol if cfg.integrator == "adaptive" else None
     return run_pinocchio(cfg.params, ctrl, plant, cfg.dt, cfg.control_every, x0, R,

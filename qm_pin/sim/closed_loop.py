@@ -26,6 +26,10 @@ from .controller import ControllerConfig, casadi_mass_bias, control
 from .plant import PlantConfig, applied_speeds, casadi_step
 from .reference import N_REF
 
+#: gcc flags of the closed loop: -march=native is safe on generated CasADi C (no Pinocchio
+#: headers) and, with -O3, ~20 % faster than -O2 here; the cache key includes the CPU.
+COMPILE_FLAGS = ("-O3", "-march=native")
+
 #: Record fields of one plant step and their widths.
 RECORD = (("q", 9), ("v", 8), ("rotor_speed", 4), ("joint_torque", 2), ("tilt_cos", 1),
           ("W2_min", 1), ("W_cmd_max", 1))
@@ -82,4 +86,4 @@ def plant_forward_dynamics(p: Params) -> ca.Function:
 def rollout_function(spec: LoopSpec, native: bool = True) -> ca.Function:
     """``(x0, R (N_REF x chunk)) -> (X (nx x chunk), records (.. x chunk))``, compiled."""
     f = control_step(spec).mapaccum("qm_closed_loop", spec.chunk)
-    return compiled(f, key="sim", fallback=True) if native else f
+    return compiled(f, key="sim", flags=COMPILE_FLAGS, fallback=True) if native else f

@@ -78,6 +78,13 @@ def progress_bar(total: float, stream=sys.stderr) -> Progress:
 
 
 # ----------------------------------------------------------------------------- CasADi
+def balanced_chunk(n_ctrl: int, chunk: int) -> int:
+    """Steps per call so that ``n_ctrl`` steps take as many calls as with ``chunk`` but the
+    last call is nearly full (the compiled loop has a fixed length: padding is wasted work)."""
+    calls = max(1, -(-n_ctrl // chunk))
+    return max(1, -(-n_ctrl // calls))
+
+
 def run_casadi(spec: LoopSpec, x0: np.ndarray, R: np.ndarray, tilt_min: float,
                progress: Progress | None = None, native: bool = True) -> Rollout:
     """The compiled closed loop, ``spec.chunk`` control steps per call.
