@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from qm_pin.sim import SimConfig
-from qm_pin.sim.api import _time_grid, initial_state
+from qm_pin.sim.api import _time_grid, control_reference, initial_state
 from qm_pin.sim.closed_loop import LoopSpec, rollout_function
 from qm_pin.sim.engines import balanced_chunk, run_casadi, run_pinocchio
 from qm_pin.sim.reference import sample_reference
@@ -39,9 +39,10 @@ def main() -> None:
     cfg = SimConfig(controller=args.controller, t_final=args.t_final)
     t = _time_grid(cfg)
     tic = time.perf_counter()
-    R = sample_reference(cfg.params, cfg.reference(), t, cfg.controller)
+    R = control_reference(cfg, t)
     t_ref = time.perf_counter() - tic
-    x0 = initial_state(cfg, R[0])
+    x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t[:1],
+                                             cfg.controller)[0])
     spec = LoopSpec(cfg.params, cfg.controller_config(), cfg.plant_config(), cfg.dt, 1,
                     balanced_chunk(len(R), cfg.chunk))
     tic = time.perf_counter()

@@ -127,14 +127,15 @@ def spd_solve(A, b):
         return np.linalg.solve(A, b)
     n = A.shape[0]
     L = [[None] * n for _ in range(n)]
+    inv = [None] * n  # 1 / L[j][j]: one division per column, multiplications elsewhere
     for j in range(n):
-        L[j][j] = ca.sqrt(A[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        inv[j] = 1.0 / ca.sqrt(A[j, j] - sum(L[j][k] ** 2 for k in range(j)))
         for i in range(j + 1, n):
-            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) * inv[j]
     y = [None] * n
     for i in range(n):
-        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) * inv[i]
     x = [None] * n
     for i in reversed(range(n)):
-        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) * inv[i]
     return ca.vertcat(*x)

@@ -129,21 +129,22 @@ def aba(model_bodies: list[_Body], gravity: np.ndarray, q, v, tau):
         IA.append([A, B, C])
         pA.append([M.cross(w, h_l), M.cross(w, h_a) + M.cross(vl, h_l)])
         S.append(body.axis)
-    # pass 2: articulated inertias, from the leaves to the root
+    # pass 2: articulated inertias, from the leaves to the root (D holds 1 / D_i)
     U, D, u = [None] * n, [None] * n, [None] * n
     for i in reversed(range(1, n)):
         A, B, C = IA[i]
         s = M.vec(*S[i])
         Ui = (M.mv(B, s), M.mv(C, s))
-        Di = M.dot(s, Ui[1])
+        Dinv = 1.0 / M.dot(s, Ui[1])  # 1 / D_i: multiplications below, not divisions
         ui = tau[5 + i] - M.dot(s, pA[i][1])
-        U[i], D[i], u[i] = Ui, Di, ui
-        Aa = A - _outer(Ui[0], Ui[0]) / Di
-        Ba = B - _outer(Ui[0], Ui[1]) / Di
-        Ca = C - _outer(Ui[1], Ui[1]) / Di
+        U[i], D[i], u[i] = Ui, Dinv, ui
+        V0, V1 = Ui[0] * Dinv, Ui[1] * Dinv
+        Aa = A - _outer(V0, Ui[0])
+        Ba = B - _outer(V0, Ui[1])
+        Ca = C - _outer(V1, Ui[1])
         ci_l, ci_a = c[i]
-        pa_l = pA[i][0] + M.mv(Aa, ci_l) + M.mv(Ba, ci_a) + Ui[0] * (ui / Di)
-        pa_a = pA[i][1] + M.mv(M.T(Ba), ci_l) + M.mv(Ca, ci_a) + Ui[1] * (ui / Di)
+        pa_l = pA[i][0] + M.mv(Aa, ci_l) + M.mv(Ba, ci_a) + V0 * ui
+        pa_a = pA[i][1] + M.mv(M.T(Ba), ci_l) + M.mv(Ca, ci_a) + V1 * ui
         R, p = X[i]
         At, Bt, Ct = _inertia_to_parent(R, p, Aa, Ba, Ca)
         k = model_bodies[i].parent
@@ -167,7 +168,7 @@ def aba(model_bodies: list[_Body], gravity: np.ndarray, q, v, tau):
         al_p, aw_p = acc[model_bodies[i].parent]
         al, aw = _motion_to_child(R, p, al_p, aw_p)
         al, aw = al + c[i][0], aw + c[i][1]
-        qdd = (u[i] - M.dot(U[i][0], al) - M.dot(U[i][1], aw)) / D[i]
+        qdd = (u[i] - M.dot(U[i][0], al) - M.dot(U[i][1], aw)) * D[i]  # D[i] holds 1/D_i
         s = M.vec(*S[i])
         acc.append((al, aw + qdd * s))
         ddq.append(qdd)

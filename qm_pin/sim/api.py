@@ -51,6 +51,8 @@ class SimConfig:
             the quintics' initial jerk needs) or ``rest`` (all velocities zero).
         xy_feedback: (Kp, Kd) of an outer X/Y position loop, or None (paper: open loop).
         saturation, motor_lag, payload: plant options (:class:`PlantConfig`).
+        hold_lead: evaluate the controller half a period ahead (compensates the zero-order
+            hold of the rotor speeds; see :func:`qm_pin.sim.controller.predict_half_period`).
         rate_jumps: realise the jumps of the attitude-rate reference (where the quintics'
             jerk jumps) as pulses of ``rate_jump_window`` s (see
             :func:`qm_pin.sim.reference.add_rate_jumps`); False: drop them.
@@ -76,6 +78,7 @@ class SimConfig:
     motor_lag: float | None = None
     payload: float = 0.0
     rate_jumps: bool = True
+    hold_lead: bool = True
     rate_jump_window: float = RATE_JUMP_WINDOW
     settle: float = 0.1
     tilt_min: float = 0.05
@@ -113,7 +116,7 @@ class SimConfig:
     def controller_config(self) -> ControllerConfig:
         return ControllerConfig(model=self.controller, gains=self.gains,
                                 xy_feedback=self.xy_feedback,
-                                period=self.dt * self.control_every)
+                                period=self.dt * self.control_every, hold_lead=self.hold_lead)
 
     def plant_config(self) -> PlantConfig:
         return PlantConfig(saturation=self.saturation, motor_lag=self.motor_lag,
@@ -139,7 +142,7 @@ class SimResult:
 
 # ----------------------------------------------------------------------------- set-up
 def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
-    """x0 = [q, v, xi = 0, W_m]: on the reference at t = 0, or at rest there."""
+    """x0 = [q, v, xi = 0, W_m, v_prev = v]: on the reference at t = 0, or at rest there."""
     from ..kinematics import R_IB_from_euler, euler_rate_jacobian
     import pinocchio as pin
 
@@ -157,7 +160,19 @@ def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
         v[6:8] = [r0[ref_index("th1", 1)], r0[ref_index("th2", 1)]]
     W_hover = math.sqrt(p.total_mass * p.g / (4 * p.b))
     W_m = np.full(cfg.plant_config().n_motor, W_hover)
-    return np.concatenate([q, v, np.zeros(6), W_m])
+    return np.concatenate([q, v, np.zeros(6), W_m, v])
+
+
+def control_reference(cfg: SimConfig, t_ctrl: np.ndarray) -> np.ndarray:
+    """The controller's reference samples (N, N_REF) for control instants ``t_ctrl``: taken
+    at ``t + lead`` (the hold prediction), with the attitude-rate jumps as pulses."""
+    t_ref = np.asarray(t_ctrl) + cfg.controller_config().lead
+    R = sample_reference(cfg.params, cfg.reference(), t_ref, cfg.controller)
+    if cfg.rate_jumps:
+        R = add_rate_jumps(cfg.params, cfg.reference(), t_ref, R, cfg.controller,
+                           window=cfg.rate_jump_window, skip_first=cfg.start == "reference",
+                           gains=cfg.gains)
+    return R
 
 
 def _time_grid(cfg: SimConfig) -> np.ndarray:
@@ -171,12 +186,9 @@ def _time_grid(cfg: SimConfig) -> np.ndarray:
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
     t_ctrl = _time_grid(cfg)
-    R = sample_reference(cfg.params, cfg.reference(), t_ctrl, cfg.controller)
-    if cfg.rate_jumps:
-        R = add_rate_jumps(cfg.params, cfg.reference(), t_ctrl, R, cfg.controller,
-                           window=cfg.rate_jump_window, skip_first=cfg.start == "reference",
-                           gains=cfg.gains)
-    x0 = initial_state(cfg, R[0])
+    R = control_reference(cfg, t_ctrl)
+    x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t_ctrl[:1],
+                                             cfg.controller)[0])
     bar = progress_bar(t_ctrl[-1] + cfg.dt * cfg.control_every) if progress else None
     rollout = _run_engine(cfg, x0, R, bar)
     arrays = _arrays(cfg, rollout, R)

@@ -6,7 +6,8 @@ steps (:func:`qm_pin.sim.plant.casadi_step`).  ``Function.mapaccum`` chains ``ch
 steps; the result is compiled (:mod:`qm_pin.compile`) and called chunk by chunk, so the
 caller can check for divergence and report progress between chunks.
 
-State vector ``x = [q (9), v (8), xi (6), W_m (0 or 4)]``; per plant step a record
+State vector ``x = [q (9), v (8), xi (6), W_m (0 or 4), v_prev (8)]`` (``v_prev``: the
+velocity one control period earlier, for the controller's hold prediction); per plant step a record
 ``[q, v (state at its start), W applied (4), tau_joint (2), cos(phi)cos(theta), min W^2,
 max W_cmd]`` (see :data:`RECORD`).
 """
@@ -22,8 +23,8 @@ from ..aba import aba_function
 from ..params import Params
 from ..robot import load_robot
 from ..compile import compiled
-from .controller import ControllerConfig, casadi_mass_bias, control
-from .plant import PlantConfig, applied_speeds, casadi_step
+from .controller import ControllerConfig, casadi_mass_bias, control, predict_half_period
+from .plant import PlantConfig, applied_speeds, casadi_step, integrate_casadi
 from .reference import N_REF
 
 #: gcc flags of the closed loop: -march=native is safe on generated CasADi C (no Pinocchio
@@ -49,7 +50,7 @@ class LoopSpec:
 
 
 def state_size(plant: PlantConfig) -> int:
-    return 9 + 8 + 6 + plant.n_motor
+    return 9 + 8 + 6 + plant.n_motor + 8
 
 
 def control_step(spec: LoopSpec) -> ca.Function:
@@ -58,7 +59,10 @@ def control_step(spec: LoopSpec) -> ca.Function:
     x = ca.SX.sym("x", state_size(spec.plant))
     r = ca.SX.sym("r", N_REF)
     q, v, xi, W_m = x[0:9], x[9:17], x[17:23], x[23:23 + n_m]
-    u = control(p, spec.controller, q, v, xi, r, casadi_mass_bias(p))
+    v_prev = x[23 + n_m:31 + n_m]
+    q_c, v_c = predict_half_period(spec.controller, q, v, v_prev, integrate_casadi)
+    u = control(p, spec.controller, q_c, v_c, xi, r, casadi_mass_bias(p))
+    v_start = v
     fd = plant_forward_dynamics(p)
     W_app = applied_speeds(p, spec.plant, u["W"])
     records = []
@@ -68,7 +72,7 @@ def control_step(spec: LoopSpec) -> ca.Function:
                     ca.mmax(u["W"])]
         q, v, W_m = casadi_step(p, spec.plant, fd, q, v, W_m, u["W"], u["tau_joint"], spec.dt)
     xi_next = xi + spec.controller.period * u["e"]
-    out = ca.cse(ca.vertcat(q, v, xi_next, W_m, *records))
+    out = ca.cse(ca.vertcat(q, v, xi_next, W_m, v_start, *records))
     nx = state_size(spec.plant)
     return ca.Function("qm_control_step", [x, r], [out[:nx], out[nx:]], ["x", "r"],
                        ["x_next", "records"])

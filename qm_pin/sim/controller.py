@@ -54,7 +54,9 @@ MODELS = ("paper", "exact")
 #: Fixed-point passes of the mixer that close the rotor-gyroscopic loop.
 GYRO_PASSES = 4
 
-MassBias = Callable[[object, object], tuple[object, object]]
+#: ``mass_bias(q, v, a) -> (M, M a + b)``: the mass matrix (only its first three columns,
+#: the base's linear motion, are used) and the inverse dynamics at ``a`` (gravity included).
+MassBias = Callable[[object, object, object], tuple[object, object]]
 
 
 @dataclass(frozen=True)
@@ -67,12 +69,21 @@ class ControllerConfig:
         xy_feedback: ``(Kp, Kd)`` of an outer position loop on X and Y (1/s^2, 1/s), or None
             for the paper's open-loop X/Y.
         period: sampling period of the controller, s (integrals by forward Euler).
+        hold_lead: compensate the zero-order hold of the rotor commands: evaluate the laws
+            at the state predicted half a period ahead, against the reference there
+            (:func:`predict_half_period`).  False: the plain sampled controller.
     """
 
     model: str = "exact"
     gains: Gains = field(default_factory=lambda: TABLE_III)
     xy_feedback: tuple[float, float] | None = None
     period: float = 1e-3
+    hold_lead: bool = True
+
+    @property
+    def lead(self) -> float:
+        """How far ahead (s) the laws are evaluated: period / 2 with ``hold_lead``, else 0."""
+        return 0.5 * self.period if self.hold_lead else 0.0
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -193,7 +204,6 @@ def _gyro_free_wrench_paper(p: Params, meas: Measured, U, r) -> tuple:
 
 def _gyro_free_wrench_exact(p: Params, meas: Measured, U, mass_bias: MassBias) -> tuple:
     """Exact linearisation: solve the 2 unactuated rows of M a + b = tau for X_dd, Y_dd."""
-    Mq, bq = mass_bias(meas.q, meas.v)
     R, v = meas.R_IB, meas.v
     v_B, w_B = _vec([v[0], v[1], v[2]]), _vec([v[3], v[4], v[5]])
     phi, theta = meas.eta[0], meas.eta[1]
@@ -203,7 +213,7 @@ def _gyro_free_wrench_exact(p: Params, meas: Measured, U, mass_bias: MassBias) -
     # a = a0 + E s, s = (X_dd, Y_dd); Pinocchio's a_lin = R^T a_I - w_B x v_B
     a_lin0 = M.mv(M.T(R), _vec([0.0, 0.0, U[0]])) - M.cross(w_B, v_B)
     a0 = _vec([a_lin0[0], a_lin0[1], a_lin0[2], dw_B[0], dw_B[1], dw_B[2], U[4], U[5]])
-    h0 = M.mv(Mq, a0) + bq
+    Mq, h0 = mass_bias(meas.q, meas.v, a0)  # h0 = M a0 + b (the RNEA, cheaper than M a0 + b)
     ME = [sum(Mq[i, k] * R[j, k] for k in range(3)) for i in range(2) for j in range(2)]
     det = ME[0] * ME[3] - ME[1] * ME[2]
     sx = (-h0[0] * ME[3] + h0[1] * ME[1]) / det
@@ -231,13 +241,29 @@ def rotor_speeds(p: Params, T, Ta0, rates) -> tuple:
     return _vec(W), _vec(W2)
 
 
+def predict_half_period(cfg: ControllerConfig, q, v, v_prev, integrate):
+    """State (q, v) predicted ``cfg.lead`` seconds ahead, for the zero-order hold.
+
+    Rotor speeds are held over each control period, so a command computed from the state at
+    the period's start acts, on average, half a period late; over a motion that delay
+    accumulates in the open-loop X/Y channels (their error is O(period)).  The prediction
+    ``q (+) v lead``, ``v + a lead`` uses the mean acceleration of the last period,
+    ``a = (v - v_prev) / period`` (``v_prev`` the velocity one period earlier), and
+    ``integrate(q, dq)`` the free-flyer integration of the backend.
+    """
+    if not cfg.hold_lead:
+        return q, v
+    a_est = (v - v_prev) / cfg.period
+    return integrate(q, v * cfg.lead), v + a_est * cfg.lead
+
+
 def control(p: Params, cfg: ControllerConfig, q, v, xi, r,
             mass_bias: MassBias | None = None) -> dict:
     """One controller evaluation (numpy or CasADi); see the module docstring.
 
     Returns ``{"W": (4) rad/s, "W2": (4) rad^2/s^2 demanded, "tau_joint": (2) N m,
     "e": (6) errors (m, rad), "tilt_cos": cos(phi) cos(theta)}``.
-    ``mass_bias(q, v) -> (M, b)`` of the exact model is needed for ``model='exact'``.
+    ``mass_bias(q, v, a) -> (M, M a + b)`` of the exact model is needed for ``model='exact'``.
     """
     meas = measure(q, v)
     errors, U = pid_laws(p, cfg, meas, xi, r)
@@ -245,7 +271,7 @@ def control(p: Params, cfg: ControllerConfig, q, v, xi, r,
         T, Ta0, tau_joint, rates = _gyro_free_wrench_paper(p, meas, U, r)
     else:
         if mass_bias is None:
-            raise ValueError("the exact controller needs mass_bias(q, v) -> (M, b)")
+            raise ValueError("the exact controller needs mass_bias(q, v, a) -> (M, M a + b)")
         T, Ta0, tau_joint, rates = _gyro_free_wrench_exact(p, meas, U, mass_bias)
     W, W2 = rotor_speeds(p, T, Ta0, rates)
     return {"W": W, "W2": W2, "tau_joint": tau_joint, "e": _vec(errors),
@@ -254,23 +280,24 @@ def control(p: Params, cfg: ControllerConfig, q, v, xi, r,
 
 # ----------------------------------------------------------------------------- backends
 def pinocchio_mass_bias(model: pin.Model) -> MassBias:
-    """(M, b) from pin.crba (symmetrised) and pin.nonLinearEffects, for numpy states."""
+    """(M, M a + b) from pin.crba (symmetrised) and pin.rnea, for numpy states."""
     data = model.createData()
 
-    def mass_bias(q, v):
-        Mq = pin.crba(model, data, np.asarray(q, float))
+    def mass_bias(q, v, a):
+        q, v, a = (np.asarray(x, float) for x in (q, v, a))
+        Mq = pin.crba(model, data, q)
         Mq = np.triu(Mq) + np.triu(Mq, 1).T
-        return Mq, pin.nonLinearEffects(model, data, np.asarray(q, float), np.asarray(v, float))
+        return Mq, pin.rnea(model, data, q, v, a)
 
     return mass_bias
 
 
 def casadi_mass_bias(p: Params) -> MassBias:
-    """(M, b) of :func:`qm_pin.dynamics.exact_functions` (equal to Pinocchio's)."""
+    """(M, M a + b) of :func:`qm_pin.dynamics.exact_functions` (equal to Pinocchio's)."""
     from ..dynamics import exact_functions
 
     F = exact_functions(p)
-    return lambda q, v: (F["M"](q), F["b"](q, v))
+    return lambda q, v, a: (F["M"](q), F["id"](q, v, a))
 
 
 def controller_function(p: Params, cfg: ControllerConfig) -> ca.Function:

@@ -20,7 +20,7 @@ import pinocchio as pin
 from ..params import Params
 from ..robot import load_robot
 from .closed_loop import RECORD_SIZE, LoopSpec, rollout_function
-from .controller import ControllerConfig, control, pinocchio_mass_bias
+from .controller import ControllerConfig, control, pinocchio_mass_bias, predict_half_period
 from .plant import PinocchioPlant, PlantConfig, applied_speeds
 
 Progress = Callable[[float], None]
@@ -136,13 +136,20 @@ def run_pinocchio(p: Params, ctrl: ControllerConfig, plant_cfg: PlantConfig, dt:
     """
     plant = PinocchioPlant(p, plant_cfg)
     ctrl_fn = _pin_controller(p, ctrl)
+    model = load_robot(p).model
+    n_m = plant_cfg.n_motor
     q, v = x0[:9].copy(), x0[9:17].copy()
-    xi, W_m = x0[17:23].copy(), x0[23:].copy()
+    xi, W_m, v_prev = x0[17:23].copy(), x0[23:23 + n_m].copy(), x0[23 + n_m:].copy()
     rows, times = [], []
     h = dt
     tic = time.perf_counter()
+    def integrate(q_, dq):
+        return pin.integrate(model, q_, dq)
+
     for k in range(R.shape[0]):
-        u = ctrl_fn(q, v, xi, R[k])
+        q_c, v_c = predict_half_period(ctrl, q, v, v_prev, integrate)
+        u = ctrl_fn(q_c, v_c, xi, R[k])
+        v_prev = v.copy()
         if adaptive_tol is None:
             for i in range(n_sub):
                 W_rec = W_m if plant_cfg.n_motor else plant_applied(plant, u["W"])
