@@ -94,8 +94,6 @@ def build_visual_model(model: pin.Model, xml: str) -> pin.GeometryModel:
     dirs = package_dirs()
     if not dirs:
         raise ModelError("example-robot-data is not installed: pip install example-robot-data")
-    import io  # noqa: F401  (kept local: only the viewer needs geometry)
-
     return pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL, package_dirs=dirs)
 
 

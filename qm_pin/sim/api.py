@@ -252,7 +252,6 @@ def _reference_configurations(desired: np.ndarray, att_d: np.ndarray) -> np.ndar
 
 def _euler(q: np.ndarray) -> np.ndarray:
     """(K, 3) ZYX Euler angles (phi, theta, psi) of the configurations, rad."""
-    from ..kinematics import R_IB_from_euler  # noqa: F401  (same convention)
     from .._math import quat_to_R
 
     return np.array([euler_from_R(quat_to_R(*qq[3:7])) for qq in q]).reshape(len(q), 3)
