@@ -21,3 +21,8 @@ class ModelError(QmPinError):
 
 class SimulationError(QmPinError):
     """A simulation stopped on a bad state (NaN, singular tilt); results up to then are kept."""
+
+
+class InfeasibleReferenceError(QmPinError):
+    """A reference the controller cannot realise (e.g. eqs. 56-57 undefined where the
+    specific force that the thrust must produce vanishes); raised before the run starts."""

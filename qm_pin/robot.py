@@ -73,10 +73,18 @@ def load_robot(p: Params = TABLE_II, with_visuals: bool = False) -> Robot:
 def _load_robot_cached(p: Params, with_visuals: bool) -> Robot:
     xml = generate_urdf(p)
     model = build_model_from_xml(xml, "generated URDF")
+    # A URDF carries no gravity: Pinocchio defaults to 9.81, so every model built from a
+    # parameter set takes its g here (the one place where Params.g reaches Pinocchio).
+    model.gravity = gravity_motion(p)
     visual = None
     if with_visuals:
         visual = build_visual_model(model, xml)
     return Robot(model=model, params=p, urdf_xml=xml, visual_model=visual)
+
+
+def gravity_motion(p: Params) -> pin.Motion:
+    """Gravity of the inertial frame, ``(0, 0, -g)`` (docs/conventions.md), as a Motion."""
+    return pin.Motion(np.array([0.0, 0.0, -p.g]), np.zeros(3))
 
 
 def load_urdf_file(path: str | Path) -> pin.Model:

@@ -33,9 +33,10 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 URDF_PATH = REPO_ROOT / "urdf" / "qm_pin.urdf"
 #: Mesh of the hector quadrotor, as example-robot-data ships it (package:// path).
 HECTOR_MESH = "package://example-robot-data/robots/hector_description/meshes/quadrotor/quadrotor_base.dae"
-#: Visual scale of the hector mesh, looks only: at 0.63 its rotor discs sit near d = 0.25 m
-#: (at scale 1 they are about 0.5 m out; the mesh's half-span is 0.396 m).
-HECTOR_MESH_SCALE = 0.63
+#: Visual scale of the hector mesh per metre of rotor arm, looks only: at d = 0.25 m a scale
+#: of 0.63 puts its rotor discs near d (at scale 1 they are about 0.4 m out; the mesh's
+#: half-span is 0.396 m).  The mesh follows ``Params.d``: scale = d * HECTOR_SCALE_PER_D.
+HECTOR_SCALE_PER_D = 0.63 / 0.25
 #: Visual radius of the arm's cylinders, m; looks only.
 ROD_RADIUS = 0.008
 #: Joint limits written into the URDF (rad, N m, rad/s).
@@ -83,7 +84,7 @@ def generate_urdf(p: Params = TABLE_II) -> str:
     I0 = p.m0 * p.L0 ** 2 / 12.0
     I1 = p.m1 * p.L1 ** 2 / 12.0
     I2 = p.m2 * p.L2 ** 2 / 12.0
-    s = HECTOR_MESH_SCALE
+    s = round(p.d * HECTOR_SCALE_PER_D, 12)
     # End-effector frame = DH frame 2 at home, expressed in link2's frame (= B at home).
     from . import kinematics
 

@@ -103,8 +103,13 @@ def _pinocchio_reference(params: Params, s: States) -> dict[str, np.ndarray]:
     model, data = robot.model, robot.data()
     I_quad = _quadrotor_inertia(params)
     out: dict[str, list] = {k: [] for k in ("rnea", "crba", "nle", "aba", "wrench", "com")}
+    # Viscous joint friction (b1, b2), which the hand model includes in its generalised force:
+    # Pinocchio reads it from the URDF's <dynamics damping> into model.damping, and its
+    # algorithms leave it out, so it is added here (zero for Table II).
+    damping = np.asarray(model.damping, dtype=float)
     for q, v, a, tau in zip(s.q, s.v, s.a, s.tau):
-        tau_id = pin.rnea(model, data, q, v, a)
+        friction = damping * v
+        tau_id = pin.rnea(model, data, q, v, a) + friction
         out["rnea"].append(tau_id.copy())
         # The arm's wrench on the quadrotor body alone: the quadrotor's own Newton-Euler
         # wrench (Pinocchio spatial algebra on the accelerations rnea computed, gravity
@@ -112,8 +117,8 @@ def _pinocchio_reference(params: Params, s: States) -> dict[str, np.ndarray]:
         f_quad = I_quad * data.a_gf[1] + data.v[1].cross(I_quad * data.v[1])
         out["wrench"].append(f_quad.vector - tau_id[:6])
         out["crba"].append(_sym(pin.crba(model, data, q)))
-        out["nle"].append(pin.nle(model, data, q, v).copy())
-        out["aba"].append(pin.aba(model, data, q, v, tau).copy())
+        out["nle"].append(pin.nle(model, data, q, v) + friction)
+        out["aba"].append(pin.aba(model, data, q, v, tau - friction).copy())
         out["com"].append(pin.centerOfMass(model, data, q).copy())
     return {k: np.array(vals) for k, vals in out.items()}
 
@@ -280,7 +285,7 @@ def small_angle_error(params: Params, tilt_deg: float, samples: int = 100,
     worst_abs = worst_rel = 0.0
     for _ in range(samples):
         x, xd, q, v, R_IB, J = _euler_state(params, rng, math.radians(tilt_deg), rate)
-        u = np.concatenate([[params.total_mass * params.g], rng.uniform(-0.05, 0.05, 5)])
+        u = np.concatenate([[_nominal_thrust(params)], rng.uniform(-0.05, 0.05, 5)])
         a = np.array(F_exact["fd_u"](q, v, u)).ravel()
         Jd = K.euler_rate_jacobian_dot(x[3], x[4], xd[3], xd[4])
         eta_dd_true = np.linalg.solve(J, a[3:6] - Jd @ xd[3:6])
@@ -289,6 +294,13 @@ def small_angle_error(params: Params, tilt_deg: float, samples: int = 100,
         worst_abs = max(worst_abs, e)
         worst_rel = max(worst_rel, e / max(float(np.linalg.norm(eta_dd_true)), 1e-12))
     return worst_abs, worst_rel
+
+
+def _nominal_thrust(params: Params) -> float:
+    """Thrust of the errata's samples, N: the hover thrust, or in free space (g = 0, where
+    hover needs none and eqs. 56-57 have no attitude to recover) the same system's weight
+    at Table II's gravity."""
+    return params.total_mass * (params.g if params.g > 0.0 else TABLE_II.g)
 
 
 def _erratum_small_angle(params: Params, seed: int) -> Erratum:
@@ -315,7 +327,7 @@ def _erratum_constraints(params: Params, seed: int) -> Erratum:
     worst_printed = worst_fixed = 0.0
     for _ in range(100):
         x, xd, q, v, R_IB, J = _euler_state(params, rng, rng.uniform(0, math.radians(40)))
-        u = np.concatenate([[params.total_mass * params.g * rng.uniform(0.8, 1.2)],
+        u = np.concatenate([[_nominal_thrust(params) * rng.uniform(0.8, 1.2)],
                             rng.uniform(-0.05, 0.05, 5)])
         a = np.array(F["fd_u"](q, v, u)).ravel()
         acc_I = R_IB @ (a[:3] + np.cross(v[3:6], v[:3]))

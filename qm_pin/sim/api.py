@@ -19,13 +19,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..errors import QmPinError
+from ..errors import InfeasibleReferenceError, QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
 from .closed_loop import RECORD, LoopSpec
 from .controller import ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
 from .plant import PlantConfig
-from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
+from .reference import N_REF, RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
 
 SCENARIOS = ("paper",)
@@ -187,13 +187,36 @@ def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
     t_ctrl = _time_grid(cfg)
     R = control_reference(cfg, t_ctrl)
-    x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t_ctrl[:1],
-                                             cfg.controller)[0])
+    R0 = sample_reference(cfg.params, cfg.reference(), t_ctrl[:1], cfg.controller)
+    _check_reference(cfg, np.concatenate([t_ctrl[:1], t_ctrl]), np.vstack([R0, R]))
+    x0 = initial_state(cfg, R0[0])
     bar = progress_bar(t_ctrl[-1] + cfg.dt * cfg.control_every) if progress else None
     rollout = _run_engine(cfg, x0, R, bar)
     arrays = _arrays(cfg, rollout, R)
     summary = _summary(cfg, rollout, arrays)
     return SimResult(arrays, summary, cfg)
+
+
+def _check_reference(cfg: SimConfig, t_ctrl: np.ndarray, R: np.ndarray) -> None:
+    """Refuse, before the run, a reference whose attitude (eqs. 56-57) is undefined.
+
+    phi_d, theta_d point the thrust along the specific force u = a_I - F_mq/m + g e_z; where
+    u vanishes (at rest in free space, g = 0; in free fall) the attitude, and so the whole
+    feedback linearization, is undefined and the samples are not finite.
+    """
+    F_over_m = R[:, N_REF - 3:]
+    u_I = np.column_stack([R[:, ref_index(c, 2)] for c in "xyz"]) - F_over_m
+    u_I[:, 2] += cfg.params.g
+    specific_force = np.linalg.norm(u_I, axis=1)
+    bad = ~np.all(np.isfinite(R), axis=1) | ~(specific_force > 1e-9 * max(1.0, cfg.params.g))
+    if bad.any():
+        t_bad = float(t_ctrl[int(np.argmax(bad))])
+        where = " (g = 0: free space, the thrust needed at rest is zero)" if cfg.params.g == 0 \
+            else ""
+        raise InfeasibleReferenceError(
+            f"the attitude reference of eqs. 56-57 is undefined at t = {t_bad:.4f} s: the "
+            f"specific force that the thrust must produce vanishes there{where}; the paper's "
+            "controller cannot fly this reference")
 
 
 def _run_engine(cfg: SimConfig, x0: np.ndarray, R: np.ndarray, bar) -> Rollout:
