@@ -293,3 +293,31 @@ def test_reach_reproduces_the_ocp_package_canonical_optimum(paper_funcs):
     ref = solve(canonical(), "ipopt", tol=1e-10)
     sol = solve_reach(paper_vehicle())
     assert abs(sol.cost - ref.cost()) <= 1e-6 * max(1.0, ref.cost())
+
+
+@pytest.mark.parametrize("g", [0.0, 3.7, 24.79])
+def test_gravity_of_the_parameters_reaches_the_generated_functions(g):
+    """The generator builds its models at Pinocchio's 9.81; a parameter set's g must reach
+    aba, rnea and nle (they stayed at 9.81): compared with pin on the model of load_robot(p),
+    whose gravity is p.g, and with the hand model."""
+    _require_generator()
+    from qm_pin import newton_euler as NE
+    from qm_pin.pincasadi import paper_vehicle_functions
+    from qm_pin.robot import load_robot
+
+    p = TABLE_II.replace(g=g)
+    f = paper_vehicle_functions(p, ("ee",))
+    model = load_robot(p).model
+    data = model.createData()
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = pin.randomConfiguration(model, -np.ones(9), np.ones(9))
+        v, a, tau = rng.uniform(-1, 1, (3, 8))
+        tau_ref = pin.rnea(model, data, q, v, a)
+        assert np.allclose(np.array(f.rnea(q, v, a)).ravel(), tau_ref, atol=1e-10)
+        assert np.allclose(np.array(f.rnea(q, v, a)).ravel(),
+                           NE.inverse_dynamics_exact(p, q, v, a), atol=1e-10)
+        assert np.allclose(np.array(f.nle(q, v)).ravel(), pin.nle(model, data, q, v), atol=1e-10)
+        assert np.allclose(np.array(f.aba(q, v, tau)).ravel(), pin.aba(model, data, q, v, tau),
+                           rtol=1e-9, atol=1e-9)
+    assert np.allclose(f.model.gravity.linear, [0, 0, -g])

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 import pinocchio as pin
 
 from ..errors import ModelError
@@ -103,12 +104,41 @@ def parse_model(xml: str, root: str = "free-flyer") -> pin.Model:
         raise ModelError(f"not a usable URDF ({first})") from None
 
 
+#: Gravity of the models the generator builds (Pinocchio's default, ``Model::gravity981``).
+GENERATOR_GRAVITY = 9.81
+
+
+def with_gravity(fun: dict[str, ca.Function], nq: int, nv: int,
+                 g: float) -> dict[str, ca.Function]:
+    """The dynamics Functions for gravity ``(0, 0, -g)`` from those made at 9.81 m/s^2.
+
+    The generalised gravity is linear in g, ``G_g(q) = (g / 9.81) G(q)`` with
+    ``G(q) = rnea(q, 0, 0)``, for any root joint; so ``rnea_g = rnea + (s - 1) G``,
+    ``nle_g = nle + (s - 1) G`` and ``aba_g(q, v, tau) = aba(q, v, tau - (s - 1) G)``,
+    ``s = g / 9.81``.  The mass matrix and the configuration maps do not depend on g.
+    """
+    if g == GENERATOR_GRAVITY:
+        return fun
+    k = g / GENERATOR_GRAVITY - 1.0
+    q, v, a = ca.SX.sym("q", nq), ca.SX.sym("v", nv), ca.SX.sym("a", nv)
+    G = fun["rnea"](q, ca.SX.zeros(nv), ca.SX.zeros(nv))
+    out = dict(fun)
+    out["rnea"] = ca.Function("rnea", [q, v, a], [fun["rnea"](q, v, a) + k * G],
+                              ["q", "v", "a"], ["tau"])
+    out["nle"] = ca.Function("nle", [q, v], [fun["nle"](q, v) + k * G], ["q", "v"], ["b"])
+    out["aba"] = ca.Function("aba", [q, v, a], [fun["aba"](q, v, a - k * G)],
+                             ["q", "v", "tau"], ["a"])
+    return out
+
+
 def pinocchio_functions(urdf: str | Path, root: str = "free-flyer",
-                        frames: tuple[str, ...] | list[str] = ()) -> PinFunctions:
+                        frames: tuple[str, ...] | list[str] = (),
+                        gravity: float = GENERATOR_GRAVITY) -> PinFunctions:
     """Pinocchio's ABA, RNEA, CRBA, NLE, integrate, difference and frame kinematics of ``urdf``.
 
     ``urdf`` is a path or the URDF text.  Builds the generator on first use (minutes, once per
     environment), then generates the Functions of this URDF once (cached by content hash).
+    ``gravity`` is g (m/s^2) along -Z of the world.
     Raises :class:`PinCasadiUnavailable` (what is missing) when no compiler or header is found,
     :class:`~qm_pin.errors.ModelError` for a bad URDF or an unknown frame.
     """
@@ -122,6 +152,8 @@ def pinocchio_functions(urdf: str | Path, root: str = "free-flyer",
     sha = hashlib.sha256(xml.encode()).hexdigest()
     folder = _generated(exe, xml, sha, root, frames)
     fun = {n: ca.Function.load(str(folder / f"{n}.casadi")) for n in _DYNAMICS}
+    fun = with_gravity(fun, model.nq, model.nv, float(gravity))
+    model.gravity = pin.Motion(np.array([0.0, 0.0, -float(gravity)]), np.zeros(3))
     frame_funs = {n: ca.Function.load(str(folder / f"frame_{i}.casadi"))
                   for i, n in enumerate(frames)}
     return PinFunctions(model=model, root=root, urdf_sha256=sha, frames=frame_funs, **fun)
@@ -160,4 +192,4 @@ def paper_vehicle_functions(p: Params = TABLE_II,
     """The Functions of the paper's vehicle (the URDF generated from ``p``)."""
     from ..robot import load_robot
 
-    return pinocchio_functions(load_robot(p).urdf_xml, "free-flyer", frames)
+    return pinocchio_functions(load_robot(p).urdf_xml, "free-flyer", frames, gravity=p.g)
