@@ -80,6 +80,11 @@ def _columns(fun: ca.Function, *args: np.ndarray) -> np.ndarray:
     return np.array(out).T
 
 
+#: Public names of the two helpers above, for the other engines' checks.
+check_states = _check
+map_columns = _columns
+
+
 @dataclass
 class States:
     q: np.ndarray

@@ -16,9 +16,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--engine", choices=("pinocchio", "pinocchio-casadi"), default="pinocchio",
-                   help="reference: the pin bindings (default), or the Pinocchio-CasADi "
-                        "Functions of qm_pin.pincasadi (builds its generator on first use)")
+    p.add_argument("--engine", choices=("pinocchio", "pinocchio-casadi", "mujoco"),
+                   default="pinocchio",
+                   help="reference: the pin bindings (default), the Pinocchio-CasADi "
+                        "Functions of qm_pin.pincasadi (builds its generator on first use), "
+                        "or MuJoCo (pip install 'qm-pin[mujoco]') against both")
     p.set_defaults(func=run)
 
 
@@ -27,6 +29,10 @@ def run(args: argparse.Namespace) -> int:
         raise QmPinError(f"--samples must be >= 1, got {args.samples}")
     if getattr(args, "engine", "pinocchio") == "pinocchio-casadi":
         from ..pincasadi.validate import format_report, run as validate
+    elif getattr(args, "engine", "pinocchio") == "mujoco":
+        from ..mujoco_engine import format_report, require_mujoco, run as validate
+
+        require_mujoco()
     else:
         from ..validate import format_report, run as validate
 
