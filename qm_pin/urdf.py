@@ -31,6 +31,8 @@ from .params import TABLE_II, Params
 #: Where the committed URDF lives (top level of the repository).
 REPO_ROOT = Path(__file__).resolve().parent.parent
 URDF_PATH = REPO_ROOT / "urdf" / "qm_pin.urdf"
+#: Where a wheel installs that file, under the environment's prefix (pyproject's data-files).
+SHARED_URDF = Path("share") / "qm-pin" / "urdf" / "qm_pin.urdf"
 #: Mesh of the hector quadrotor, as example-robot-data ships it (package:// path).
 HECTOR_MESH = "package://example-robot-data/robots/hector_description/meshes/quadrotor/quadrotor_base.dae"
 #: Visual scale of the hector mesh, looks only: at 0.63 its rotor discs sit near d = 0.25 m
@@ -141,6 +143,29 @@ def generate_urdf(p: Params = TABLE_II) -> str:
   <link name="ee"/>
 </robot>
 """
+
+
+def in_source_checkout() -> bool:
+    """True when the package runs from the repository (its urdf/ folder next to it)."""
+    return (REPO_ROOT / "pyproject.toml").is_file() and URDF_PATH.parent.is_dir()
+
+
+def default_urdf_path() -> Path:
+    """Default output of ``qm-pin urdf``: the repository's urdf/qm_pin.urdf in a source
+    checkout, else qm_pin.urdf in the current folder (never inside site-packages)."""
+    return URDF_PATH if in_source_checkout() else Path("qm_pin.urdf")
+
+
+def shipped_urdf_path() -> Path | None:
+    """The committed URDF of Table II: urdf/ of a checkout, or the copy a wheel installs in
+    ``<prefix>/share/qm-pin/urdf``; None if neither exists.  The package itself never reads
+    it: models are generated from the parameter set (:func:`generate_urdf`)."""
+    import sys
+
+    for path in (URDF_PATH, Path(sys.prefix) / SHARED_URDF):
+        if path.is_file():
+            return path
+    return None
 
 
 def write_urdf(path: str | Path = URDF_PATH, p: Params = TABLE_II) -> Path:

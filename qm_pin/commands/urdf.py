@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 
 from ..params import TABLE_II, Params
-from ..urdf import URDF_PATH, write_urdf
+from ..urdf import default_urdf_path, write_urdf
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("urdf", help="generate the URDF from a parameter set (Table II by default)")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--out", default=str(URDF_PATH), help="output file (default: %(default)s)")
+    p.add_argument("--out", default=str(default_urdf_path()),
+                   help="output file (default: %(default)s)")
     p.set_defaults(func=run)
 
 
