@@ -17,8 +17,9 @@ reconciled here (docs/conventions.md, section "MuJoCo"):
   8.7e-19 above it, so the base's Iz is lowered to ``Ix + Iy`` (a relative change of 1e-16);
 * gravity ``(0, 0, -Params.g)``; contacts and joint limits off (``mjDSBL_CONSTRAINT``): the
   URDF's joint limits at +-pi would otherwise act as constraints; armature 0; joint damping
-  from the URDF (``Params.b1, b2``), switched off for the algebraic checks (Pinocchio's
-  RNEA/ABA have no friction) and on in the rollout (the plant's viscous friction);
+  from the URDF (``Params.b1, b2``), switched off against Pinocchio (its RNEA/ABA have no
+  friction), on against the hand-derived model (its b1, b2 terms) and in the rollout (the
+  plant's viscous friction);
 * rotors: each thrust ``F_j = b W_j^2`` along +z_B at its rotor position, the drag torque
   and the rotors' gyroscopic moment (eqs. 45-53) summed into one wrench on ``base`` in
   ``xfrc_applied`` (world frame, about the body's centre of mass ``xipos``, which fusing
@@ -163,16 +164,20 @@ def set_state(robot: MjRobot, d, q: np.ndarray, v: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------- checks
-def mujoco_quantities(robot: MjRobot, s: States) -> dict[str, np.ndarray]:
+def mujoco_quantities(robot: MjRobot, s: States, damping: bool = False
+                      ) -> dict[str, np.ndarray]:
     """ID, bias forces, M and FD of MuJoCo at the states, in Pinocchio's coordinates.
 
-    tau = T^T qfrc_inverse; b = T^T (M_mj [R (w x v_B), 0] + qfrc_bias) (the Coriolis part of
-    the change of velocity coordinates); M = T^T M_mj T; a from qacc.  Joint damping off.
+    tau = T^T qfrc_inverse; b = T^T (M_mj [R (w x v_B), 0] + qfrc_bias - qfrc_passive) (the
+    Coriolis part of the change of velocity coordinates); M = T^T M_mj T; a from qacc.
+    ``damping``: the URDF's joint damping (Params.b1, b2) on, as in the hand-derived model's
+    friction terms, or off, as in Pinocchio's RNEA/ABA.
     """
     mujoco = require_mujoco()
     m = robot.model
     saved = m.opt.disableflags
-    m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
+    if not damping:
+        m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
     d = robot.data()
     out: dict[str, list] = {k: [] for k in ("id", "b", "M", "fd")}
     M_mj = np.zeros((8, 8))
@@ -186,7 +191,7 @@ def mujoco_quantities(robot: MjRobot, s: States) -> dict[str, np.ndarray]:
             mujoco.mj_fullM(m, d, M_mj)
             out["M"].append(T.T @ M_mj @ T)
             coriolis = qacc_from_a(q, v, np.zeros(8))
-            out["b"].append(T.T @ (M_mj @ coriolis + d.qfrc_bias))
+            out["b"].append(T.T @ (M_mj @ coriolis + d.qfrc_bias - d.qfrc_passive))
             d.qfrc_applied[:] = T @ tau
             mujoco.mj_forward(m, d)
             out["fd"].append(a_from_qacc(q, v, d.qacc))
@@ -202,6 +207,7 @@ def algebraic_checks(params: Params, s: States, robot: MjRobot | None = None) ->
 
     robot = robot or build_model(params)
     mj = mujoco_quantities(robot, s)
+    mj_friction = mujoco_quantities(robot, s, damping=True)  # = mj when b1 = b2 = 0
     model = pin.buildModelFromXML(generate_urdf(params), pin.JointModelFreeFlyer())
     data = model.createData()
     ref: dict[str, list] = {k: [] for k in mj}
@@ -222,7 +228,7 @@ def algebraic_checks(params: Params, s: States, robot: MjRobot | None = None) ->
     checks = []
     for k, (label, unit) in names.items():
         checks.append(check_states(f"{label} vs pinocchio", mj[k], np.array(ref[k]), unit))
-        checks.append(check_states(f"{label} vs hand model", mj[k], hand[k], unit))
+        checks.append(check_states(f"{label} vs hand model", mj_friction[k], hand[k], unit))
     return checks
 
 

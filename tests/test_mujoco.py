@@ -84,6 +84,18 @@ def test_algebraic_checks_pass(robot):
     assert by["mj_fullM: mass matrix vs hand model"].max_abs_error < 1e-14
 
 
+def test_joint_friction_from_the_urdf():
+    """With b1, b2 > 0 the URDF's damping is MuJoCo's dof_damping: the checks still pass
+    (off against Pinocchio, on against the hand model's friction terms), and so does the
+    rollout against the plant's viscous friction."""
+    p = dataclasses.replace(TABLE_II, b1=0.02, b2=0.01)
+    robot = E.build_model(p)
+    assert list(robot.model.dof_damping[6:]) == [0.02, 0.01]
+    for c in E.algebraic_checks(p, draw_states(30, 3, p), robot):
+        assert c.passed, c
+    assert E.rollout_error(E.rollout(p, t_final=0.2, dt=1e-3)).max() < E.ROLLOUT_TOLERANCE
+
+
 def test_the_checks_can_fail():
     """A 1 mg heavier base, or qvel's linear part read in B, is caught by the checks."""
     s = draw_states(30, 2)
