@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -34,6 +35,10 @@ def test_model_from_the_urdf(robot):
     # link0's CoM (0, 0, -L0/2) pulls the fused base's CoM below B: m0 L0 / 2 / (m + m0)
     c = TABLE_II.m0 * TABLE_II.L0 / 2 / (TABLE_II.m + TABLE_II.m0)
     assert m.body_ipos[robot.base_id] == pytest.approx([0, 0, -c], abs=1e-15)
+    # the rods' tiny axial inertia is kept (MuJoCo's floor is 1e-15), in the principal frame
+    for link in ("link1", "link2"):
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)
+        assert min(m.body_inertia[i]) == pytest.approx(TABLE_II.rod_axial_inertia, rel=1e-12)
     assert list(m.opt.gravity) == [0.0, 0.0, -TABLE_II.g]
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert np.all(m.dof_armature == 0) and np.all(m.dof_damping == 0)
@@ -148,6 +153,14 @@ def test_cli_engine_mujoco(tmp_path, capsys):
     assert report["engine"] == "mujoco" and report["passed"]
     assert len(report["checks"]) == 10
     assert 1.8 < report["rollout"]["order"] < 2.2
+    # the README's table: the same rows, and the rollout's figures (independent of the
+    # samples; truncation error, not round-off, so stable to 3 digits)
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    block = readme.split("### A third engine: MuJoCo")[1].split("```")[1]
+    rows = {line[:71].strip(): line[71:].split() for line in block.strip().splitlines()[1:]}
+    assert list(rows) == [c["name"] for c in report["checks"]]
+    for c in report["checks"][-2:]:
+        assert float(rows[c["name"]][0]) == pytest.approx(c["max_abs_error"], rel=2e-3)
 
 
 def test_missing_mujoco_is_one_line(monkeypatch, capsys):
