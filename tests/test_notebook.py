@@ -50,15 +50,17 @@ def executed(tmp_path_factory):
     running the paper's full 7 s scenario, so that its figures are the README's)."""
     work = tmp_path_factory.mktemp("tutorial")
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    env_path = os.environ.get("PYTHONPATH", "")
-    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env_path) if p)
+    saved = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), saved) if p)
     try:  # the kernel imports this checkout's qm_pin; files go to a temporary folder
         nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
                                 resources={"metadata": {"path": str(work)}}).execute()
     finally:
-        os.environ["PYTHONPATH"] = env_path
-        if not env_path:
+        if saved is None:
             del os.environ["PYTHONPATH"]
+        else:
+            os.environ["PYTHONPATH"] = saved
+    nbformat.write(nb, work / "executed.ipynb")  # for a look when a test fails
     return nb, work
 
 
