@@ -40,6 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="optimize_out", metavar="DIR",
                    help="output folder (default optimize_out)")
     p.add_argument("--no-html", action="store_true", help="skip the viewer's HTML page")
+    p.add_argument("--json", metavar="FILE",
+                   help="also write the summary as JSON to FILE; '-' prints it on stdout "
+                        "instead of the table")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     p.add_argument("--track", action="store_true",
                    help="track the optimal motion in closed loop with the paper's "
                         "controller on the Pinocchio plant and report the EE error")
@@ -101,26 +105,35 @@ def run(args: argparse.Namespace) -> int:
     outcome = optimize(pb, args.solver, args.out, method=args.transcription,
                        max_iter=args.max_iter, html=not args.no_html)
     s = outcome.solution.summary()
-    print(f"{pb.name}: solver {s['solver']} status {s['status']}, {s['iterations']} "
-          f"iterations, {s['solve_time_s']:.3f} s; cost {s['cost']:.6g}; end-effector error "
-          f"{s['ee_final_error_m']:.3g} m; max constraint violation "
-          f"{s['max_constraint_violation']:.2g}; active bounds: "
-          f"{', '.join(s['active_bounds']) or 'none'}")
-    for path in outcome.paths.values():
-        print(f"wrote {path}")
-    for note in outcome.notes:
-        print(note)
+    paths, report = dict(outcome.paths), None
     if args.track:
         from ocp.tracking import track
 
         report = track(outcome.solution, args.out,
                        xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None)
-        print(report.text())
-        for path in report.paths.values():
-            print(f"wrote {path}")
-        if not report.status.startswith("ok"):
-            raise QmPinError(f"closed-loop tracking stopped: {report.status}")
+        paths.update({f"track {k}": p for k, p in report.paths.items()})
+    _print(args, {"problem": pb.name, **s}, paths, outcome.notes,
+           None if report is None else report.as_dict(),
+           None if report is None else report.text())
+    if report is not None and not report.status.startswith("ok"):
+        raise QmPinError(f"closed-loop tracking stopped: {report.status}")
     return 0
+
+
+def _print(args: argparse.Namespace, summary: dict, paths: dict, notes=(),
+           tracking: dict | None = None, tracking_text: str | None = None) -> None:
+    """The short table (or the JSON with --json -, nothing with --quiet)."""
+    from ..report import emit_json, optimization_table
+
+    if args.json:
+        record = summary if tracking is None else {**summary, "tracking": tracking}
+        written = emit_json(record, args.json)
+        if written is not None:
+            paths = {**paths, "json": written}
+    if args.quiet or args.json == "-":
+        return
+    extra = list(notes) + ([tracking_text] if tracking_text else [])
+    print(optimization_table(summary, paths, extra))
 
 
 _PAPER_ONLY = ("orientation", "via", "free_time", "stationary", "thrust_max", "tilt_max",
@@ -165,8 +178,7 @@ def run_other_vehicle(args: argparse.Namespace) -> int:
                "iterations": sol.iterations, "solve_time_s": sol.solve_time_s,
                "cost": sol.cost, "ee_final_error_m": err}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    print(sol.summary())
-    print(f"wrote {out / 'trajectory.npz'}\nwrote {out / 'summary.json'}")
+    _print(args, summary, {"trajectory": out / "trajectory.npz", "summary": out / "summary.json"})
     if not sol.success:
         raise QmPinError(f"the reach problem was not solved: IPOPT {sol.status}, end-effector "
                          f"error {err:.3g} m (results written to {out})")

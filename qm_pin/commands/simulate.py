@@ -7,7 +7,6 @@ A diverging run keeps what it computed, reports ``status: diverged: ...`` and ex
 from __future__ import annotations
 
 import argparse
-import json
 
 from ..errors import SimulationError
 from ..params import TABLE_II, Params
@@ -46,6 +45,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="drop the attitude-rate jumps (the attitude then lags the reference)")
     p.add_argument("--no-html", action="store_true", help="do not write the viewer HTML")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", metavar="FILE",
+                   help="also write the summary as JSON to FILE; '-' prints it on stdout "
+                        "instead of the table")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="print nothing but errors (no table, no progress bar)")
     p.set_defaults(func=run)
 
 
@@ -64,12 +68,17 @@ def run(args: argparse.Namespace) -> int:
                     params=params,
                     **({"rate_jump_window": args.rate_jump_window}
                        if args.rate_jump_window is not None else {}))
-    result = simulate(cfg, progress=not args.no_progress)
+    from ..report import emit_json, simulation_table
+
+    result = simulate(cfg, progress=not (args.no_progress or args.quiet or args.json == "-"))
     paths = save_results(result, args.out, html=not args.no_html)
     s = result.summary
-    print(json.dumps({k: s[k] for k in ("status", "tracking", "sim_time_s", "wall_time_s",
-                                        "max_rotor_speed", "saturated_time_s")}, indent=1))
-    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    if args.json:
+        written = emit_json(s, args.json)
+        if written is not None:
+            paths = {**paths, "json": written}
+    if not args.quiet and args.json != "-":
+        print(simulation_table(s, paths))
     if s["status"] != "ok":
         raise SimulationError(f"simulation {s['status']} (results up to then saved in "
                               f"{args.out})")

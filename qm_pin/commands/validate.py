@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
@@ -14,7 +12,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="cross-validate the paper's model against Pinocchio")
     p.add_argument("--samples", type=int, default=1000, help="random states (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    p.add_argument("--json", metavar="FILE",
+                   help="also write the figures as JSON to FILE; '-' prints them on stdout "
+                        "instead of the tables")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="print nothing but errors: the exit status says pass (0) or fail (1)")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     p.add_argument("--engine", choices=("pinocchio", "pinocchio-casadi"), default="pinocchio",
                    help="reference: the pin bindings (default), or the Pinocchio-CasADi "
@@ -31,12 +33,12 @@ def run(args: argparse.Namespace) -> int:
         from ..validate import format_report, run as validate
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
+    from ..report import emit_json, files_lines
+
     report = validate(args.samples, args.seed, params)
-    print(format_report(report))
-    if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise QmPinError(f"cannot write {args.json}: {exc.strerror}") from None
-        print(f"wrote {args.json}")
+    written = emit_json(report, args.json) if args.json else None
+    if not args.quiet and args.json != "-":
+        print(format_report(report))
+        if written is not None:
+            print("\n".join([""] + files_lines({"json": written})))
     return 0 if report["passed"] else 1

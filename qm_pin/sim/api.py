@@ -21,9 +21,10 @@ import numpy as np
 
 from ..errors import QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
+from ..report import progress_bar
 from .closed_loop import RECORD, LoopSpec
 from .controller import ControllerConfig, euler_from_R
-from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
+from .engines import Rollout, balanced_chunk, run_casadi, run_pinocchio
 from .plant import PlantConfig
 from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
@@ -190,7 +191,11 @@ def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t_ctrl[:1],
                                              cfg.controller)[0])
     bar = progress_bar(t_ctrl[-1] + cfg.dt * cfg.control_every) if progress else None
-    rollout = _run_engine(cfg, x0, R, bar)
+    try:
+        rollout = _run_engine(cfg, x0, R, bar)
+    finally:
+        if bar is not None:
+            bar.close()
     arrays = _arrays(cfg, rollout, R)
     summary = _summary(cfg, rollout, arrays)
     return SimResult(arrays, summary, cfg)

@@ -9,7 +9,6 @@ alone (not the model build or the compilation).
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -58,23 +57,6 @@ def _truncate(t: np.ndarray, rec: np.ndarray, tilt_min: float, wall: float) -> R
         return Rollout(t, rec, wall)
     k, why = found
     return Rollout(t[:k], rec[:k], wall, f"{why} at t = {t[k]:.4f} s")
-
-
-def progress_bar(total: float, stream=sys.stderr) -> Progress:
-    """A one-line text progress bar for simulated time ``total`` (s)."""
-    finished = []
-
-    def show(t_done: float) -> None:
-        if finished:
-            return
-        frac = min(1.0, t_done / total) if total > 0 else 1.0
-        bar = "#" * int(30 * frac)
-        stream.write(f"\rsimulating [{bar:<30}] {100 * frac:5.1f}%  t = {t_done:.2f} s")
-        if frac >= 1.0:
-            stream.write("\n")
-            finished.append(True)
-        stream.flush()
-    return show
 
 
 # ----------------------------------------------------------------------------- CasADi

@@ -1,0 +1,174 @@
+"""Terminal output of the commands: short human tables, the JSON form, progress bars.
+
+One home for what ``qm-pin simulate``, ``optimize`` and ``validate`` print:
+
+* :func:`table` aligns rows under a header (numbers as ``%.3g``, ``None`` as ``n/a``);
+* :func:`simulation_table`, :func:`optimization_table` are the short summaries of a run
+  (tracking errors or cost, status, where the files are); the whole record stays in the
+  ``summary.json`` each command writes;
+* :func:`emit_json` writes a report as JSON to a file, or to stdout for ``--json -``;
+* :func:`progress_bar` is a tqdm bar over simulated time; tqdm draws a widget in Jupyter
+  (``tqdm.auto``) and nothing when stderr is not a terminal (logs, pipes), so no carriage
+  returns end up in files.
+
+Nothing here computes a figure: every number comes from the summary it is given.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from .errors import QmPinError
+
+#: Channels of the simulation's tracking table, with their units.
+CHANNELS = (("x", "m"), ("y", "m"), ("z", "m"), ("psi", "rad"), ("th1", "rad"),
+            ("th2", "rad"))
+
+
+def fmt(value: Any) -> str:
+    """A cell: floats to 3 significant digits, None (not computed) as 'n/a'."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        return f"{value:.3g}" if 1e-3 <= abs(value) < 1e5 or value == 0 else f"{value:.2e}"
+    return str(value)
+
+
+def table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """Rows under ``header``: first column left-aligned, the others right-aligned."""
+    cells = [list(map(str, header))] + [[fmt(c) for c in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    lines = []
+    for r in cells:
+        parts = [r[0].ljust(widths[0])] + [c.rjust(w) for c, w in zip(r[1:], widths[1:])]
+        lines.append("  ".join(parts).rstrip())
+    return "\n".join(lines)
+
+
+def files_lines(paths: Mapping[str, Any]) -> list[str]:
+    """'files:' then one indented line per written file."""
+    if not paths:
+        return []
+    width = max(len(k) for k in paths)
+    return ["files:"] + [f"  {k:<{width}}  {p}" for k, p in paths.items()]
+
+
+def simulation_table(summary: Mapping[str, Any], paths: Mapping[str, Any]) -> str:
+    """Status, tracking errors per channel (rms, max for t >= tracking_from_s), files."""
+    tracking = summary.get("tracking", {})
+    rows = [(ch, unit, tracking.get(ch, {}).get("rms"), tracking.get(ch, {}).get("max"))
+            for ch, unit in CHANNELS if ch in tracking]
+    since = summary.get("tracking_from_s")
+    head = [f"status: {summary['status']}",
+            f"simulated {fmt(summary.get('sim_time_s'))} s in "
+            f"{fmt(summary.get('wall_time_s'))} s wall "
+            f"({fmt(summary.get('real_time_factor'))}x real time); max rotor speed "
+            f"{fmt(summary.get('max_rotor_speed'))} rad/s, saturated "
+            f"{fmt(summary.get('saturated_time_s'))} s",
+            "",
+            f"tracking error (t >= {fmt(since)} s)" if since is not None else "tracking error"]
+    body = table(("channel", "unit", "rms", "max"), rows)
+    return "\n".join(head + [body, ""] + files_lines(paths))
+
+
+def optimization_table(summary: Mapping[str, Any], paths: Mapping[str, Any],
+                       notes: Sequence[str] = ()) -> str:
+    """Solver, status, iterations, time, cost, end-effector error, constraints, files."""
+    keys = (("problem", "problem", ""), ("vehicle", "vehicle", ""), ("solver", "solver", ""),
+            ("status", "status", ""), ("iterations", "iterations", ""),
+            ("solve time", "solve_time_s", "s"), ("cost", "cost", ""),
+            ("end-effector error", "ee_final_error_m", "m"),
+            ("max constraint violation", "max_constraint_violation", ""))
+    rows = [(label, fmt(summary[key]) + (f" {unit}" if unit else ""))
+            for label, key, unit in keys if key in summary]
+    if "active_bounds" in summary:
+        rows.append(("active bounds", ", ".join(summary["active_bounds"]) or "none"))
+    if isinstance(summary.get("cost"), float):  # the cost to all its digits, for comparisons
+        rows = [(k, f"{summary['cost']:.6g}" if k == "cost" else v) for k, v in rows]
+    width = max(len(k) for k, _ in rows)
+    lines = [f"{k:<{width}}  {v}" for k, v in rows]
+    return "\n".join(lines + list(notes) + [""] + files_lines(paths)).rstrip()
+
+
+def to_json(report: Any) -> str:
+    """The report as indented JSON (non-finite numbers as JSON's NaN/Infinity, as json does)."""
+    return json.dumps(report, indent=2) + "\n"
+
+
+def emit_json(report: Any, target: str, stream=None) -> Path | None:
+    """Write ``report`` as JSON to ``target``: '-' is stdout (returns None), else a file.
+
+    The file is written atomically (a temporary name in the same folder, flushed, synced and
+    renamed): an interrupted run never leaves half a JSON file.
+    """
+    text = to_json(report)
+    if target == "-":
+        (stream or sys.stdout).write(text)
+        return None
+    path = Path(target)
+    try:
+        write_text_atomic(path, text)
+    except OSError as exc:
+        raise QmPinError(f"cannot write {target}: {exc.strerror}") from None
+    return path
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+class ProgressBar:
+    """Progress over simulated time ``total`` (s): call it with the time done, then close().
+
+    A tqdm bar (``tqdm.auto``: a widget in Jupyter, text in a terminal); with ``disable=None``
+    tqdm stays silent when the stream is not a terminal, so logs get no carriage returns.
+    """
+
+    def __init__(self, total: float, desc: str = "simulating", stream=None,
+                 disable: bool | None = None) -> None:
+        from tqdm.auto import tqdm
+
+        self.total = float(total)
+        self._bar = tqdm(total=self.total, desc=desc, unit="s", unit_scale=False,
+                         file=stream if stream is not None else sys.stderr, disable=disable,
+                         leave=True, dynamic_ncols=True,
+                         bar_format="{desc}: {percentage:3.0f}%|{bar}| t = {n:.2f}/"
+                                    "{total:.2f} s [{elapsed}<{remaining}]")
+
+    def __call__(self, t_done: float) -> None:
+        t = min(max(float(t_done), 0.0), self.total)
+        if t > self._bar.n:
+            self._bar.update(t - self._bar.n)
+
+    def close(self) -> None:
+        """End the bar (idempotent)."""
+        self._bar.close()
+
+
+def progress_bar(total: float, desc: str = "simulating", stream=None,
+                 disable: bool | None = None) -> ProgressBar:
+    """A :class:`ProgressBar` over ``total`` seconds of simulated time."""
+    return ProgressBar(total, desc, stream, disable)
