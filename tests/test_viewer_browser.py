@@ -64,7 +64,7 @@ def check_scene_and_animation(page, tmp_path: Path, name: str) -> None:
         assert node in found, f"{node} missing from the page's scene"
     kind = page.evaluate("""() => viewer.scene_tree.children.meshcat.children.qm_pin
         .children.ee_path.children['<object>'].object.type""")
-    assert kind == "Line"
+    assert kind == "Mesh"  # a tube of PATH_RADIUS: WebGL draws every line 1 px wide
     assert page.evaluate("() => viewer.animator.duration") == pytest.approx(2.0, abs=0.05)
     seek(page, 0.0)
     start = translation(scene_matrices(page, LINKS[2:])[LINKS[2]])

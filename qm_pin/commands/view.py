@@ -44,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="web port of the live server (default: first free from 7000)")
     p.add_argument("--frames", action="store_true",
                    help="draw the body, joint and end-effector frames as triads")
+    p.add_argument("--follow", action="store_true",
+                   help="the camera follows the vehicle (results only): the orbit centre "
+                        "rides on the body and the robot fills the view")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     for name in ANGLES:
         p.add_argument(f"--{name}", type=float, default=None, metavar="DEG",
@@ -60,6 +63,8 @@ def _check(args: argparse.Namespace) -> None:
     if args.results and given:
         raise QmPinError(f"{', '.join(given)}: joint angles and attitude are for the "
                          "configuration view, without RESULTS")
+    if args.follow and not args.results:
+        raise QmPinError("--follow: the camera follows a motion; give a RESULTS file")
     if args.port is not None and not 0 < args.port < 65536:
         raise QmPinError(f"--port must be in 1..65535, got {args.port}")
 
@@ -88,7 +93,7 @@ def _write_html(args: argparse.Namespace, params: Params) -> int:
 
     if args.results:
         path = export_html(args.results, args.html, speed=args.speed, fps=args.fps,
-                           params=params, frames=args.frames)
+                           params=params, frames=args.frames, follow=args.follow)
     else:
         path = configuration_html(_q(args), args.html, params, frames=args.frames)
     print(f"wrote {path} (standalone: open it in a browser, no server needed)")
@@ -115,7 +120,7 @@ def _serve(args: argparse.Namespace, params: Params) -> int:
         server, vis = start_live(host, args.port)
         if args.results:
             show_motion(vis, args.results, speed=args.speed, fps=args.fps, params=params,
-                        frames=args.frames)
+                        frames=args.frames, follow=args.follow)
         else:
             show_configuration(vis, _q(args), params, frames=args.frames)
         print(f"viewer at {server.web_url}  (Ctrl-C to stop)", flush=True)

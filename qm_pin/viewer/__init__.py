@@ -64,11 +64,14 @@ def show_configuration(vis: meshcat.Visualizer, q: np.ndarray, params: Params = 
 
 def show_motion(vis: meshcat.Visualizer, results: ResultsSource, speed: float = 1.0,
                 fps: float = DEFAULT_FPS, params: Params = TABLE_II, frames: bool = False,
-                play: bool = True) -> Motion:
-    """Draw a results file (path or arrays) on ``vis`` and load it as an animation."""
+                play: bool = True, follow: bool = False) -> Motion:
+    """Draw a results file (path or arrays) on ``vis`` and load it as an animation.
+
+    ``follow``: the camera follows the vehicle (orbit centre on the body, robot framed).
+    """
     motion = results if isinstance(results, Motion) else load_motion(results, params)
     scene = build_scene(vis, params, frames=frames)
-    play_motion(scene, motion, fps=fps, speed=speed, play=play)
+    play_motion(scene, motion, fps=fps, speed=speed, play=play, follow=follow)
     return motion
 
 
@@ -84,14 +87,16 @@ def _write(vis: meshcat.Visualizer, html_path: str | Path) -> Path:
 
 def export_html(results: ResultsSource | Motion, html_path: str | Path, speed: float = 1.0,
                 fps: float = DEFAULT_FPS, params: Params = TABLE_II,
-                frames: bool = False) -> Path:
+                frames: bool = False, follow: bool = False) -> Path:
     """Write one standalone HTML file that plays ``results`` offline; returns its path.
 
     ``results`` is a results-file path, a mapping of arrays with the same keys, or a
     :class:`Motion`.  The page needs no server and no network (open it with any browser).
+    ``follow``: the camera follows the vehicle.
     """
     vis = recording_visualizer()
-    show_motion(vis, results, speed=speed, fps=fps, params=params, frames=frames)
+    show_motion(vis, results, speed=speed, fps=fps, params=params, frames=frames,
+                follow=follow)
     return _write(vis, html_path)
 
 

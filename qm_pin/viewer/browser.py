@@ -40,6 +40,45 @@ SCENE_MATRICES_JS = """(prefixes) => {
 }"""
 
 
+#: JavaScript: the share of the picture (0..1) covered by the bounding box, in the picture,
+#: of the scene node at ``path`` as the page's own camera sees it: every vertex of every mesh
+#: and line under the node is taken to the world (matrixWorld) and projected with
+#: ``viewer.camera`` after an orbit-controls update; the box of the projections (normalised
+#: device coordinates, -1..1) is clipped to the view.  Vertices behind the camera count as
+#: off the picture.
+PROJECTED_SHARE_JS = """(path) => {
+  let node = window.viewer.scene_tree;
+  for (const name of path.split("/").filter(x => x)) {
+    node = node.children[name];
+    if (node === undefined) return null;
+  }
+  const THREE = MeshCat.THREE;
+  viewer.render();
+  const camera = viewer.camera;
+  camera.updateMatrixWorld(true);
+  node.object.updateMatrixWorld(true);
+  let lo = [Infinity, Infinity], hi = [-Infinity, -Infinity], n = 0, behind = 0;
+  const v = new THREE.Vector3();
+  node.object.traverse(obj => {
+    if (!obj.visible || !obj.geometry || !obj.geometry.attributes.position) return;
+    const pos = obj.geometry.attributes.position;
+    for (let i = 0; i < pos.count; i++) {
+      v.fromBufferAttribute(pos, i).applyMatrix4(obj.matrixWorld);
+      const c = v.clone().applyMatrix4(camera.matrixWorldInverse);
+      if (c.z >= 0) { behind++; continue; }
+      v.project(camera);
+      lo = [Math.min(lo[0], v.x), Math.min(lo[1], v.y)];
+      hi = [Math.max(hi[0], v.x), Math.max(hi[1], v.y)];
+      n++;
+    }
+  });
+  const clip = x => Math.max(-1, Math.min(1, x));
+  const w = clip(hi[0]) - clip(lo[0]), h = clip(hi[1]) - clip(lo[1]);
+  return {share: n ? Math.max(0, w) * Math.max(0, h) / 4 : 0, ndc_min: lo, ndc_max: hi,
+          vertices: n, behind: behind};
+}"""
+
+
 def chromium_available() -> bool:
     """True if the Chromium binary exists and is executable."""
     return os.access(CHROMIUM, os.X_OK) or shutil.which(CHROMIUM) is not None
@@ -88,6 +127,16 @@ def wait_for_scene(page, node: str = "/meshcat/pinocchio/visuals", timeout_ms: i
 def scene_matrices(page, prefixes: list[str]) -> dict[str, list[float]]:
     """World matrices (column-major, 16 numbers) of scene nodes under ``prefixes``."""
     return page.evaluate(SCENE_MATRICES_JS, prefixes)
+
+
+def projected_share(page, node: str = "/meshcat/pinocchio/visuals") -> dict:
+    """Share of the picture covered by the projected bounding box of ``node`` (see
+    :data:`PROJECTED_SHARE_JS`): ``{"share", "ndc_min", "ndc_max", "vertices", "behind"}``,
+    the box in normalised device coordinates (-1..1 across the picture, y up)."""
+    found = page.evaluate(PROJECTED_SHARE_JS, node)
+    if found is None:
+        raise QmPinError(f"no node {node} in the page's scene")
+    return found
 
 
 def seek(page, time_s: float) -> None:

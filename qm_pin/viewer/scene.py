@@ -7,16 +7,24 @@ visualizer's root ``/meshcat``:
   ``link0_0``, ``link1_0``, ``link2_0``), placed by Pinocchio's ``MeshcatVisualizer``;
 * ``pinocchio/frames/<frame>`` triads of the body, joint and end-effector frames (option);
 * ``qm_pin/inertial_frame`` triad of I; ``qm_pin/ground`` grid on Z = 0;
-* ``qm_pin/ee_path`` actual end-effector path (orange line); ``qm_pin/ee_desired``
-  desired path (cyan line); ``qm_pin/targets/<i>`` (red) and ``qm_pin/via_points/<i>``
-  (yellow) spheres;
+* ``qm_pin/ee_path`` actual end-effector path (orange tube, :data:`PATH_RADIUS`);
+  ``qm_pin/ee_desired`` desired path (cyan tube); ``qm_pin/targets/<i>`` (red) and
+  ``qm_pin/via_points/<i>`` (yellow) spheres;
 * ``qm_pin/rotors`` follows B; ``qm_pin/rotors/rotor<j>`` sits at rotor j (geometry.md:
   1 (+d,0,0), 2 (0,-d,0), 3 (-d,0,0), 4 (0,+d,0) in B); its ``shaft`` is scaled along +z_B
   to the arrow length ``THRUST_SCALE * F_j`` and its ``head`` rides on the tip.
 
-Meshcat 0.3.2 aims its orbit camera at the world origin whatever the transform of
-``/Cameras/default``, so :func:`frame_camera` moves the scene root ``/meshcat`` by minus the
-point of interest and sets the camera position through ``/Cameras/default/rotated/<object>``.
+The URDF's visuals keep their geometry; the viewer paints the arm's rods in
+:data:`LINK_COLORS` (the URDF's orange arm would vanish against the orange path).
+
+Camera.  Meshcat 0.3.2 aims its orbit camera at the world origin whatever the transform of
+``/Cameras/default`` (its viewer has no ``set_cam_target``), so :func:`frame_camera` moves
+the scene root ``/meshcat`` by minus the point of interest (the centre of the bounding box
+of what is framed), which makes that point the orbit centre, and places the camera on
+``/Cameras/default/rotated/<object>`` at the distance where the whole box fits the view
+(:func:`fit_distance`, the three.js camera Meshcat creates: 75 deg vertical field of view).
+"Follow the vehicle" keyframes that root shift on the body's position in the animation, so
+the orbit centre rides with the vehicle.
 """
 
 from __future__ import annotations
@@ -42,6 +50,19 @@ GRID_HALF, GRID_STEP = 2.0, 0.25  # m
 FRAME_AXIS = 0.1  # m, triads of the model frames
 COLORS = {"ee_path": 0xff7f0e, "ee_desired": 0x17becf, "targets": 0xd62728,
           "via_points": 0xffd700, "thrust": 0x2ca02c, "ground": 0x888888}
+#: Colours (RGBA, 0..1) of the arm's visuals: rod 0 (fixed under B), link 1, link 2.
+LINK_COLORS = {"link0_0": (0.15, 0.15, 0.15, 1.0), "link1_0": (0.90, 0.10, 0.45, 1.0),
+               "link2_0": (0.98, 0.98, 0.98, 1.0)}
+#: Radius of the path tubes, m, and the sides of their cross-section.  The desired path is
+#: a wider translucent sleeve around the actual one (they coincide to 1e-4 m when tracking).
+PATH_RADIUS, PATH_SIDES = 0.003, 8
+DESIRED_RADIUS, DESIRED_OPACITY = 0.007, 0.35
+#: Meshcat 0.3.2's default camera: three.js PerspectiveCamera(75 deg vertical fov, ...).
+CAMERA_FOV_DEG = 75.0
+#: Narrowest width/height the framing plans for (the README picture is 1024 x 768).
+CAMERA_MIN_ASPECT = 4.0 / 3.0
+#: Default viewing direction (from the framed centre towards the camera), in I.
+CAMERA_DIRECTION = (0.6, -1.0, 0.15)
 #: Frames drawn as triads with ``frames=True``.
 TRIAD_FRAMES = ("base", "joint1", "joint2", "ee")
 ROOT = "qm_pin"
@@ -99,6 +120,9 @@ def build_scene(vis: meshcat.Visualizer, params: Params = TABLE_II,
                 frames: bool = False) -> Scene:
     """Robot, inertial frame, ground grid and rotor arrows on ``vis``."""
     robot = load_robot(params, with_visuals=True)
+    for geom in robot.visual_model.geometryObjects:
+        if geom.name in LINK_COLORS:
+            geom.meshColor = np.array(LINK_COLORS[geom.name])
     viz = MeshcatVisualizer(robot.model, visual_model=robot.visual_model)
     viz.initViewer(viewer=vis)
     viz.loadViewerModel(rootNodeName="pinocchio")
@@ -155,12 +179,70 @@ def _place_rotors(target, q: np.ndarray, thrust: np.ndarray | None) -> None:
 
 
 def draw_line(vis: meshcat.Visualizer, name: str, points: np.ndarray, color: int,
-              max_points: int = 2000) -> None:
-    """A polyline through ``points`` (N, 3) in I, m (thinned to ``max_points``)."""
+              max_points: int = 1000, radius: float = PATH_RADIUS,
+              opacity: float = 1.0) -> None:
+    """A tube of ``radius`` (m) along the polyline ``points`` (N, 3) in I, m.
+
+    WebGL ignores line widths (three.js lines are 1 px whatever ``linewidth``), so paths are
+    meshes: :func:`tube_mesh` over the points thinned to ``max_points``.
+    """
     step = max(1, int(np.ceil(len(points) / max_points)))
-    pts = np.vstack([points[::step], points[-1:]]).astype(np.float32).T
-    vis[f"{ROOT}/{name}"].set_object(mg.Line(mg.PointsGeometry(pts),
-                                             mg.LineBasicMaterial(color=color, linewidth=3)))
+    pts = np.vstack([points[::step], points[-1:]])
+    vertices, faces = tube_mesh(pts, radius)
+    node = vis[f"{ROOT}/{name}"]
+    material = mg.MeshLambertMaterial(color=color, opacity=opacity,
+                                      transparent=opacity < 1.0)
+    if len(faces) == 0:  # a motion that never moves the point: a dot
+        node.set_object(mg.Sphere(radius), material)
+        node.set_transform(tf.translation_matrix(np.asarray(points, dtype=float)[0]))
+        return
+    node.set_object(mg.TriangularMeshGeometry(vertices.astype(np.float32), faces), material)
+
+
+def tube_mesh(points: np.ndarray, radius: float, sides: int = PATH_SIDES
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (M, 3) and triangles (F, 3) of a tube of ``radius`` around a polyline.
+
+    Repeated points are dropped; the cross-sections are carried along the curve by parallel
+    transport (each ring's normal is the previous one with its tangential part removed), so
+    the tube does not twist.  Fewer than two distinct points give no triangles.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.uint32)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9])
+    pts = pts[keep]
+    if len(pts) < 2:
+        return pts, np.zeros((0, 3), dtype=np.uint32)
+    seg = np.diff(pts, axis=0)
+    seg /= np.linalg.norm(seg, axis=1)[:, None]
+    tangents = np.vstack([seg[:1], seg[:-1] + seg[1:], seg[-1:]])
+    norms = np.linalg.norm(tangents, axis=1)
+    tangents[norms < 1e-12] = np.vstack([seg, seg[-1:]])[norms < 1e-12]  # a U-turn
+    tangents /= np.linalg.norm(tangents, axis=1)[:, None]
+    helper = np.eye(3)[int(np.argmin(np.abs(tangents[0])))]
+    normal = np.cross(tangents[0], helper)
+    normal /= np.linalg.norm(normal)
+    angles = 2 * np.pi * np.arange(sides) / sides
+    rings = np.empty((len(pts), sides, 3))
+    for i, (p, t) in enumerate(zip(pts, tangents)):
+        normal = normal - (normal @ t) * t
+        n = np.linalg.norm(normal)
+        if n < 1e-9:  # the tangent turned onto the normal: start a fresh one
+            helper = np.eye(3)[int(np.argmin(np.abs(t)))]
+            normal = np.cross(t, helper)
+            n = np.linalg.norm(normal)
+        normal = normal / n
+        binormal = np.cross(t, normal)
+        rings[i] = p + radius * (np.cos(angles)[:, None] * normal
+                                 + np.sin(angles)[:, None] * binormal)
+    k = np.arange(len(pts) - 1)[:, None] * sides
+    j = np.arange(sides)[None, :]
+    a, b = k + j, k + (j + 1) % sides
+    c, d = a + sides, b + sides
+    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3),
+                            np.stack([a, d, c], -1).reshape(-1, 3)]).astype(np.uint32)
+    return rings.reshape(-1, 3), faces
 
 
 def draw_markers(vis: meshcat.Visualizer, name: str, points: np.ndarray, color: int) -> None:
@@ -172,34 +254,70 @@ def draw_markers(vis: meshcat.Visualizer, name: str, points: np.ndarray, color: 
         node.set_transform(tf.translation_matrix(p))
 
 
+def fit_distance(points: np.ndarray, centre: np.ndarray, direction, fov_deg: float =
+                 CAMERA_FOV_DEG, aspect: float = CAMERA_MIN_ASPECT, margin: float = 0.9
+                 ) -> float:
+    """Distance from ``centre`` along ``direction`` at which every point is in the view.
+
+    The camera looks from ``centre + dist * d`` at ``centre`` (d the unit direction), with
+    Z of I up on the picture.  A point at r from the centre projects inside the view when
+    its lateral offsets (x right, y up) satisfy |y| <= m tan(fov/2) (dist - r.d) and
+    |x| <= m aspect tan(fov/2) (dist - r.d): the smallest such dist over the points, with
+    ``margin`` m the share of the half-view they may fill.
+    """
+    d = np.asarray(direction, dtype=float)
+    d /= np.linalg.norm(d)
+    right = np.cross([0.0, 0.0, 1.0], d)
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-9 else np.array(
+        [1.0, 0.0, 0.0])
+    up = np.cross(d, right)
+    r = np.asarray(points, dtype=float).reshape(-1, 3) - centre
+    tan_v = margin * np.tan(np.radians(fov_deg) / 2)
+    tan_h = aspect * tan_v
+    need = np.maximum(np.abs(r @ up) / tan_v, np.abs(r @ right) / tan_h) + r @ d
+    return float(need.max())
+
+
+def bounding_box(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners (3,) of the axis-aligned box of ``points`` (N, 3), m."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    return pts.min(axis=0), pts.max(axis=0)
+
+
 def frame_camera(vis: meshcat.Visualizer, points: np.ndarray,
-                 direction=(0.5, -1.4, 0.3), min_distance: float = 0.8) -> None:
-    """Aim the camera at the centre of ``points`` (N, 3 in I, m) from ``direction``.
+                 direction=CAMERA_DIRECTION, min_distance: float = 0.5) -> np.ndarray:
+    """Aim the camera at the centre of the bounding box of ``points`` (N, 3 in I, m).
 
     The scene root is shifted so that the centre sits at the world origin, where meshcat
-    0.3.2's orbit controls look; the camera distance grows with the extent of the points.
+    0.3.2's orbit controls look (the orbit centre); the camera sits along ``direction`` at
+    the distance where all the points are in the view (:func:`fit_distance`), no closer
+    than ``min_distance``.  Returns the centre.
     """
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    lo, hi = bounding_box(points)
     centre = (lo + hi) / 2
-    extent = float(np.linalg.norm(hi - lo))
-    dist = max(min_distance, 0.9 * extent)
+    dist = max(min_distance, fit_distance(points, centre, direction))
     d = np.asarray(direction, dtype=float)
     X, Y, Z = dist * d / np.linalg.norm(d)
     vis.set_transform(tf.translation_matrix(-centre))
     # /Cameras/default/rotated is turned Y-up -> Z-up: world (X, Y, Z) is local (X, Z, -Y).
     vis["/Cameras/default"].set_transform(np.eye(4))
     vis["/Cameras/default/rotated/<object>"].set_property("position", [X, Z, -Y])
+    return centre
 
 
-def robot_points(robot: Robot, q: np.ndarray, params: Params = TABLE_II) -> np.ndarray:
-    """Points that bound the robot at ``q`` (rotor tips and frames), in I, m."""
+def robot_points(robot: Robot, q: np.ndarray, params: Params = TABLE_II,
+                 arrow: float = 0.0) -> np.ndarray:
+    """Points that bound the robot at ``q`` (rotor tips and frames), in I, m.
+
+    ``arrow`` (m): also the tips of thrust arrows of that length above the rotors (+z_B).
+    """
     data = robot.data()
     pin.framesForwardKinematics(robot.model, data, q)
     base = data.oMf[robot.frame_id("base")]
     tips = [base.act(p) for p in rotor_positions(params) * 1.3]
     frames = [data.oMf[robot.frame_id(n)].translation for n in TRIAD_FRAMES]
-    return np.array(tips + frames)
+    arrows = [base.act(p + [0.0, 0.0, arrow]) for p in rotor_positions(params)] if arrow else []
+    return np.array(tips + frames + arrows)
 
 
 def new_scene_visualizer(window) -> meshcat.Visualizer:
