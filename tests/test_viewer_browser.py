@@ -19,6 +19,7 @@ from qm_pin.viewer.browser import (
     CHROMIUM,
     chromium_available,
     chromium_page,
+    projected_share,
     scene_matrices,
     seek,
     wait_for_scene,
@@ -102,6 +103,32 @@ def test_live_page_shows_the_motion(browser_ok, tmp_path):
     finally:
         server.stop()
     assert server.process.poll() is not None
+
+
+#: Least share of the picture the robot's projected bounding box covers with --follow
+#: (measured 0.16 at t = 0 and 0.11 at t = 1.9 s on motion()).
+MIN_FOLLOW_SHARE = 0.08
+
+
+def inside(found: dict) -> bool:
+    """The projected box lies in the picture (normalised device coordinates within -1..1)."""
+    return found["behind"] == 0 and min(found["ndc_min"]) > -1 and max(found["ndc_max"]) < 1
+
+
+def test_follow_keeps_the_robot_large_and_centred(browser_ok, tmp_path):
+    html = export_html(motion(), tmp_path / "follow.html", follow=True)
+    with chromium_page() as page:
+        page.goto(html.as_uri())
+        wait_for_scene(page)
+        for t in (0.0, 1.0, 1.9):  # the body moves 0.4 m in X and 0.2 m up meanwhile
+            seek(page, t)
+            robot = projected_share(page)
+            assert inside(robot) and robot["share"] >= MIN_FOLLOW_SHARE, (t, robot)
+            centre = (np.array(robot["ndc_min"]) + np.array(robot["ndc_max"])) / 2
+            assert np.all(np.abs(centre) < 0.4), (t, robot)
+        # control: the measure follows the camera (3x farther: ~1/9 of the share)
+        page.evaluate("() => { viewer.camera.position.multiplyScalar(3); viewer.render(); }")
+        assert projected_share(page)["share"] < MIN_FOLLOW_SHARE / 3
 
 
 def non_loopback_addresses() -> list[str]:
