@@ -115,20 +115,32 @@ def inside(found: dict) -> bool:
     return found["behind"] == 0 and min(found["ndc_min"]) > -1 and max(found["ndc_max"]) < 1
 
 
+def check_follow(page) -> None:
+    wait_for_scene(page)
+    for t in (0.0, 1.0, 1.9):  # the body moves 0.4 m in X and 0.2 m up meanwhile
+        seek(page, t)
+        robot = projected_share(page)
+        assert inside(robot) and robot["share"] >= MIN_FOLLOW_SHARE, (t, robot)
+        centre = (np.array(robot["ndc_min"]) + np.array(robot["ndc_max"])) / 2
+        assert np.all(np.abs(centre) < 0.4), (t, robot)
+    # control: the measure follows the camera (3x farther: ~1/9 of the share)
+    page.evaluate("() => { viewer.camera.position.multiplyScalar(3); viewer.render(); }")
+    assert projected_share(page)["share"] < MIN_FOLLOW_SHARE / 3
+
+
 def test_follow_keeps_the_robot_large_and_centred(browser_ok, tmp_path):
     html = export_html(motion(), tmp_path / "follow.html", follow=True)
     with chromium_page() as page:
         page.goto(html.as_uri())
-        wait_for_scene(page)
-        for t in (0.0, 1.0, 1.9):  # the body moves 0.4 m in X and 0.2 m up meanwhile
-            seek(page, t)
-            robot = projected_share(page)
-            assert inside(robot) and robot["share"] >= MIN_FOLLOW_SHARE, (t, robot)
-            centre = (np.array(robot["ndc_min"]) + np.array(robot["ndc_max"])) / 2
-            assert np.all(np.abs(centre) < 0.4), (t, robot)
-        # control: the measure follows the camera (3x farther: ~1/9 of the share)
-        page.evaluate("() => { viewer.camera.position.multiplyScalar(3); viewer.render(); }")
-        assert projected_share(page)["share"] < MIN_FOLLOW_SHARE / 3
+        check_follow(page)
+    server, vis = start_live()  # the live viewer, as `qm-pin view RESULTS --follow`
+    try:
+        show_motion(vis, motion(), follow=True)
+        with chromium_page() as page:
+            page.goto(server.web_url)
+            check_follow(page)
+    finally:
+        server.stop()
 
 
 def non_loopback_addresses() -> list[str]:

@@ -136,6 +136,14 @@ def test_follow_keys_the_orbit_centre_on_the_body(tmp_path):
         np.linalg.norm(q[-1, :3] - q[0, :3]), rel=1e-6)
 
 
+def test_cli_follow_writes_the_follow_page(tmp_path):
+    results = tmp_path / "r.npz"
+    np.savez(results, **motion())
+    page = tmp_path / "f.html"
+    assert cli.main(["view", str(results), "--html", str(page), "--follow"]) == 0
+    assert root_keys(decoded(page.read_text())) is not None
+
+
 def test_follow_needs_a_motion(capsys):
     assert cli.main(["view", "--follow", "--html", "x.html"]) == 2
     assert "--follow" in capsys.readouterr().err
