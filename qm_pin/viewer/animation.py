@@ -46,7 +46,6 @@ def draw_motion(scene: Scene, motion: Motion, follow: bool = False) -> np.ndarra
         if markers is not None and len(markers):
             draw_markers(vis, name, markers, COLORS[name])
             pts.append(markers)
-    robot0 = robot_points(scene.robot, motion.q[0], scene.robot.params)
     if follow:  # the robot and its thrust arrows at t = 0
         arrow = 0.0 if motion.thrust is None else float(arrow_lengths(motion.thrust[0]).max())
         centre = frame_camera(vis, robot_points(scene.robot, motion.q[0], scene.robot.params,
