@@ -7,9 +7,9 @@ One home for what ``qm-pin simulate``, ``optimize`` and ``validate`` print:
   (tracking errors or cost, status, where the files are); the whole record stays in the
   ``summary.json`` each command writes;
 * :func:`emit_json` writes a report as JSON to a file, or to stdout for ``--json -``;
-* :func:`progress_bar` is a tqdm bar over simulated time; tqdm draws a widget in Jupyter
-  (``tqdm.auto``) and nothing when stderr is not a terminal (logs, pipes), so no carriage
-  returns end up in files.
+* :func:`progress_bar` is a tqdm bar over simulated time: a widget in Jupyter (text there
+  without ipywidgets), text in a terminal, nothing when stderr is not a terminal otherwise
+  (logs, pipes), so no carriage returns end up in files.
 
 Nothing here computes a figure: every number comes from the summary it is given.
 """
@@ -140,17 +140,43 @@ def write_text_atomic(path: Path, text: str) -> None:
         raise
 
 
+def _in_notebook() -> bool:
+    """True inside a Jupyter kernel (ipykernel loaded and an IPython kernel running)."""
+    shell = sys.modules.get("IPython")
+    if shell is None or "ipykernel" not in sys.modules:
+        return False
+    try:
+        return shell.get_ipython() is not None and hasattr(shell.get_ipython(), "kernel")
+    except Exception:  # noqa: BLE001 - any IPython oddity: not a notebook
+        return False
+
+
+def _bar_class(disable: bool | None):
+    """tqdm's class and ``disable`` for this process: the widget in Jupyter when ipywidgets
+    is there, else text (Jupyter renders the carriage returns; a terminal too; anything else
+    that is not a terminal gets nothing, tqdm's ``disable=None``)."""
+    if _in_notebook():
+        try:
+            import ipywidgets  # noqa: F401
+            from tqdm.notebook import tqdm
+        except ImportError:
+            from tqdm import tqdm
+        return tqdm, (False if disable is None else disable)
+    from tqdm import tqdm
+    return tqdm, disable
+
+
 class ProgressBar:
     """Progress over simulated time ``total`` (s): call it with the time done, then close().
 
-    A tqdm bar (``tqdm.auto``: a widget in Jupyter, text in a terminal); with ``disable=None``
-    tqdm stays silent when the stream is not a terminal, so logs get no carriage returns.
+    A tqdm bar: a widget in Jupyter (with ipywidgets), text in a terminal, nothing when the
+    stream is not a terminal outside Jupyter (``disable=None``), so logs get no carriage
+    returns.
     """
 
     def __init__(self, total: float, desc: str = "simulating", stream=None,
                  disable: bool | None = None) -> None:
-        from tqdm.auto import tqdm
-
+        tqdm, disable = _bar_class(disable)
         self.total = float(total)
         self._bar = tqdm(total=self.total, desc=desc, unit="s", unit_scale=False,
                          file=stream if stream is not None else sys.stderr, disable=disable,

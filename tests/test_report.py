@@ -100,3 +100,29 @@ def test_optimize_json_dash_matches_summary(tmp_path, capsys):
     written = json.loads((out / "summary.json").read_text())
     assert printed["cost"] == pytest.approx(written["cost"], rel=1e-12)
     assert printed["status"] == written["status"] and printed["problem"] == "canonical"
+
+
+def test_progress_bar_shows_in_a_jupyter_kernel():
+    """In a notebook the bar is drawn (widget with ipywidgets, else text), not disabled."""
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    import os
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parent.parent)
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(
+        f"import sys; sys.path.insert(0, {root!r})\n"
+        "from qm_pin.report import progress_bar\n"
+        "bar = progress_bar(1.0)\n"
+        "for t in (0.25, 0.5, 1.0):\n    bar(t)\n"
+        "bar.close()")]
+    env_path = os.environ.get("PYTHONPATH")
+    nbclient.NotebookClient(nb, timeout=60, kernel_name="python3",
+                            resources={"metadata": {"path": root}}).execute()
+    outputs = nb.cells[0].outputs
+    assert outputs, f"no output in the notebook (PYTHONPATH={env_path})"
+    text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
+    widget = any(o.get("output_type") == "display_data" for o in outputs)
+    assert widget or "100%" in text, outputs
