@@ -2,11 +2,17 @@
 
 The one place where qm-pin calls the C compiler for generated code (the simulator's closed
 loop, the optimiser's stage functions and Riccati pass; the C++ generator of
-:mod:`qm_pin.pincasadi` shares the cache folder).  Libraries live under :func:`cache_root`
-(``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``, else ``~/.cache/qm-pin``), named
-by a SHA-256 of the serialised Function (or source), the flags, the CPU and the CasADi
-version, so each is built once per machine and a later process only loads it.  Builds write
-to a temporary name and rename it, so concurrent processes never load a partial file.
+:mod:`qm_pin.pincasadi` shares the cache folder).  Libraries live under
+:func:`~qm_pin.cache.usable_root` ``/compiled``, named by a SHA-256 of the serialised Function
+(or source), the flags, the CPU and the CasADi version, so each is built once per machine
+and a later process only loads it.
+
+Each library is trusted only after :func:`qm_pin.cache.check` (size, SHA-256 and versions of
+its stamp) and loaded in a guarded way: a corrupt, missing or stale library is rebuilt, a
+library that still does not load is rebuilt once more, and after that the Function runs on
+CasADi's virtual machine (``fallback=True``) or a :class:`QmPinError` is raised.  Builds
+write to a temporary name and rename it under a lock, so concurrent processes never load a
+partial file (see ``docs/reliability.md``).
 
 Never compile with ``-ffast-math`` here: a shared library linked with it switches the whole
 process to flush-to-zero when it is loaded.
@@ -21,31 +27,25 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
 
+from . import cache
+from .cache import cache_root  # noqa: F401  (public: the cache folder of the project)
 from .errors import QmPinError
 
 #: Bump to invalidate every cached library when the generated code changes meaning.
 CACHE_VERSION = "2"
 
 
-def cache_root() -> Path:
-    """``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``, else ``~/.cache/qm-pin``."""
-    if os.environ.get("QM_PIN_CACHE_DIR"):
-        return Path(os.environ["QM_PIN_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "qm-pin"
-
-
 def cache_dir() -> Path:
-    """Folder of the compiled libraries (created on demand)."""
-    path = cache_root() / "compiled"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    """Folder of the compiled libraries (created on demand; a private one if unusable)."""
+    return cache.subfolder("compiled")
 
 
+@lru_cache(maxsize=1)
 def machine_key() -> str:
     """CPU, platform and CasADi version: part of every cache key (-march=native code)."""
     cpu = platform.processor()
@@ -67,39 +67,77 @@ def compiler() -> str | None:
     return None
 
 
+def _versions(cc: str, flags: tuple[str, ...]) -> dict[str, str]:
+    return cache.version_stamp(compiler=cc, flags=" ".join(flags), machine=machine_key())
+
+
 def _link(cc: str, flags: tuple[str, ...], source: Path, lib: Path) -> None:
-    partial = lib.with_suffix(f".{os.getpid()}.tmp")
+    """Compile ``source`` to ``lib`` (temporary name, rename, then the stamp)."""
+    partial = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")
     cmd = [cc, *flags, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise QmPinError(f"compiling {source.name} failed: {res.stderr.strip()[:200]}")
-    os.replace(partial, lib)
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise QmPinError(f"compiling {source.name} failed: {res.stderr.strip()[:200]}")
+        with open(partial, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(partial, lib)
+    finally:
+        partial.unlink(missing_ok=True)
+    cache.write_stamp(lib, _versions(cc, flags))
+
+
+def _ensure(lib: Path, cc: str, flags: tuple[str, ...], build, force: bool = False) -> None:
+    """Make ``lib`` a library that passes its check: build it (``build()``) if it does not."""
+    versions = _versions(cc, flags)
+    why = None if force else cache.check(lib, versions)
+    if why is None and not force:
+        return
+    with cache.build_lock(lib):
+        why = cache.check(lib, versions)  # another process may have built it meanwhile
+        if why is None and not force:
+            return
+        if force or why not in ("missing",):
+            cache.note(f"cached {lib.name} is unusable ({'does not load' if force else why}); "
+                       "rebuilding it")
+        cache.discard(lib)
+        build()
 
 
 def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
              fallback: bool = False, quiet: bool = False) -> ca.Function:
     """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
 
-    Without a C compiler, or if the build fails, ``fallback=True`` returns ``f`` itself
-    (CasADi's virtual machine, slower; a one-line note unless ``quiet``), and
-    ``fallback=False`` raises :class:`QmPinError`.
+    Without a C compiler or a usable cache folder, or if the build fails, ``fallback=True``
+    returns ``f`` itself (CasADi's virtual machine, slower; a one-line note unless
+    ``quiet``), and ``fallback=False`` raises :class:`QmPinError`.
     """
     cc = compiler()
     if cc is None:
         return _fallback(f, "no C compiler found", fallback, quiet)
     content = f"{key}|{flags}|{machine_key()}|".encode() + f.serialize().encode()
-    lib = cache_dir() / f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
-    if not lib.exists():
+    name = f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
+
+    def build() -> None:
+        with tempfile.TemporaryDirectory() as tmp:
+            source = Path(tmp) / f"{f.name()}.c"
+            generator = ca.CodeGenerator(source.name, {"with_header": False})
+            generator.add(f)
+            generator.generate(tmp + os.sep)
+            _link(cc, flags, source, lib)
+
+    why = ""
+    for attempt in range(2):
         try:
-            with tempfile.TemporaryDirectory() as tmp:
-                source = Path(tmp) / f"{f.name()}.c"
-                generator = ca.CodeGenerator(source.name, {"with_header": False})
-                generator.add(f)
-                generator.generate(tmp + os.sep)
-                _link(cc, flags, source, lib)
+            lib = cache_dir() / name
+            _ensure(lib, cc, flags, build, force=attempt > 0)
         except (QmPinError, OSError) as exc:
             return _fallback(f, str(exc), fallback, quiet)
-    return ca.external(f.name(), str(lib))
+        try:
+            return ca.external(f.name(), str(lib))
+        except RuntimeError as exc:  # verified but not loadable (e.g. built elsewhere)
+            why = str(exc).strip().splitlines()[-1][:200] if str(exc).strip() else "load failed"
+    return _fallback(f, f"{name} does not load ({why})", fallback, quiet)
 
 
 def _fallback(f: ca.Function, why: str, fallback: bool, quiet: bool) -> ca.Function:
@@ -112,7 +150,11 @@ def _fallback(f: ca.Function, why: str, fallback: bool, quiet: bool) -> ca.Funct
 
 
 def compiled_c_library(source: Path, flags: tuple[str, ...] = ("-O3",)):
-    """``ctypes.CDLL`` of a C source file, built once and cached by its content."""
+    """``ctypes.CDLL`` of a C source file, built once and cached by its content.
+
+    Checked and loaded like :func:`compiled`; :class:`QmPinError` if it cannot be built or
+    loaded.
+    """
     import ctypes
 
     cc = compiler()
@@ -120,7 +162,13 @@ def compiled_c_library(source: Path, flags: tuple[str, ...] = ("-O3",)):
         raise QmPinError(f"no C compiler (gcc or cc) found to build {Path(source).name}")
     text = Path(source).read_bytes()
     digest = hashlib.sha256(text + f"{flags}|{machine_key()}".encode()).hexdigest()[:20]
-    lib = cache_dir() / f"{Path(source).stem}_{digest}.so"
-    if not lib.exists():
-        _link(cc, flags, Path(source), lib)
-    return ctypes.CDLL(str(lib))
+    why = ""
+    for attempt in range(2):
+        lib = cache_dir() / f"{Path(source).stem}_{digest}.so"
+        _ensure(lib, cc, flags, lambda: _link(cc, flags, Path(source), lib),
+                force=attempt > 0)
+        try:
+            return ctypes.CDLL(str(lib))
+        except OSError as exc:
+            why = str(exc)[:200]
+    raise QmPinError(f"cannot load the compiled {Path(source).name} ({why})")

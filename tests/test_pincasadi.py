@@ -192,6 +192,8 @@ def test_functions_are_cached_by_urdf_content(paper_funcs, tmp_path, monkeypatch
     monkeypatch.setenv("QM_PIN_CACHE_DIR", str(tmp_path))  # empty cache, same generator
     (tmp_path / exe.parent.name).mkdir()
     (tmp_path / exe.parent.name / build.EXECUTABLE).symlink_to(exe)
+    stamp = exe.with_name(exe.name + ".stamp.json")  # its integrity stamp (qm_pin.cache)
+    (tmp_path / exe.parent.name / stamp.name).symlink_to(stamp)
     calls = []
     real_run = subprocess.run
 

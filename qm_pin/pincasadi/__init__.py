@@ -3,7 +3,10 @@
 The PyPI wheel of pin ships no ``pinocchio.casadi``.  This package compiles (once, cached: see
 :mod:`qm_pin.pincasadi.build`) a small C++ program that casts the ``ModelTpl<double>`` parsed
 from a URDF to ``ModelTpl<casadi::SX>``, runs Pinocchio's templates on SX symbols and saves
-``casadi.Function`` files; the Functions of a URDF are cached by the URDF's SHA-256.
+``casadi.Function`` files; the Functions of a URDF are cached by the URDF's SHA-256.  Each
+cached folder has a ``manifest.json`` with the size and SHA-256 of every file and the versions
+it was made with; a folder that does not match it (a truncated, altered or missing file, other
+versions) is regenerated before anything in it is deserialised (see ``docs/reliability.md``).
 
 >>> from qm_pin.pincasadi import pinocchio_functions
 >>> f = pinocchio_functions("robot.urdf", frames=("ee",))    # doctest: +SKIP
@@ -36,10 +39,10 @@ from pathlib import Path
 import casadi as ca
 import pinocchio as pin
 
+from .. import cache
 from ..errors import ModelError
 from ..params import TABLE_II, Params
-from .build import (PinCasadiBuildError, PinCasadiUnavailable, cache_root, generator,
-                    toolchain)
+from .build import PinCasadiBuildError, PinCasadiUnavailable, generator, toolchain
 
 __all__ = ["PinFunctions", "pinocchio_functions", "paper_vehicle_functions", "ROOTS",
            "PinCasadiUnavailable", "PinCasadiBuildError", "toolchain"]
@@ -120,39 +123,96 @@ def pinocchio_functions(urdf: str | Path, root: str = "free-flyer",
             raise ModelError(f"the URDF has no frame named '{name}'")
     exe = generator()
     sha = hashlib.sha256(xml.encode()).hexdigest()
-    folder = _generated(exe, xml, sha, root, frames)
-    fun = {n: ca.Function.load(str(folder / f"{n}.casadi")) for n in _DYNAMICS}
-    frame_funs = {n: ca.Function.load(str(folder / f"frame_{i}.casadi"))
-                  for i, n in enumerate(frames)}
-    return PinFunctions(model=model, root=root, urdf_sha256=sha, frames=frame_funs, **fun)
-
-
-def _generated(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, ...]) -> Path:
-    """Folder of the generated Function files (created by running the generator if absent)."""
-    key = hashlib.sha256("\0".join((exe.parent.name, sha, root, *frames)).encode()).hexdigest()
-    folder = cache_root() / "functions" / key[:24]
-    if (folder / "manifest.json").is_file():
-        return folder
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".tmp-"))
-    try:
-        (tmp / "model.urdf").write_text(xml, encoding="utf-8")
-        res = subprocess.run([str(exe), str(tmp / "model.urdf"), root, str(tmp), *frames],
-                             capture_output=True, text=True, check=False)
-        if res.returncode != 0:
-            msg = res.stderr.strip().splitlines()[-1] if res.stderr.strip() else "no output"
-            raise PinCasadiBuildError(f"the Pinocchio-CasADi generator failed: {msg}")
-        manifest = {"urdf_sha256": sha, "root": root, "frames": list(frames),
-                    "generator": exe.parent.name}
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1), encoding="utf-8")
+    names = [*_DYNAMICS, *(f"frame_{i}" for i in range(len(frames)))]
+    why = ""
+    for attempt in range(2):
+        folder = _generated(exe, xml, sha, root, frames, force=attempt > 0)
         try:
+            loaded = {n: ca.Function.load(str(folder / f"{n}.casadi")) for n in names}
+        except RuntimeError as exc:  # matched its manifest yet does not deserialise
+            why = str(exc).strip().splitlines()[-1][:200] if str(exc).strip() else "load failed"
+            continue
+        fun = {n: loaded[n] for n in _DYNAMICS}
+        frame_funs = {n: loaded[f"frame_{i}"] for i, n in enumerate(frames)}
+        return PinFunctions(model=model, root=root, urdf_sha256=sha, frames=frame_funs, **fun)
+    raise PinCasadiBuildError(f"the generated Functions in {folder} do not load: {why}")
+
+
+def functions_versions(exe: Path) -> dict[str, str]:
+    return cache.version_stamp(generator=exe.parent.name)
+
+
+def folder_problem(folder: Path, versions: dict[str, str]) -> str | None:
+    """None if every file of a generated folder matches its manifest, else what is wrong."""
+    try:
+        manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+        files, built = dict(manifest["files"]), manifest["versions"]
+    except FileNotFoundError:
+        return "missing"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "unreadable or old manifest"
+    if built != versions:
+        return "made with other versions"
+    for name, record in files.items():
+        path = folder / name
+        try:
+            if path.stat().st_size != record["size"]:
+                return f"{name} has {path.stat().st_size} bytes, manifest says {record['size']}"
+            if cache.sha256_of(path) != record["sha256"]:
+                return f"{name} differs from its SHA-256"
+        except FileNotFoundError:
+            return f"{name} is missing"
+        except (OSError, KeyError, TypeError):
+            return f"{name} is unreadable"
+    return None
+
+
+def _generated(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, ...],
+               force: bool = False) -> Path:
+    """Folder of the generated Function files (made by running the generator if absent or
+    if it does not match its manifest; always remade when ``force``)."""
+    key = hashlib.sha256("\0".join((exe.parent.name, sha, root, *frames)).encode()).hexdigest()
+    parent = cache.subfolder("functions")
+    folder = parent / key[:24]
+    versions = functions_versions(exe)
+    if not force and folder_problem(folder, versions) is None:
+        return folder
+    with cache.build_lock(folder):
+        why = folder_problem(folder, versions)
+        if why is None and not force:
+            return folder
+        if force or why != "missing":
+            cache.note(f"cached Pinocchio-CasADi Functions in {folder} are unusable "
+                       f"({'do not load' if force else why}); regenerating them")
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=".tmp-"))
+        tmp.chmod(0o755)  # mkdtemp makes 0700; the cache is shared like any cache
+        try:
+            _run_generator(exe, xml, sha, root, frames, tmp, versions)
+            if folder.exists() or folder.is_symlink():
+                trash = Path(tempfile.mkdtemp(dir=parent, prefix=".trash-"))
+                os.replace(folder, trash / "old")
+                shutil.rmtree(trash, ignore_errors=True)
             os.replace(tmp, folder)
-        except OSError:  # another process made the same folder meanwhile: keep theirs
-            pass
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
     return folder
+
+
+def _run_generator(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, ...],
+                   out: Path, versions: dict[str, str]) -> None:
+    """Run the generator into ``out`` and write its manifest (sizes, SHA-256, versions)."""
+    (out / "model.urdf").write_text(xml, encoding="utf-8")
+    res = subprocess.run([str(exe), str(out / "model.urdf"), root, str(out), *frames],
+                         capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        msg = res.stderr.strip().splitlines()[-1] if res.stderr.strip() else "no output"
+        raise PinCasadiBuildError(f"the Pinocchio-CasADi generator failed: {msg}")
+    files = {p.name: {"size": p.stat().st_size, "sha256": cache.sha256_of(p)}
+             for p in sorted(out.iterdir()) if p.is_file()}
+    manifest = {"urdf_sha256": sha, "root": root, "frames": list(frames),
+                "generator": exe.parent.name, "versions": versions, "files": files}
+    cache.atomic_write_bytes(out / "manifest.json", json.dumps(manifest, indent=1).encode())
 
 
 def paper_vehicle_functions(p: Params = TABLE_II,

@@ -13,15 +13,18 @@ The compile definitions are read from ``cmeel.prefix/lib/cmake/pinocchio/pinocch
 (``INTERFACE_COMPILE_DEFINITIONS`` of ``pinocchio_headers`` and ``pinocchio_parsers``).  No
 ``-march=native`` (it breaks Eigen's alignment across Pinocchio's pre-built libraries).
 
-The executable is cached under :func:`cache_root` in a folder keyed by the versions of pin and
-casadi, the compiler, the flags and the generator source, so it is built once per machine and
-environment.  A build takes a few minutes and several GB of memory (see benchmarks/README.md);
-it runs under ``nice`` and an exclusive file lock (one build at a time).
+The executable is cached under :func:`~qm_pin.cache.usable_root` in a folder keyed by the
+versions of pin and casadi, the compiler, the flags and the generator source, so it is built
+once per machine and environment.  A build takes a few minutes and several GB of memory (see
+benchmarks/README.md); it runs under ``nice`` and an exclusive file lock (one build at a
+time).  The executable is used only if it matches its stamp (size, SHA-256, versions:
+:func:`qm_pin.cache.check`); a truncated, altered or other-version executable is rebuilt; one
+without a stamp (built before stamps existed) is stamped if it runs and answers with the
+generator's usage line, else rebuilt.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import os
 import re
@@ -34,7 +37,7 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
-from ..compile import cache_root  # one cache folder for the whole project
+from .. import cache
 from ..errors import QmPinError
 
 GENERATOR_SOURCE = Path(__file__).with_name("generator.cpp")
@@ -212,26 +215,54 @@ def _opt_level() -> str:
 _FAILED: dict[Path, str] = {}
 
 
+def generator_versions(tc: Toolchain, opt: str) -> dict[str, str]:
+    """Version stamp of the generator executable (:func:`qm_pin.cache.version_stamp`)."""
+    return cache.version_stamp(libpinocchio=_version("libpinocchio"),
+                               compiler=_compiler_version(tc.compiler),
+                               flags=" ".join(tc.flags(opt)), key=generator_key(tc, opt))
+
+
 def generator(verbose: bool = True) -> Path:
-    """Path of the generator executable, building it first if it is not cached."""
+    """Path of the generator executable, building it first if it is not cached (or unusable)."""
     tc = toolchain()
     opt = _opt_level()
-    folder = cache_root() / f"generator-{generator_key(tc, opt)}"
+    folder = cache.subfolder(f"generator-{generator_key(tc, opt)}")
     exe = folder / EXECUTABLE
-    if exe.is_file():
+    versions = generator_versions(tc, opt)
+    if cache.check(exe, versions) is None:
         return exe
     if folder in _FAILED:
         raise PinCasadiBuildError(_FAILED[folder])
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "build.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building it right now
-        if not exe.is_file():
+    with cache.build_lock(exe):  # another process may be building it right now
+        why = cache.check(exe, versions)
+        if why == "no stamp" and _answers_like_the_generator(exe):
+            cache.write_stamp(exe, versions)  # built before stamps existed: adopted
+            why = None
+        if why is not None:
+            if why != "missing":
+                cache.note(f"cached Pinocchio-CasADi generator {exe} is unusable ({why}); "
+                           "rebuilding it")
+            cache.discard(exe)
             try:
                 _compile(tc, opt, exe, verbose)
             except PinCasadiBuildError as exc:
                 _FAILED[folder] = str(exc)
                 raise
+            cache.write_stamp(exe, versions)
     return exe
+
+
+def _answers_like_the_generator(exe: Path) -> bool:
+    """True if ``exe`` runs and prints the generator's usage line (exit 2, no arguments).
+
+    Lets an executable built before stamps existed (its folder name already holds every
+    version it depends on) be stamped instead of rebuilt for minutes.
+    """
+    try:
+        res = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return res.returncode == 2 and res.stderr.startswith("usage: ") and "OUT_DIR" in res.stderr
 
 
 def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:

@@ -1,0 +1,245 @@
+"""The on-disk cache of built artefacts: where it is, and how an artefact is trusted.
+
+One home for the cache rules of the project (see ``docs/reliability.md``, "The compile
+cache").  Users of the cache are :mod:`qm_pin.compile` (shared libraries of generated C code)
+and :mod:`qm_pin.pincasadi` (the C++ generator executable and the serialised CasADi Functions
+of each URDF).
+
+* **Where.** :func:`cache_root` is ``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``,
+  else ``~/.cache/qm-pin``.  :func:`usable_root` is that folder if it can be created and
+  written to; otherwise (a file, read-only, not creatable) a private temporary folder of
+  this process, announced by one line on stderr, and removed when the process ends.
+* **Trust.** Every artefact ``X`` is written beside a stamp ``X.stamp.json`` holding its size,
+  its SHA-256 and the versions it was built with (:func:`version_stamp`: qm-pin, CasADi,
+  Pinocchio, the cache format, plus what its builder adds, e.g. compiler flags).
+  :func:`check` compares all of them BEFORE the artefact is dlopen-ed, executed or
+  deserialised; any difference (missing, truncated, altered, other version) means "rebuild".
+* **Concurrency.** Artefacts are built under a temporary name in the same folder and renamed
+  into place (stamp last), under an exclusive :func:`build_lock`, so a reader never sees a
+  partial file and two processes building the same artefact at once give equal results.
+"""
+
+from __future__ import annotations
+
+import atexit
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+from contextlib import contextmanager
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+
+from .errors import QmPinError
+
+#: Bump when the meaning of any cached artefact changes: every older artefact is rebuilt.
+CACHE_FORMAT = "3"
+STAMP_SUFFIX = ".stamp.json"
+
+
+class CacheUnavailable(QmPinError):
+    """Neither the cache folder nor a private temporary folder can be used."""
+
+
+def cache_root() -> Path:
+    """``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``, else ``~/.cache/qm-pin``."""
+    if os.environ.get("QM_PIN_CACHE_DIR"):
+        return Path(os.environ["QM_PIN_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "qm-pin"
+
+
+def _writable(folder: Path) -> str | None:
+    """None if ``folder`` exists (created if needed) and a file can be written in it, else why."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    return None
+
+
+#: Requested root -> folder used instead (this process), so the warning is printed once.
+_FALLBACK: dict[Path, Path] = {}
+
+
+def usable_root() -> Path:
+    """:func:`cache_root` if usable, else a private temporary folder (one warning on stderr).
+
+    Raises :class:`CacheUnavailable` if no folder at all can be written (callers then run
+    without the cache, e.g. on CasADi's virtual machine).
+    """
+    root = cache_root()
+    if root in _FALLBACK:
+        return _FALLBACK[root]
+    why = _writable(root)
+    return root if why is None else _private(root, root, why)
+
+
+def subfolder(name: str) -> Path:
+    """``usable_root() / name``, created (falls back like :func:`usable_root`)."""
+    path = usable_root() / name
+    why = _writable(path)
+    if why is None:
+        return path
+    path = _private(cache_root(), path, why) / name  # e.g. a stray file named like it
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _private(root: Path, unusable: Path, why: str) -> Path:
+    """A private temporary folder used instead of ``root`` by this process (warned once)."""
+    try:
+        private = Path(tempfile.mkdtemp(prefix="qm-pin-cache-"))
+    except OSError as exc:
+        raise CacheUnavailable(f"cache folder {unusable} is unusable ({why}) and no "
+                               f"temporary folder can be made ({exc.strerror})") from None
+    atexit.register(shutil.rmtree, private, ignore_errors=True)
+    _FALLBACK[root] = private
+    print(f"qm-pin: warning: cache folder {unusable} is unusable ({why}); using the private "
+          f"temporary folder {private} for this run (set QM_PIN_CACHE_DIR to fix)",
+          file=sys.stderr)
+    return private
+
+
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "none"
+
+
+@lru_cache(maxsize=1)
+def _base_stamp() -> tuple[tuple[str, str], ...]:
+    from . import __version__
+
+    import casadi
+
+    return (("cache_format", CACHE_FORMAT), ("qm_pin", __version__),
+            ("casadi", casadi.__version__), ("pin", _version("pin")))
+
+
+def version_stamp(**extra: object) -> dict[str, str]:
+    """Versions an artefact depends on: qm-pin, CasADi, Pinocchio, cache format, + ``extra``."""
+    out = dict(_base_stamp())
+    out.update({k: str(v) for k, v in extra.items()})
+    return out
+
+
+def stamp_path(artefact: Path) -> Path:
+    return artefact.with_name(artefact.name + STAMP_SUFFIX)
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary name in the same folder (fsync, rename).
+
+    A local helper until the project-wide atomic writer of rel-io is merged.
+    """
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o644)  # mkstemp makes 0600; the cache is shared like any cache
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def stamp_record(artefact: Path, versions: dict[str, str]) -> dict:
+    """The stamp of ``artefact`` as it is now on disk (size, sha256) with ``versions``."""
+    return {"file": artefact.name, "size": artefact.stat().st_size,
+            "sha256": sha256_of(artefact), "versions": versions}
+
+
+def write_stamp(artefact: Path, versions: dict[str, str]) -> None:
+    """Write the stamp of ``artefact`` (call after ``artefact`` is in its final place)."""
+    record = stamp_record(artefact, versions)
+    atomic_write_bytes(stamp_path(artefact), json.dumps(record, indent=1).encode())
+    _VERIFIED.pop(artefact, None)
+
+
+#: artefact -> (inode, size, mtime_ns) of the last file that passed :func:`check`.
+_VERIFIED: dict[Path, tuple[int, int, int]] = {}
+
+
+def _identity(path: Path) -> tuple[int, int, int]:
+    st = path.stat()
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def check(artefact: Path, versions: dict[str, str]) -> str | None:
+    """None if ``artefact`` matches its stamp and ``versions``; else why not (one phrase).
+
+    The hash is computed once per process for an unchanged file (same inode, size, mtime).
+    """
+    if not artefact.is_file():
+        return "missing"
+    try:
+        record = json.loads(stamp_path(artefact).read_text(encoding="utf-8"))
+        size, digest, built = int(record["size"]), str(record["sha256"]), record["versions"]
+    except FileNotFoundError:
+        return "no stamp"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "unreadable stamp"
+    if built != versions:
+        diff = sorted(k for k in set(built) | set(versions) if built.get(k) != versions.get(k))
+        return "built with other versions (" + ", ".join(
+            f"{k} {built.get(k)} != {versions.get(k)}" for k in diff) + ")"
+    try:
+        ident = _identity(artefact)
+        if ident[1] != size:
+            return f"size {ident[1]} bytes, stamp says {size}"
+        if _VERIFIED.get(artefact) == ident:
+            return None
+        if sha256_of(artefact) != digest:
+            return "content differs from its SHA-256"
+    except OSError as exc:
+        return exc.strerror or "unreadable"
+    _VERIFIED[artefact] = ident
+    return None
+
+
+def discard(artefact: Path) -> None:
+    """Remove ``artefact`` and its stamp (a corrupt or stale entry)."""
+    _VERIFIED.pop(artefact, None)
+    for p in (stamp_path(artefact), artefact):
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            pass
+        except IsADirectoryError:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def note(message: str) -> None:
+    """One line on stderr about the cache (a corrupt entry rebuilt, a fallback taken)."""
+    print(f"qm-pin: note: {message}", file=sys.stderr)
+
+
+@contextmanager
+def build_lock(artefact: Path):
+    """Exclusive lock (``artefact.lock``) held while ``artefact`` is checked and built."""
+    lock_path = artefact.with_name(artefact.name + ".lock")
+    with open(lock_path, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
