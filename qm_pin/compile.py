@@ -165,7 +165,7 @@ def compiled_c_library(source: Path, flags: tuple[str, ...] = ("-O3",)):
     why = ""
     for attempt in range(2):
         lib = cache_dir() / f"{Path(source).stem}_{digest}.so"
-        _ensure(lib, cc, flags, lambda: _link(cc, flags, Path(source), lib),
+        _ensure(lib, cc, flags, lambda lib=lib: _link(cc, flags, Path(source), lib),
                 force=attempt > 0)
         try:
             return ctypes.CDLL(str(lib))
