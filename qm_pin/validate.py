@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import casadi as ca
@@ -25,59 +25,13 @@ import pinocchio as pin
 from . import kinematics as K
 from . import newton_euler as NE
 from .actuation import ROTOR_POSITIONS_D, YAW_SIGNS, mixer_matrix
+from .checks import TOLERANCE, Check, Erratum, compare, columns
 from .dynamics import exact_functions, paper_functions
 from .params import TABLE_II, Params
 from .robot import load_robot, random_state
 
-TOLERANCE = 1e-9
-
-
-@dataclass
-class Check:
-    name: str
-    max_abs_error: float
-    max_rel_error: float
-    tolerance: float
-    passed: bool
-    unit: str = ""
-
-
-@dataclass
-class Erratum:
-    equation: str
-    holds_as_printed: bool
-    error_as_printed: float | None
-    correction: str
-    unit: str = ""
-    detail: dict[str, float] = field(default_factory=dict)
-
-
-def _check(name: str, got: np.ndarray, ref: np.ndarray, unit: str = "",
-           tol: float = TOLERANCE) -> Check:
-    """Compare per state (first axis): error and reference in the max norm of each state.
-
-    ``max_rel_error`` is the largest ``|got - ref|_inf / |ref|_inf`` over the states; a state
-    passes when ``|got - ref|_inf <= tol * max(1, |ref|_inf)`` (absolute for small values,
-    relative for large ones, such as the huge accelerations near th2 = +-pi/2).
-    """
-    got = np.asarray(got, float).reshape(len(ref), -1)
-    ref = np.asarray(ref, float).reshape(len(ref), -1)
-    err = np.max(np.abs(got - ref), axis=1)
-    scale = np.max(np.abs(ref), axis=1)
-    rel = err / np.maximum(scale, 1e-300)
-    ok = bool(np.all(np.isfinite(err)) and np.all(err <= tol * np.maximum(1.0, scale)))
-    return Check(name, float(np.max(err)), float(np.max(rel)), tol, ok, unit)
-
-
 def _sym(Mq: np.ndarray) -> np.ndarray:
     return np.triu(Mq) + np.triu(Mq, 1).T
-
-
-def _columns(fun: ca.Function, *args: np.ndarray) -> np.ndarray:
-    """Evaluate ``fun`` on N states at once (args are N x k arrays); returns N x out."""
-    n = args[0].shape[0]
-    out = fun.map(n)(*[a.T for a in args])
-    return np.array(out).T
 
 
 @dataclass
@@ -131,22 +85,22 @@ def cross_validate(samples: int = 1000, seed: int = 0,
     F = exact_functions(params)
     n = samples
     checks = [
-        _check("rnea: inverse dynamics", _columns(F["id"], s.q, s.v, s.a), ref["rnea"], "N, N m"),
-        _check("crba: mass matrix",
-               _columns(F["M"], s.q).reshape(n, 8, 8).transpose(0, 2, 1), ref["crba"],
-               "kg, kg m, kg m^2"),
-        _check("nle: bias forces (Coriolis, centrifugal, gravity)",
-               _columns(F["b"], s.q, s.v), ref["nle"], "N, N m"),
-        _check("aba: forward dynamics", _columns(F["fd"], s.q, s.v, s.tau), ref["aba"],
-               "m/s^2, rad/s^2"),
-        _check("eq. 38: arm wrench on quadrotor", _columns(F["wrench"], s.q, s.v, s.a),
-               ref["wrench"], "N, N m"),
+        compare("rnea: inverse dynamics", columns(F["id"], s.q, s.v, s.a), ref["rnea"], "N, N m"),
+        compare("crba: mass matrix",
+                columns(F["M"], s.q).reshape(n, 8, 8).transpose(0, 2, 1), ref["crba"],
+                "kg, kg m, kg m^2"),
+        compare("nle: bias forces (Coriolis, centrifugal, gravity)",
+                columns(F["b"], s.q, s.v), ref["nle"], "N, N m"),
+        compare("aba: forward dynamics", columns(F["fd"], s.q, s.v, s.tau), ref["aba"],
+                "m/s^2, rad/s^2"),
+        compare("eq. 38: arm wrench on quadrotor", columns(F["wrench"], s.q, s.v, s.a),
+                ref["wrench"], "N, N m"),
     ]
     k = min(n, 50)
     numpy_id = np.array([NE.inverse_dynamics_exact(params, *x) for x in zip(s.q[:k], s.v[:k],
                                                                             s.a[:k])])
-    checks.append(_check(f"rnea, numpy evaluation ({k} states)", numpy_id, ref["rnea"][:k],
-                         "N, N m"))
+    checks.append(compare(f"rnea, numpy evaluation ({k} states)", numpy_id, ref["rnea"][:k],
+                          "N, N m"))
     checks += _static_checks(params, s, ref["com"])
     return checks
 
@@ -154,21 +108,21 @@ def cross_validate(samples: int = 1000, seed: int = 0,
 def _static_checks(params: Params, s: States, com_ref: np.ndarray) -> list[Check]:
     robot = load_robot(params)
     model, data = robot.model, robot.data()
-    checks = [_check("total mass", np.array([params.total_mass]),
-                     np.array([pin.computeTotalMass(model)]), "kg")]
+    checks = [compare("total mass", np.array([params.total_mass]),
+                      np.array([pin.computeTotalMass(model)]), "kg")]
     com = []
     for q in s.q:
         p_I, R_IB, th = NE.split_q(q)
         com.append(p_I + R_IB @ K.com_B(params, th[0], th[1]))
-    checks.append(_check("centre of mass", np.array(com), com_ref, "m"))
+    checks.append(compare("centre of mass", np.array(com), com_ref, "m"))
     q0 = pin.neutral(model)
     z = np.zeros(8)
     hover = NE.inverse_dynamics_exact(params, q0, z, z)
-    checks.append(_check("hover wrench (level, arm home)", hover[None],
-                         pin.rnea(model, data, q0, z, z)[None],
-                         "N, N m"))
-    checks.append(_check("hover thrust = total weight", np.array([hover[2]]),
-                         np.array([params.total_mass * params.g]), "N"))
+    checks.append(compare("hover wrench (level, arm home)", hover[None],
+                          pin.rnea(model, data, q0, z, z)[None],
+                          "N, N m"))
+    checks.append(compare("hover thrust = total weight", np.array([hover[2]]),
+                          np.array([params.total_mass * params.g]), "N"))
     return checks
 
 
@@ -214,7 +168,7 @@ _RNEA_MISPRINTS: dict[str, tuple[str, str]] = {
 def _id_with(params: Params, mp: NE.Misprints, s: States) -> np.ndarray:
     q, v, a = (ca.SX.sym(n, k) for n, k in (("q", 9), ("v", 8), ("a", 8)))
     f = ca.Function("id_mp", [q, v, a], [NE.inverse_dynamics_exact(params, q, v, a, mp)])
-    return _columns(f, s.q, s.v, s.a)
+    return columns(f, s.q, s.v, s.a)
 
 
 def _random_euler(rng: np.random.Generator, n: int, max_tilt: float = math.pi / 2) -> np.ndarray:

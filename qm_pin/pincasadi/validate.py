@@ -31,7 +31,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..params import TABLE_II, Params
-from ..validate import Check, _check, _columns, format_checks
+from ..checks import Check, compare, columns
+from ..validate import format_checks
 from . import PinFunctions, paper_vehicle_functions, pinocchio_functions
 
 TOLERANCE = 1e-10
@@ -110,9 +111,9 @@ def pinocchio_checks(f: PinFunctions, frame: str, s: dict[str, np.ndarray],
     q, v = s["q"], s["v"]
     fr, der = f.frames[frame], aba_derivatives(f)
     got = {
-        "aba": _columns(f.aba, q, v, s["tau"]), "rnea": _columns(f.rnea, q, v, s["a"]),
-        "crba": _matrices(f.crba, n, nv, nv, q), "nle": _columns(f.nle, q, v),
-        "integrate": _columns(f.integrate, q, v), "difference": _columns(f.difference, q,
+        "aba": columns(f.aba, q, v, s["tau"]), "rnea": columns(f.rnea, q, v, s["a"]),
+        "crba": _matrices(f.crba, n, nv, nv, q), "nle": columns(f.nle, q, v),
+        "integrate": columns(f.integrate, q, v), "difference": columns(f.difference, q,
                                                                          s["q1"]),
         "p": _matrices(fr, n, 3, 1, q, out=0)[:, :, 0], "R": _matrices(fr, n, 3, 3, q, out=1),
         "J": _matrices(fr, n, 6, nv, q, out=2),
@@ -127,11 +128,11 @@ def pinocchio_checks(f: PinFunctions, frame: str, s: dict[str, np.ndarray],
              "da_dq": ("d aba/d q", "1/s^2"), "da_dv": ("d aba/d v", "1/s"),
              "da_dtau": ("d aba/d tau", "1/kg, ...")}
     ok = ref["cond"] <= COND_MAX
-    checks = [_check(f"{label}: {names[k][0]} vs pin", got[k], ref[k], names[k][1], TOLERANCE)
+    checks = [compare(f"{label}: {names[k][0]} vs pin", got[k], ref[k], names[k][1], TOLERANCE)
               for k in names if k not in _DERIVATIVES]
     for k in _DERIVATIVES:
-        checks.append(_check(f"{label}: {names[k][0]} vs pin (cond(M) <= {COND_MAX:.0e})",
-                             got[k][ok], ref[k][ok], names[k][1], TOLERANCE))
+        checks.append(compare(f"{label}: {names[k][0]} vs pin (cond(M) <= {COND_MAX:.0e})",
+                              got[k][ok], ref[k][ok], names[k][1], TOLERANCE))
         if not ok.all():
             checks.append(_conditioned_check(f"{label}: {names[k][0]} vs pin, err/cond(M) "
                                              f"({np.sum(~ok)} states cond(M) > {COND_MAX:.0e})",
@@ -157,10 +158,10 @@ def hand_model_checks(f: PinFunctions, s: dict[str, np.ndarray], p: Params) -> l
     pairs = [("aba vs hand fd", f.aba, F["fd"], (q, v, s["tau"]), "m/s^2, rad/s^2"),
              ("rnea vs hand id", f.rnea, F["id"], (q, v, s["a"]), "N, N m"),
              ("nle vs hand b", f.nle, F["b"], (q, v), "N, N m")]
-    out = [_check(f"paper: {name}", _columns(g, *args), _columns(h, *args), unit, TOLERANCE)
+    out = [compare(f"paper: {name}", columns(g, *args), columns(h, *args), unit, TOLERANCE)
            for name, g, h, args, unit in pairs]
-    out.append(_check("paper: crba vs hand M", _matrices(f.crba, n, 8, 8, q),
-                      _matrices(F["M"], n, 8, 8, q), "kg, kg m, kg m^2", TOLERANCE))
+    out.append(compare("paper: crba vs hand M", _matrices(f.crba, n, 8, 8, q),
+                       _matrices(F["M"], n, 8, 8, q), "kg, kg m, kg m^2", TOLERANCE))
     return out
 
 

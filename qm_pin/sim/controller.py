@@ -43,6 +43,7 @@ import pinocchio as pin
 from .. import _math as M
 from .. import newton_euler as NE
 from ..actuation import GYRO_SIGNS, mixer_matrix
+from ..checks import Erratum
 from ..errors import QmPinError
 from ..kinematics import euler_rate_jacobian, euler_rate_jacobian_dot
 from ..params import TABLE_III, Gains, Params
@@ -313,9 +314,7 @@ def controller_function(p: Params, cfg: ControllerConfig) -> ca.Function:
 
 # ----------------------------------------------------------------------------- errata
 def controller_errata() -> list:
-    """Errata of the controller equations (eqs. 56-71) as :class:`qm_pin.validate.Erratum`."""
-    from ..validate import Erratum
-
+    """Errata of the controller equations (eqs. 56-71) as :class:`qm_pin.checks.Erratum`."""
     return [
         Erratum("eqs. 62, 64", False, None,
                 "the gyroscopic-coupling terms print 'theta_dot psi' and 'phi_dot psi'; the "
