@@ -1,17 +1,19 @@
-"""Figure of a solution: states, controls and the end-effector path."""
+"""Figure of a solution: states, controls and the end-effector path.
+
+Depends on numpy (and matplotlib when drawing) only: :mod:`ocp.results` imports this module,
+never the other way round.  ``sol`` is anything with the fields of
+:class:`ocp.results.Solution` that the figure reads (``t``, ``q``, ``U``, ``ee_position()``).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .results import Solution
 
-
-def _euler_deg(q: np.ndarray) -> np.ndarray:
+def euler_zyx_deg(q: np.ndarray) -> np.ndarray:
     """ZYX Euler angles (phi, theta, psi), degrees, of the base quaternions (x, y, z, w)."""
     x, y, z, w = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
     phi = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -20,7 +22,7 @@ def _euler_deg(q: np.ndarray) -> np.ndarray:
     return np.degrees(np.c_[phi, theta, psi])
 
 
-def plot_solution(sol: "Solution", path: str | Path) -> Path:
+def plot_solution(sol: Any, path: str | Path) -> Path:
     """Save a 2x3 figure: body position, attitude, joints, thrusts, torques, EE path."""
     import matplotlib
 
@@ -35,7 +37,7 @@ def plot_solution(sol: "Solution", path: str | Path) -> Path:
     ax.set(title="body position p_I (m)", xlabel="t (s)")
     ax.legend(["x", "y", "z"])
     ax = fig.add_subplot(2, 3, 2)
-    ax.plot(t, _euler_deg(q))
+    ax.plot(t, euler_zyx_deg(q))
     ax.set(title="attitude ZYX (deg)", xlabel="t (s)")
     ax.legend(["roll", "pitch", "yaw"])
     ax = fig.add_subplot(2, 3, 3)

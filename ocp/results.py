@@ -20,6 +20,7 @@ from qm_pin.kinematics import ee_pose_I_from_q
 
 from . import costs
 from .model import NQ, step_function
+from .plots import plot_solution
 from .problem import Problem
 from .transcription import path_constraints
 
@@ -153,7 +154,5 @@ def save(sol: Solution, out_dir: str | Path) -> dict[str, Path]:
     np.savez(paths["npz"], t=sol.t, q=sol.q, v=sol.v, thrust=sol.U[:, :4],
              joint_torque=sol.U[:, 4:6], ee_position=sol.ee_position(), targets=targets)
     paths["summary"].write_text(json.dumps(sol.summary(), indent=2) + "\n", encoding="utf-8")
-    from .plots import plot_solution
-
     plot_solution(sol, paths["figure"])
     return paths

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import _euler_deg
+from .plots import euler_zyx_deg
 from .results import Solution
 from .smooth import MAX_ORDER, SplineChannel
 
@@ -28,7 +28,7 @@ class OptimalReference:
         """``smoothing``: spline grid spacing in units of the OCP's dt."""
         t, q, v = sol.t, sol.q, sol.v
         h = float(t[1] - t[0])
-        psi = np.unwrap(np.radians(_euler_deg(q)[:, 2]))
+        psi = np.unwrap(np.radians(euler_zyx_deg(q)[:, 2]))
         samples = np.column_stack([q[:, 0], q[:, 1], q[:, 2], psi, q[:, 7], q[:, 8]])
         rates = np.column_stack([_inertial_velocity(q, v), _yaw_rate(samples[:, 3], h),
                                  v[:, 6], v[:, 7]])
