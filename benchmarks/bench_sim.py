@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from qm_pin.sim import SimConfig
-from qm_pin.sim.api import _time_grid, control_reference, initial_state
+from qm_pin.sim.api import control_reference, initial_state, time_grid
 from qm_pin.sim.closed_loop import LoopSpec, rollout_function
 from qm_pin.sim.engines import balanced_chunk, run_casadi, run_pinocchio
 from qm_pin.sim.reference import sample_reference
@@ -37,7 +37,7 @@ def main() -> None:
     args = ap.parse_args()
 
     cfg = SimConfig(controller=args.controller, t_final=args.t_final)
-    t = _time_grid(cfg)
+    t = time_grid(cfg)
     tic = time.perf_counter()
     R = control_reference(cfg, t)
     t_ref = time.perf_counter() - tic

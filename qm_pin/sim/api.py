@@ -175,7 +175,7 @@ def control_reference(cfg: SimConfig, t_ctrl: np.ndarray) -> np.ndarray:
     return R
 
 
-def _time_grid(cfg: SimConfig) -> np.ndarray:
+def time_grid(cfg: SimConfig) -> np.ndarray:
     """Control instants, s (the last at or just before t_final)."""
     t_ctrl = cfg.dt * cfg.control_every
     n = int(math.floor(cfg.t_final / t_ctrl + 1e-9)) + 1
@@ -185,7 +185,7 @@ def _time_grid(cfg: SimConfig) -> np.ndarray:
 # ----------------------------------------------------------------------------- run
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
-    t_ctrl = _time_grid(cfg)
+    t_ctrl = time_grid(cfg)
     R = control_reference(cfg, t_ctrl)
     x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t_ctrl[:1],
                                              cfg.controller)[0])
