@@ -10,7 +10,7 @@ environment and talks to it by JSON lines on stdin/stdout:
     {"cmd": "quit"}
 
 The model is built from the committed urdf/qm_pin.urdf on a free-flyer root.  Actuation:
-ActuationModelFloatingBaseThrusters with four Thrusters ("+" layout of geometry.md: rotor j
+ActuationModelFloatingBaseThrusters with four Thrusters ("+" layout of docs/conventions.md: rotor j
 at d * ROTOR_POSITIONS_D[j], drag torque coefficient Kd / b, spin direction from the yaw
 sign), which also passes the two joint torques through.  Costs (Crocoddyl's quadratic
 activation is 0.5 ||r||^2_W, so every weight is doubled to give the README's J):

@@ -1,4 +1,4 @@
-"""Rotor actuation (geometry.md, eqs. 48-53 and the mixer eq. 55).
+"""Rotor actuation (docs/conventions.md, eqs. 48-53 and the mixer eq. 55).
 
 "+" layout: rotor 1 at (+d, 0, 0), 2 at (0, -d, 0), 3 at (-d, 0, 0), 4 at (0, +d, 0) in B,
 each pushing ``F_j = b W_j^2`` along +z_B.  Body wrench (in B, about the CoM):

@@ -1,4 +1,4 @@
-"""Kinematics of the paper, Section II.A, in the convention of ``shared/geometry.md``.
+"""Kinematics of the paper, Section II.A, in the convention of ``docs/conventions.md``.
 
 Frames: inertial I (Z up), body B at the quadrotor CoM (x forward, y left, z up), the
 Denavit-Hartenberg frames 0, 1, 2 of the arm (Fig. 2, Table I, eqs. 3-5).  Attitude as ZYX
@@ -17,7 +17,7 @@ import math
 from . import _math as M
 from .params import Params
 
-#: Joint-1 offset between the paper's DH angle and the angle of geometry.md:
+#: Joint-1 offset between the paper's DH angle and the angle of docs/conventions.md:
 #: the printed chain A_0^B A_1^0(th1 + offset) A_2^1(th2) gives the hanging home pose at
 #: th1 = th2 = 0 (Table I's theta column is garbled in the paper).
 DH_THETA1_OFFSET = -math.pi / 2
@@ -110,7 +110,7 @@ def compose(Ta, Tb):
 
 
 def arm_frames_B(p: Params, th1, th2):
-    """Poses in B of DH frames 0, 1, 2 for the joint angles of geometry.md.
+    """Poses in B of DH frames 0, 1, 2 for the joint angles of docs/conventions.md.
 
     Returns ``[(R_B0, p_B0), (R_B1, p_B1), (R_B2, p_B2)]``; frame 2 is the end effector.
     """

@@ -14,11 +14,11 @@ Two pieces, composed as in the paper's Fig. 3:
 
 Misprints of the printed equations are corrected; each one can be switched back on with a
 :class:`Misprints` flag, which is how ``qm-pin validate`` measures the error each makes.
-Link 0 (the rod from the body CoM to joint 1) is part of the base (geometry.md); its
+Link 0 (the rod from the body CoM to joint 1) is part of the base (docs/conventions.md); its
 inertial and gravity wrench is added to the arm's wrench on the quadrotor, which the paper's
 eq. (38) leaves out.
 
-Conventions (geometry.md): vectors named ``*_B`` are in the body frame B, ``*_I`` in the
+Conventions (docs/conventions.md): vectors named ``*_B`` are in the body frame B, ``*_I`` in the
 inertial frame; ``g_I = (0, 0, -g)``; DH frames 0, 1, 2 as in :mod:`qm_pin.kinematics`.
 Units SI (m, s, rad, N, N m).  All functions accept numpy arrays or CasADi SX/MX.
 """
@@ -74,7 +74,7 @@ def arm_rnea(p: Params, R_IB, w_B, a_B, dw_B, th, dth, ddth, mp: Misprints = COR
         a_B: linear acceleration of the body origin (CoM) in B, m/s^2: R_IB^T d^2/dt^2 p_B_I
             (the paper's v_1 dot, read as the classical acceleration).
         dw_B: body angular acceleration in B, rad/s^2.
-        th, dth, ddth: joint angles (geometry.md convention), rates and accelerations (2 each).
+        th, dth, ddth: joint angles (as in docs/conventions.md), rates and accelerations (2 each).
 
     Returns:
         ``(tau, F_mq_B, M_mq_B)``: joint torques ``(T_m1, T_m2)`` (eqs. 35-36) in N m, and

@@ -8,7 +8,7 @@ vehicle::
     p = Params.from_toml("my_vehicle.toml")   # keys are the field names below
     p.to_toml("copy.toml")
 
-The frames and the geometry these numbers describe are fixed by ``shared/geometry.md``
+The frames and the geometry these numbers describe are fixed by ``docs/conventions.md``
 (see :mod:`qm_pin.kinematics`).
 """
 
@@ -33,7 +33,7 @@ class Params:
     """Physical parameters of the quadrotor manipulation system (paper, Table II).
 
     Attributes are in SI units; the docstring of each group gives its meaning.
-    Rotor model (geometry.md): thrust ``F_j = b W_j^2`` along +z_B, drag torque
+    Rotor model (docs/conventions.md): thrust ``F_j = b W_j^2`` along +z_B, drag torque
     ``Kd W_j^2``, rotor inertia ``Ir`` (gyroscopic term of eqs. 45-46).
     """
 
@@ -58,7 +58,7 @@ class Params:
     b2: float = 0.0  #: viscous friction of joint 2, N m s/rad
     # Environment
     g: float = 9.81  #: gravity, m/s^2 (along -Z of the inertial frame)
-    # Modelling choice (geometry.md): inertia about each rod's own axis, kg m^2
+    # Modelling choice (docs/conventions.md): inertia about each rod's own axis, kg m^2
     rod_axial_inertia: float = ROD_AXIAL_INERTIA
     #: Upper rotor speed, rad/s, used only when saturation is switched on.  Not in Table II:
     #: sqrt(3.7 N / b) ~ 352 rad/s, i.e. 3.7 N per rotor (the OCP benchmark's thrust bound).
@@ -171,7 +171,7 @@ class Gains:
     th2: PID = PID(64.0, 16.0, 1.0)
 
 
-#: Table II, as printed (with the ambiguities settled by geometry.md).
+#: Table II, as printed (with the ambiguities settled by docs/conventions.md).
 TABLE_II = Params()
 #: Table III, as printed.
 TABLE_III = Gains()

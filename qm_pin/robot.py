@@ -1,6 +1,6 @@
 """The Pinocchio model of the system: the generated URDF on a free-flyer root joint.
 
-Configuration and velocity follow Pinocchio's free-flyer convention (geometry.md):
+Configuration and velocity follow Pinocchio's free-flyer convention (docs/conventions.md):
 ``q = [x y z qx qy qz qw th1 th2]`` (position of B in I, attitude quaternion), and
 ``v = [v_B, w_B, dth1, dth2]`` with the base's linear and angular velocity expressed in B.
 """

@@ -1,4 +1,4 @@
-"""Kinematics: eqs. 1-5 against Pinocchio and yourdfpy, and the geometry of geometry.md."""
+"""Kinematics: eqs. 1-5 against Pinocchio and yourdfpy, and the geometry of docs/conventions.md."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def test_euler_rate_jacobian_dot_by_differences(rng):
                                                          eta_dot[1]), numeric, atol=1e-8)
 
 
-def test_home_geometry_matches_geometry_md():
+def test_home_geometry_matches_the_conventions():
     p = TABLE_II
     (_, p0), (_, p1), (R2, p2) = K.arm_frames_B(p, 0.0, 0.0)
     np.testing.assert_allclose(p0, [0, 0, -p.L0], atol=1e-15)

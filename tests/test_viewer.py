@@ -244,7 +244,7 @@ def test_speed_compresses_playback_time(tmp_path):
     assert last == pytest.approx(arrays["t"][-1] / 2.0)
 
 
-def test_rotor_positions_follow_geometry_md():
+def test_rotor_positions_follow_the_conventions():
     d = TABLE_II.d
     np.testing.assert_array_equal(rotor_positions(), [[d, 0, 0], [0, -d, 0], [-d, 0, 0],
                                                       [0, d, 0]])

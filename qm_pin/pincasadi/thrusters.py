@@ -83,10 +83,10 @@ def rotor_speeds(layout: ThrusterLayout, f: np.ndarray) -> np.ndarray:
 
 
 def paper_layout(p: Params) -> ThrusterLayout:
-    """The paper's "+" quadrotor (geometry.md; eqs. 48-52): rotor j at d ROTOR_POSITIONS_D[j].
+    """The paper's "+" quadrotor (docs/conventions.md, eqs. 48-52).
 
-    Its yaw sign in eq. 52 is the sign of its drag moment along +z_B, i.e. ``-spin``;
-    thrust bounds [0, b W_max^2].
+    Rotor j sits at d ROTOR_POSITIONS_D[j]; its yaw sign in eq. 52 is the sign of its drag
+    moment along +z_B, i.e. ``-spin``; thrust bounds [0, b W_max^2].
     """
     thrusters = tuple(
         Thruster(tuple(p.d * c for c in pos), (0.0, 0.0, 1.0), int(-yaw), p.b, p.Kd,

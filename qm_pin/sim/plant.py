@@ -1,6 +1,6 @@
 """The plant: Pinocchio forward dynamics driven by the rotors and the joint motors.
 
-State ``(q, v)`` in Pinocchio's free-flyer convention (geometry.md), plus the four rotor
+State ``(q, v)`` in Pinocchio's free-flyer convention (docs/conventions.md), plus the four rotor
 speeds ``W_m`` (rad/s) when a first-order motor lag is on.  Generalised force (8):
 
     tau = [0, 0, T, Ta + gyro(w_B, Omega), T_m1 - b1 th1_dot, T_m2 - b2 th2_dot]

@@ -10,7 +10,7 @@ visualizer's root ``/meshcat``:
 * ``qm_pin/ee_path`` actual end-effector path (orange line); ``qm_pin/ee_desired``
   desired path (cyan line); ``qm_pin/targets/<i>`` (red) and ``qm_pin/via_points/<i>``
   (yellow) spheres;
-* ``qm_pin/rotors`` follows B; ``qm_pin/rotors/rotor<j>`` sits at rotor j (geometry.md:
+* ``qm_pin/rotors`` follows B; ``qm_pin/rotors/rotor<j>`` sits at rotor j (docs/conventions.md:
   1 (+d,0,0), 2 (0,-d,0), 3 (-d,0,0), 4 (0,+d,0) in B); its ``shaft`` is scaled along +z_B
   to the arrow length ``THRUST_SCALE * F_j`` and its ``head`` rides on the tip.
 
@@ -48,7 +48,7 @@ ROOT = "qm_pin"
 
 
 def rotor_positions(params: Params = TABLE_II) -> np.ndarray:
-    """(4, 3) rotor centres in B, m, rotors 1..4 of geometry.md."""
+    """(4, 3) rotor centres in B, m, rotors 1..4 of docs/conventions.md."""
     d = params.d
     return np.array([[d, 0, 0], [0, -d, 0], [-d, 0, 0], [0, d, 0]], dtype=float)
 
