@@ -1,0 +1,218 @@
+"""Clean layering (issue 10): every module imports alone, no import cycle (not even one hidden in
+a function), no import of another module's private names, and code and docs cite the project's
+own pages (docs/conventions.md), never a file outside the repository.
+
+The import graph is read with :mod:`ast` from the sources of ``qm_pin`` and ``ocp``: an edge for
+every ``import`` / ``from ... import`` of a project module, at module level, inside a function or
+under ``if TYPE_CHECKING`` alike.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("qm_pin", "ocp")
+
+#: Left to the ocp/ rewrite of issue 10 (branch ocp-layer), which replaces these modules; listed
+#: so that this test covers ocp/ too.  Each entry must still occur (the list only shrinks).
+KNOWN_PRIVATE_IMPORTS = {
+    ("ocp.gauss_newton", "ocp.transcription._u_bounds"),
+    ("ocp.tracking", "qm_pin._math"),
+}
+KNOWN_OUTSIDE_REFERENCES = {"ocp/model.py", "ocp/problem.py", "ocp/lie.py"}
+
+
+def project_modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((REPO / pkg).rglob("*.py")):
+            parts = list(path.relative_to(REPO).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join(parts)] = path
+    return out
+
+
+MODULES = project_modules()
+
+
+def _imports(module: str, path: Path):
+    """(target module, imported name or None, line) of every import in ``module``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, None, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[:len(anchor) - (node.level - 1)]
+                base = ".".join(anchor + ([node.module] if node.module else []))
+            for alias in node.names:
+                sub = f"{base}.{alias.name}"
+                if sub in MODULES:
+                    yield sub, None, node.lineno  # a submodule
+                else:
+                    yield base, alias.name, node.lineno
+
+
+def _owner(target: str) -> str | None:
+    """The project module that ``target`` names (or a parent of it), or None."""
+    while target and target not in MODULES:
+        target = target.rpartition(".")[0]
+    return target or None
+
+
+def import_graph() -> dict[str, dict[str, int]]:
+    graph: dict[str, dict[str, int]] = {m: {} for m in MODULES}
+    for module, path in MODULES.items():
+        for target, _, line in _imports(module, path):
+            owner = _owner(target)
+            if owner and owner != module:
+                graph[module].setdefault(owner, line)
+    return graph
+
+
+def cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_graph_reader_sees_imports_inside_functions(tmp_path):
+    """The checker itself: a cycle through a function-level import is found."""
+    graph = {"a": {"b": 3}, "b": {"a": 9}, "c": {"a": 1}}
+    assert cycles(graph) == [["a", "b"]]
+    edges = {t for t, _, _ in _imports("qm_pin.validate", MODULES["qm_pin.validate"])}
+    assert "qm_pin.sim.controller" in edges  # imported inside errata()
+
+
+def test_no_import_cycles_between_project_modules():
+    graph = import_graph()
+    found = cycles(graph)
+    detail = [" ; ".join(f"{a} -> {b} (line {graph[a][b]})" for a in comp for b in graph[a]
+                         if b in comp) for comp in found]
+    assert not found, detail
+
+
+def test_no_imports_of_another_modules_private_names():
+    found = set()
+    for module, path in MODULES.items():
+        top = module.split(".")[0]
+        for target, name, line in _imports(module, path):
+            if not _owner(target):
+                continue
+            if name is not None and name.startswith("_") and not name.startswith("__"):
+                found.add((module, f"{target}.{name}", line))
+            parts = target.split(".")
+            # a private module is private to its package: usable inside it, not from outside
+            if any(p.startswith("_") and not p.startswith("__") for p in parts) \
+                    and parts[0] != top:
+                found.add((module, target, line))
+    bad = {(m, t) for m, t, _ in found}
+    assert bad - KNOWN_PRIVATE_IMPORTS == set(), sorted(found)
+    assert KNOWN_PRIVATE_IMPORTS <= bad, "fixed: remove it from KNOWN_PRIVATE_IMPORTS"
+
+
+def test_benchmarks_use_public_names_only():
+    for path in sorted((REPO / "benchmarks").glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and _owner(node.module or ""):
+                private = [a.name for a in node.names if a.name.startswith("_")]
+                assert not private, f"{path.name}:{node.lineno} imports {private}"
+
+
+def test_references_point_inside_the_repository():
+    needles = ("geometry" + ".md", "shared" + "/", "/" + "work/")
+    files = [p for p in REPO.rglob("*") if p.is_file()
+             and p.suffix in (".py", ".md", ".toml", ".urdf", ".cfg", ".txt", ".sh", ".c", ".cpp")
+             and not any(part.startswith(".") for part in p.relative_to(REPO).parts)]
+    hits = {}
+    for path in files:
+        text = path.read_text(encoding="utf-8", errors="replace")
+        lines = [i + 1 for i, ln in enumerate(text.splitlines()) if any(n in ln for n in needles)]
+        if lines:
+            hits[str(path.relative_to(REPO))] = lines
+    assert set(hits) - KNOWN_OUTSIDE_REFERENCES == set(), hits
+    assert (REPO / "docs" / "conventions.md").is_file()
+
+
+_IMPORT_EACH_ALONE = textwrap.dedent("""
+    import importlib, json, os, sys, traceback
+    # Third-party libraries first (shared by every child, so each fork is fast); no project
+    # module is loaded in this parent, so each child imports its module into a fresh project.
+    for lib in ("numpy", "casadi", "pinocchio", "pinocchio.visualize", "scipy", "matplotlib",
+                "matplotlib.pyplot",
+                "meshcat", "tornado", "zmq"):
+        try:
+            importlib.import_module(lib)
+        except ImportError:
+            pass
+    assert not [m for m in sys.modules if m.split(".")[0] in ("qm_pin", "ocp")]
+    failures = {}
+    for name in json.loads(sys.argv[1]):
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(r)
+            try:
+                importlib.import_module(name)
+                msg = ""
+            except BaseException:
+                msg = traceback.format_exc(limit=-3)
+            os.write(w, msg.encode())
+            os._exit(0)
+        os.close(w)
+        with os.fdopen(r) as fh:
+            msg = fh.read()
+        _, status = os.waitpid(pid, 0)
+        if msg or status:
+            failures[name] = msg or f"exit status {status}"
+    print(json.dumps(failures))
+""")
+
+
+def test_every_module_imports_alone_in_a_fresh_interpreter():
+    names = sorted(MODULES)
+    assert len(names) > 30 and "qm_pin.cache" in names and "ocp.results" in names
+    res = subprocess.run([sys.executable, "-c", _IMPORT_EACH_ALONE, json.dumps(names)],
+                         capture_output=True, text=True, timeout=300, cwd=REPO,
+                         env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+    assert res.returncode == 0, res.stderr[-2000:]
+    failures = json.loads(res.stdout.strip().splitlines()[-1])
+    assert failures == {}, failures
