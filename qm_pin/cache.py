@@ -17,6 +17,7 @@ of each URDF).
 * **Concurrency.** Artefacts are built under a temporary name in the same folder and renamed
   into place (stamp last), under an exclusive :func:`build_lock`, so a reader never sees a
   partial file and two processes building the same artefact at once give equal results.
+  Temporaries left by a killed process are removed by the next build in that folder.
 """
 
 from __future__ import annotations
@@ -39,6 +40,11 @@ from .errors import QmPinError
 #: Bump when the meaning of any cached artefact changes: every older artefact is rebuilt.
 CACHE_FORMAT = "3"
 STAMP_SUFFIX = ".stamp.json"
+#: Every temporary file or folder in the cache is named ``TEMP_MARK<pid>-...``.
+TEMP_MARK = ".qm-pin-tmp-"
+#: A temporary of a process that no longer runs is removed once it is this old (s): a process
+#: of another machine sharing the cache folder may still be writing a younger one.
+STALE_AFTER_S = 3600.0
 
 
 class CacheUnavailable(QmPinError):
@@ -57,7 +63,7 @@ def _writable(folder: Path) -> str | None:
     """None if ``folder`` exists (created if needed) and a file can be written in it, else why."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe-")
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=temp_prefix("probe"))
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
@@ -108,6 +114,51 @@ def _private(root: Path, unusable: Path, why: str) -> Path:
     return private
 
 
+def temp_prefix(label: str) -> str:
+    """Prefix of a temporary name of this process (for ``tempfile.mkstemp``/``mkdtemp``)."""
+    return f"{TEMP_MARK}{os.getpid()}-{label}."
+
+
+def temp_path(final: Path) -> Path:
+    """A temporary name of this process in the folder of ``final``."""
+    return final.with_name(f"{temp_prefix(final.name)}tmp")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. another user's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: Path, older_than_s: float = STALE_AFTER_S) -> list[Path]:
+    """Remove temporaries left in ``folder`` by processes that died (killed mid-build)."""
+    import time
+
+    removed = []
+    try:
+        entries = list(folder.glob(TEMP_MARK + "*"))
+    except OSError:
+        return removed
+    now = time.time()
+    for path in entries:
+        try:
+            pid = int(path.name[len(TEMP_MARK):].split("-", 1)[0])
+            if _alive(pid) or now - path.lstat().st_mtime < older_than_s:
+                continue
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+            removed.append(path)
+        except (ValueError, OSError):
+            continue
+    return removed
+
+
 def _version(dist: str) -> str:
     try:
         return metadata.version(dist)
@@ -149,7 +200,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
     A local helper until the project-wide atomic writer of rel-io is merged.
     """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path.name))
     try:
         os.fchmod(fd, 0o644)  # mkstemp makes 0600; the cache is shared like any cache
         with os.fdopen(fd, "wb") as fh:
@@ -239,6 +290,7 @@ def build_lock(artefact: Path):
     lock_path = artefact.with_name(artefact.name + ".lock")
     with open(lock_path, "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
+        remove_stale_temporaries(artefact.parent)
         try:
             yield
         finally:

@@ -73,7 +73,7 @@ def _versions(cc: str, flags: tuple[str, ...]) -> dict[str, str]:
 
 def _link(cc: str, flags: tuple[str, ...], source: Path, lib: Path) -> None:
     """Compile ``source`` to ``lib`` (temporary name, rename, then the stamp)."""
-    partial = lib.with_name(f".{lib.name}.{os.getpid()}.tmp")
+    partial = cache.temp_path(lib)
     cmd = [cc, *flags, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True)

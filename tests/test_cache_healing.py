@@ -158,7 +158,29 @@ def test_two_processes_building_at_once_give_equal_results(tmp_path):
     folder = tmp_path / "shared" / "compiled"
     (lib,) = folder.glob("*.so")
     assert cache.check(lib, json.loads(cache.stamp_path(lib).read_text())["versions"]) is None
-    assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
+    assert not [p.name for p in folder.iterdir() if p.name.startswith(cache.TEMP_MARK)]
+
+
+def test_temporaries_of_killed_builds_are_removed_by_the_next_build(tmp_path, monkeypatch):
+    folder = tmp_path / "clean" / "compiled"
+    folder.mkdir(parents=True)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(dead.stdout)  # that process has ended
+    old = [folder / f"{cache.TEMP_MARK}{dead_pid}-lib.so.tmp",
+           folder / f"{cache.TEMP_MARK}{dead_pid}-functions.abc"]
+    young = folder / f"{cache.TEMP_MARK}{dead_pid}-young.so.tmp"
+    mine = folder / f"{cache.TEMP_MARK}{os.getpid()}-busy.so.tmp"
+    old[0].write_bytes(b"half a library")
+    old[1].mkdir()
+    (old[1] / "aba.casadi").write_text("half")
+    young.write_bytes(b"maybe another machine's build")
+    mine.write_bytes(b"this process")
+    for path in old + [mine]:
+        os.utime(path, (1e9, 1e9))  # 2001
+    compiled(_tiny_function())  # a build in that folder
+    assert not any(p.exists() for p in old)
+    assert young.exists() and mine.exists()
 
 
 # ------------------------------------------------------------ unusable cache folder
@@ -232,6 +254,30 @@ def test_unusable_cache_folder_in_the_cli_is_a_warning(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "Traceback" not in res.stderr
     assert [ln for ln in res.stderr.splitlines() if "warning: cache folder" in ln]
+
+
+def test_simulate_after_its_library_is_truncated_gives_the_clean_result(tmp_path):
+    """The whole command: a clean run, then the cached closed loop cut in half, then a run
+    that must rebuild it and write the same arrays."""
+    env = {**os.environ, "QM_PIN_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+
+    def run(out: str) -> dict[str, np.ndarray]:
+        res = subprocess.run([sys.executable, "-m", "qm_pin.cli", "simulate", "--t-final",
+                              "0.2", "--out", str(tmp_path / out), "--no-html",
+                              "--no-progress"], env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+        with np.load(tmp_path / out / "results.npz") as data:
+            return {k: data[k] for k in data.files}
+
+    clean = run("clean")
+    (lib,) = (tmp_path / "cache" / "compiled").glob("qm_closed_loop_*.so")
+    corrupt(lib, "truncate")
+    healed = run("healed")
+    assert set(healed) == set(clean) and len(clean["t"]) > 100
+    for key in clean:
+        np.testing.assert_array_equal(healed[key], clean[key], err_msg=key)
 
 
 # ------------------------------------------------------------ the generator (stand-in)

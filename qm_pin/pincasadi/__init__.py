@@ -184,12 +184,12 @@ def _generated(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, ...]
         if force or why != "missing":
             cache.note(f"cached Pinocchio-CasADi Functions in {folder} are unusable "
                        f"({'do not load' if force else why}); regenerating them")
-        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=".tmp-"))
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=cache.temp_prefix(folder.name)))
         tmp.chmod(0o755)  # mkdtemp makes 0700; the cache is shared like any cache
         try:
             _run_generator(exe, xml, sha, root, frames, tmp, versions)
             if folder.exists() or folder.is_symlink():
-                trash = Path(tempfile.mkdtemp(dir=parent, prefix=".trash-"))
+                trash = Path(tempfile.mkdtemp(dir=parent, prefix=cache.temp_prefix("trash")))
                 os.replace(folder, trash / "old")
                 shutil.rmtree(trash, ignore_errors=True)
             os.replace(tmp, folder)

@@ -267,7 +267,7 @@ def _answers_like_the_generator(exe: Path) -> bool:
 
 def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:
     """Compile generator.cpp to ``exe`` (atomically: a temporary file renamed at the end)."""
-    tmp = exe.with_name(exe.name + f".tmp{os.getpid()}")
+    tmp = cache.temp_path(exe)
     cmd = [tc.compiler, str(GENERATOR_SOURCE), "-o", str(tmp), *tc.flags(opt)]
     if shutil.which("nice"):
         cmd = ["nice", "-n", "10", *cmd]
@@ -275,16 +275,18 @@ def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:
         print(f"qm-pin: building the Pinocchio-CasADi generator once ({opt}; a few minutes "
               f"and several GB of memory) into {exe.parent}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    log = exe.with_name("build.log")
-    log.write_text(" ".join(cmd) + "\n\n" + res.stdout + res.stderr, encoding="utf-8")
-    if res.returncode != 0:
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        log = exe.with_name("build.log")
+        log.write_text(" ".join(cmd) + "\n\n" + res.stdout + res.stderr, encoding="utf-8")
+        if res.returncode != 0:
+            first = next((ln for ln in res.stderr.splitlines() if "error" in ln),
+                         res.stderr.strip()[-300:] or f"exit status {res.returncode}")
+            raise PinCasadiBuildError(f"building the Pinocchio-CasADi generator failed: "
+                                      f"{first} (full log: {log})")
+        os.replace(tmp, exe)
+    finally:
         tmp.unlink(missing_ok=True)
-        first = next((ln for ln in res.stderr.splitlines() if "error" in ln),
-                     res.stderr.strip()[-300:] or f"exit status {res.returncode}")
-        raise PinCasadiBuildError(f"building the Pinocchio-CasADi generator failed: {first} "
-                                  f"(full log: {log})")
-    os.replace(tmp, exe)
     (exe.parent / "build_seconds.txt").write_text(f"{time.perf_counter() - t0:.1f}\n")
     if verbose:
         print(f"qm-pin: generator built in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
