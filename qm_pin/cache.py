@@ -88,6 +88,12 @@ def usable_root() -> Path:
     return root if why is None else _private(root, root, why)
 
 
+def existing(name: str, *parts: str) -> Path:
+    """``cache_root() / name / parts``, without creating anything: an artefact that passes
+    its check there is used even when the folder cannot be written (e.g. read-only)."""
+    return cache_root().joinpath(name, *parts)
+
+
 def subfolder(name: str) -> Path:
     """``usable_root() / name``, created (falls back like :func:`usable_root`)."""
     path = usable_root() / name
@@ -240,8 +246,11 @@ def check(artefact: Path, versions: dict[str, str]) -> str | None:
 
     The hash is computed once per process for an unchanged file (same inode, size, mtime).
     """
-    if not artefact.is_file():
-        return "missing"
+    try:
+        if not artefact.is_file():
+            return "missing"
+    except OSError as exc:  # e.g. a folder on the way that cannot be read
+        return exc.strerror or "unreadable"
     try:
         record = json.loads(stamp_path(artefact).read_text(encoding="utf-8"))
         size, digest, built = int(record["size"]), str(record["sha256"]), record["versions"]

@@ -104,6 +104,18 @@ def _ensure(lib: Path, cc: str, flags: tuple[str, ...], build, force: bool = Fal
         build()
 
 
+def _library(name: str, cc: str, flags: tuple[str, ...], build, force: bool) -> Path:
+    """Path of a library that passes its check: the cached one (even in a read-only cache
+    folder), else one built now in :func:`cache_dir` (``force``: always built now)."""
+    if not force:
+        found = cache.existing("compiled", name)
+        if cache.check(found, _versions(cc, flags)) is None:
+            return found
+    lib = cache_dir() / name
+    _ensure(lib, cc, flags, lambda: build(lib), force=force)
+    return lib
+
+
 def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
              fallback: bool = False, quiet: bool = False) -> ca.Function:
     """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
@@ -118,7 +130,7 @@ def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
     content = f"{key}|{flags}|{machine_key()}|".encode() + f.serialize().encode()
     name = f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
 
-    def build() -> None:
+    def build(lib: Path) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             source = Path(tmp) / f"{f.name()}.c"
             generator = ca.CodeGenerator(source.name, {"with_header": False})
@@ -129,8 +141,7 @@ def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
     why = ""
     for attempt in range(2):
         try:
-            lib = cache_dir() / name
-            _ensure(lib, cc, flags, build, force=attempt > 0)
+            lib = _library(name, cc, flags, build, force=attempt > 0)
         except (QmPinError, OSError) as exc:
             return _fallback(f, str(exc), fallback, quiet)
         try:
@@ -164,9 +175,8 @@ def compiled_c_library(source: Path, flags: tuple[str, ...] = ("-O3",)):
     digest = hashlib.sha256(text + f"{flags}|{machine_key()}".encode()).hexdigest()[:20]
     why = ""
     for attempt in range(2):
-        lib = cache_dir() / f"{Path(source).stem}_{digest}.so"
-        _ensure(lib, cc, flags, lambda lib=lib: _link(cc, flags, Path(source), lib),
-                force=attempt > 0)
+        lib = _library(f"{Path(source).stem}_{digest}.so", cc, flags,
+                       lambda lib: _link(cc, flags, Path(source), lib), force=attempt > 0)
         try:
             return ctypes.CDLL(str(lib))
         except OSError as exc:

@@ -225,6 +225,45 @@ def test_unusable_cache_folder_falls_back_to_a_private_one(kind, tmp_path, monke
     assert private != bad and private.is_dir() and list((private / "compiled").glob("*.so"))
 
 
+def _read_only(root: Path, monkeypatch) -> None:
+    """Make ``root`` behave as a read-only mount (root, who runs CI here, may write anywhere)."""
+    real = cache._writable
+
+    def writable(folder: Path):
+        inside = folder.resolve() == root.resolve() or root.resolve() in folder.resolve().parents
+        return "Read-only file system" if inside else real(folder)
+
+    monkeypatch.setattr(cache, "_writable", writable)
+
+
+def test_read_only_cache_with_valid_libraries_is_used_as_it_is(tmp_path, monkeypatch, capfd):
+    import qm_pin.compile as compile_module
+
+    f = _tiny_function()
+    clean = np.array(compiled(f)(X_TEST)).ravel()
+    root = _copy_cache(tmp_path / "clean", tmp_path / "ro", monkeypatch)
+    _read_only(root, monkeypatch)
+    monkeypatch.setattr(compile_module, "_link", lambda *a: pytest.fail("rebuilt"))
+    capfd.readouterr()
+    np.testing.assert_array_equal(np.array(compiled(f)(X_TEST)).ravel(), clean)
+    assert capfd.readouterr().err == ""  # no rebuild, no warning
+
+
+def test_read_only_cache_with_a_corrupt_library_rebuilds_privately(tmp_path, monkeypatch,
+                                                                   capfd):
+    f = _tiny_function()
+    clean = np.array(compiled(f)(X_TEST)).ravel()
+    root = _copy_cache(tmp_path / "clean", tmp_path / "ro", monkeypatch)
+    (lib,) = (root / "compiled").glob("qm_heal_tiny_*.so")
+    corrupt(lib, "garbage")
+    _read_only(root, monkeypatch)
+    capfd.readouterr()
+    np.testing.assert_array_equal(np.array(compiled(f)(X_TEST)).ravel(), clean)
+    err = capfd.readouterr().err
+    assert "warning: cache folder" in err and "Read-only file system" in err
+    assert cache.usable_root() != root and lib.read_bytes()[:4] != b"\x7fELF"  # left alone
+
+
 def test_no_usable_folder_at_all_runs_uncompiled(tmp_path, monkeypatch, capfd):
     f = _tiny_function()
     monkeypatch.setenv("QM_PIN_CACHE_DIR", str(_unusable("a-file", tmp_path)))

@@ -172,9 +172,12 @@ def _generated(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, ...]
     """Folder of the generated Function files (made by running the generator if absent or
     if it does not match its manifest; always remade when ``force``)."""
     key = hashlib.sha256("\0".join((exe.parent.name, sha, root, *frames)).encode()).hexdigest()
+    versions = functions_versions(exe)
+    found = cache.existing("functions", key[:24])
+    if not force and folder_problem(found, versions) is None:  # even if read-only
+        return found
     parent = cache.subfolder("functions")
     folder = parent / key[:24]
-    versions = functions_versions(exe)
     if not force and folder_problem(folder, versions) is None:
         return folder
     with cache.build_lock(folder):

@@ -226,9 +226,12 @@ def generator(verbose: bool = True) -> Path:
     """Path of the generator executable, building it first if it is not cached (or unusable)."""
     tc = toolchain()
     opt = _opt_level()
+    versions = generator_versions(tc, opt)
+    found = cache.existing(f"generator-{generator_key(tc, opt)}", EXECUTABLE)
+    if cache.check(found, versions) is None:  # usable even in a read-only cache folder
+        return found
     folder = cache.subfolder(f"generator-{generator_key(tc, opt)}")
     exe = folder / EXECUTABLE
-    versions = generator_versions(tc, opt)
     if cache.check(exe, versions) is None:
         return exe
     if folder in _FAILED:
