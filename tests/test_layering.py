@@ -42,26 +42,31 @@ def project_modules() -> dict[str, Path]:
 MODULES = project_modules()
 
 
+def _from_targets(module: str, path: Path, node: ast.ImportFrom) -> list[tuple[str, str | None]]:
+    """(module, name) of each name of a ``from ... import``: (submodule, None) for a module."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    base = node.module or ""
+    if node.level:
+        anchor = package.split(".")
+        anchor = anchor[:len(anchor) - (node.level - 1)]
+        base = ".".join(anchor + ([node.module] if node.module else []))
+    out: list[tuple[str, str | None]] = []
+    for alias in node.names:
+        sub = f"{base}.{alias.name}"
+        out.append((sub, None) if sub in MODULES else (base, alias.name))
+    return out
+
+
 def _imports(module: str, path: Path):
     """(target module, imported name or None, line) of every import in ``module``."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield alias.name, None, node.lineno
         elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.split(".")
-                anchor = anchor[:len(anchor) - (node.level - 1)]
-                base = ".".join(anchor + ([node.module] if node.module else []))
-            for alias in node.names:
-                sub = f"{base}.{alias.name}"
-                if sub in MODULES:
-                    yield sub, None, node.lineno  # a submodule
-                else:
-                    yield base, alias.name, node.lineno
+            for target, name in _from_targets(module, path, node):
+                yield target, name, node.lineno
 
 
 def _owner(target: str) -> str | None:
@@ -143,9 +148,40 @@ def test_no_imports_of_another_modules_private_names():
             if any(p.startswith("_") and not p.startswith("__") for p in parts) \
                     and parts[0] != top:
                 found.add((module, target, line))
+        found |= _private_attributes(module, path)
     bad = {(m, t) for m, t, _ in found}
     assert bad - KNOWN_PRIVATE_IMPORTS == set(), sorted(found)
     assert KNOWN_PRIVATE_IMPORTS <= bad, "fixed: remove it from KNOWN_PRIVATE_IMPORTS"
+
+
+def _private_attributes(module: str, path: Path) -> set[tuple[str, str, int]]:
+    """``M._name`` where ``M`` is bound to another project module by an import."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    bound = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if _owner(alias.name):
+                    bound[alias.asname or alias.name.split(".")[0]] = alias.name
+        elif isinstance(node, ast.ImportFrom):
+            for alias, (target, name) in zip(node.names, _from_targets(module, path, node)):
+                if name is None:
+                    bound[alias.asname or alias.name] = target
+    out = set()
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                and node.value.id in bound and node.attr.startswith("_")
+                and not node.attr.startswith("__")):
+            out.add((module, f"{bound[node.value.id]}.{node.attr}", node.lineno))
+    return out
+
+
+def test_the_private_name_reader_sees_attribute_access(tmp_path):
+    path = tmp_path / "probe.py"
+    path.write_text("from qm_pin import validate as V\nfrom . import checks\n"
+                    "x = V._sym(1)\ny = checks.compare\n")
+    found = _private_attributes("qm_pin.probe", path)
+    assert found == {("qm_pin.probe", "qm_pin.validate._sym", 3)}
 
 
 def test_benchmarks_use_public_names_only():
