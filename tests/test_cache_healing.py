@@ -436,3 +436,36 @@ def test_corrupt_serialised_functions_are_regenerated(real_generator, tmp_path, 
             np.testing.assert_array_equal(a, b)
         assert pincasadi.folder_problem(path.parent, pincasadi.functions_versions(exe)) is None
         assert "regenerating" in capfd.readouterr().err or how == "manifest-delete"
+
+
+_GENERATE_AND_PRINT = textwrap.dedent("""
+    import json, sys, numpy as np, pinocchio as pin
+    from qm_pin import pincasadi
+    from qm_pin.params import TABLE_II
+    from qm_pin.robot import load_robot
+    f = pincasadi.pinocchio_functions(load_robot(TABLE_II).urdf_xml, "free-flyer", ("ee",))
+    q = pin.neutral(f.model)
+    print(json.dumps(np.array(f.aba(q, np.full(8, 0.3), np.full(8, 0.1))).ravel().tolist()))
+""")
+
+
+def test_two_processes_generating_the_same_functions_at_once_agree(real_generator, tmp_path):
+    build, tc, name, found = real_generator
+    root = tmp_path / "shared"
+    (root / name).mkdir(parents=True)
+    exe = root / name / build.EXECUTABLE
+    shutil.copy2(found, exe)
+    cache.write_stamp(exe, build.generator_versions(tc, build._opt_level()))
+    env = {**os.environ, "QM_PIN_CACHE_DIR": str(root),
+           "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    procs = [subprocess.Popen([sys.executable, "-c", _GENERATE_AND_PRINT], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1] for o in outs]
+    assert json.loads(outs[0][0]) == json.loads(outs[1][0])
+    from qm_pin import pincasadi
+
+    (folder,) = [p for p in (root / "functions").iterdir() if p.is_dir()]
+    assert pincasadi.folder_problem(folder, pincasadi.functions_versions(exe)) is None
+    assert not [p for p in (root / "functions").iterdir() if p.name.startswith(cache.TEMP_MARK)]
