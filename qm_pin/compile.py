@@ -175,8 +175,11 @@ def compiled_c_library(source: Path, flags: tuple[str, ...] = ("-O3",)):
     digest = hashlib.sha256(text + f"{flags}|{machine_key()}".encode()).hexdigest()[:20]
     why = ""
     for attempt in range(2):
-        lib = _library(f"{Path(source).stem}_{digest}.so", cc, flags,
-                       lambda lib: _link(cc, flags, Path(source), lib), force=attempt > 0)
+        try:
+            lib = _library(f"{Path(source).stem}_{digest}.so", cc, flags,
+                           lambda lib: _link(cc, flags, Path(source), lib), force=attempt > 0)
+        except OSError as exc:  # e.g. the cache folder vanished meanwhile
+            raise QmPinError(f"cannot build {Path(source).name}: {exc}") from None
         try:
             return ctypes.CDLL(str(lib))
         except OSError as exc:
