@@ -225,6 +225,14 @@ def test_unusable_cache_folder_falls_back_to_a_private_one(kind, tmp_path, monke
     assert private != bad and private.is_dir() and list((private / "compiled").glob("*.so"))
 
 
+def test_cache_folder_with_missing_parents_is_created_silently(tmp_path, monkeypatch, capfd):
+    root = tmp_path / "not" / "there" / "yet"
+    monkeypatch.setenv("QM_PIN_CACHE_DIR", str(root))
+    capfd.readouterr()
+    compiled(_tiny_function())
+    assert capfd.readouterr().err == "" and list((root / "compiled").glob("*.so"))
+
+
 def _read_only(root: Path, monkeypatch) -> None:
     """Make ``root`` behave as a read-only mount (root, who runs CI here, may write anywhere)."""
     real = cache._writable
