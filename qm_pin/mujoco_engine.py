@@ -26,7 +26,7 @@ reconciled here (docs/conventions.md, section "MuJoCo"):
   link0 moves 0.5 mm below B: along z_B, so for the rotors' z_B forces the moment about it
   equals that about B), set at every RK4 stage through MuJoCo's control callback.
 
-Checks (pass criterion of :func:`qm_pin.validate.check_states`): inverse dynamics
+Checks (pass criterion of :func:`qm_pin.checks.compare`): inverse dynamics
 (``mj_inverse``), bias forces (``qfrc_bias``), mass matrix (``mj_fullM``) and forward
 dynamics (``mj_forward``'s ``qacc``), each against Pinocchio and the hand-derived model at
 the states of :func:`qm_pin.validate.draw_states`; a 1 s rollout under the same rotor speeds
@@ -46,10 +46,11 @@ import numpy as np
 import pinocchio as pin
 
 from .actuation import GYRO_SIGNS, ROTOR_POSITIONS_D, YAW_SIGNS, gyroscopic_moment
+from .checks import TOLERANCE, Check, columns, compare
 from .errors import QmPinError
 from .params import TABLE_II, Params
 from .urdf import generate_urdf
-from .validate import TOLERANCE, Check, States, check_states, draw_states, map_columns
+from .validate import States, draw_states
 
 #: The ``<mujoco>`` element added to the URDF: compiler options of the import.
 COMPILER = ('<mujoco><compiler discardvisual="true" fusestatic="true" '
@@ -218,17 +219,17 @@ def algebraic_checks(params: Params, s: States, robot: MjRobot | None = None) ->
         ref["M"].append(np.triu(M) + np.triu(M, 1).T)
         ref["fd"].append(pin.aba(model, data, q, v, tau).copy())
     F, n = exact_functions(params), len(s.q)
-    hand = {"id": map_columns(F["id"], s.q, s.v, s.a), "b": map_columns(F["b"], s.q, s.v),
-            "M": map_columns(F["M"], s.q).reshape(n, 8, 8).transpose(0, 2, 1),
-            "fd": map_columns(F["fd"], s.q, s.v, s.tau)}
+    hand = {"id": columns(F["id"], s.q, s.v, s.a), "b": columns(F["b"], s.q, s.v),
+            "M": columns(F["M"], s.q).reshape(n, 8, 8).transpose(0, 2, 1),
+            "fd": columns(F["fd"], s.q, s.v, s.tau)}
     names = {"id": ("mj_inverse: inverse dynamics", "N, N m"),
              "b": ("qfrc_bias: bias forces", "N, N m"),
              "M": ("mj_fullM: mass matrix", "kg, kg m, kg m^2"),
              "fd": ("mj_forward: forward dynamics", "m/s^2, rad/s^2")}
     checks = []
     for k, (label, unit) in names.items():
-        checks.append(check_states(f"{label} vs pinocchio", mj[k], np.array(ref[k]), unit))
-        checks.append(check_states(f"{label} vs hand model", mj_friction[k], hand[k], unit))
+        checks.append(compare(f"{label} vs pinocchio", mj[k], np.array(ref[k]), unit))
+        checks.append(compare(f"{label} vs hand model", mj_friction[k], hand[k], unit))
     return checks
 
 

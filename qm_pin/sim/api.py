@@ -176,7 +176,7 @@ def control_reference(cfg: SimConfig, t_ctrl: np.ndarray) -> np.ndarray:
     return R
 
 
-def _time_grid(cfg: SimConfig) -> np.ndarray:
+def time_grid(cfg: SimConfig) -> np.ndarray:
     """Control instants, s (the last at or just before t_final)."""
     t_ctrl = cfg.dt * cfg.control_every
     n = int(math.floor(cfg.t_final / t_ctrl + 1e-9)) + 1
@@ -186,7 +186,7 @@ def _time_grid(cfg: SimConfig) -> np.ndarray:
 # ----------------------------------------------------------------------------- run
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
-    t_ctrl = _time_grid(cfg)
+    t_ctrl = time_grid(cfg)
     R = control_reference(cfg, t_ctrl)
     R0 = sample_reference(cfg.params, cfg.reference(), t_ctrl[:1], cfg.controller)
     _check_reference(cfg, np.concatenate([t_ctrl[:1], t_ctrl]), np.vstack([R0, R]))
