@@ -32,9 +32,9 @@ class _Body:
     R_pj: np.ndarray  #: rotation of the joint frame in the parent frame (placement)
     p_pj: np.ndarray  #: its origin in the parent frame, m
     axis: tuple[float, float, float] | None  #: revolute axis in the joint frame (None: root)
-    mass: float
-    com: np.ndarray  #: CoM in the joint frame, m
-    I_com: np.ndarray  #: rotational inertia about the CoM, kg m^2
+    #: rigid parts of the body, each ``(mass kg, CoM in the joint frame m, rotational
+    #: inertia about that CoM kg m^2)``; numbers, or CasADi symbols (:func:`bodies_from_params`)
+    parts: tuple
 
 
 def _bodies(model: pin.Model) -> list[_Body]:
@@ -52,9 +52,34 @@ def _bodies(model: pin.Model) -> list[_Body]:
                              "(free-flyer root and RX/RY/RZ joints only)")
         placement, inertia = model.jointPlacements[j], model.inertias[j]
         out.append(_Body(model.parents[j] - 1, placement.rotation.copy(),
-                         placement.translation.copy(), axis, float(inertia.mass),
-                         inertia.lever.copy(), inertia.inertia.copy()))
+                         placement.translation.copy(), axis,
+                         ((float(inertia.mass), inertia.lever.copy(), inertia.inertia.copy()),)))
     return out
+
+
+def bodies_from_params(p, payload=0.0) -> list[_Body]:
+    """The bodies of ``load_robot(p)``'s model straight from the parameters.
+
+    ``p``: anything with the :class:`qm_pin.params.Params` attributes (floats, or CasADi
+    symbols: then the ABA is a function of the parameters); ``payload``: a point mass (kg)
+    at the end effector.  The same layout as the generated URDF (:mod:`qm_pin.urdf`,
+    docs/conventions.md "The arm"): the base body with link 0 fixed to it, joint 1 (RX) at
+    (0, 0, -L0), link 1 along -x to joint 2 (RY) at (-L1, 0, -L0), link 2 down to the end
+    effector at (0, 0, -L2) of joint 2.  Rods: ``m L^2 / 12`` across, ``rod_axial_inertia``
+    about their own axis.
+    """
+    eps = p.rod_axial_inertia
+    I0, I1, I2 = p.m0 * p.L0 ** 2 / 12.0, p.m1 * p.L1 ** 2 / 12.0, p.m2 * p.L2 ** 2 / 12.0
+    eye = np.eye(3)
+    zero = M.diag3(0.0, 0.0, 0.0)
+    base = ((p.m, M.vec(0.0, 0.0, 0.0), M.diag3(p.Ix, p.Iy, p.Iz)),
+            (p.m0, M.vec(0.0, 0.0, -p.L0 / 2), M.diag3(I0, I0, eps)))
+    link1 = ((p.m1, M.vec(-p.L1 / 2, 0.0, 0.0), M.diag3(eps, I1, I1)),)
+    link2 = ((p.m2, M.vec(0.0, 0.0, -p.L2 / 2), M.diag3(I2, I2, eps)),
+             (payload, M.vec(0.0, 0.0, -p.L2), zero))
+    return [_Body(-1, eye, M.vec(0.0, 0.0, 0.0), None, base),
+            _Body(0, eye, M.vec(0.0, 0.0, -p.L0), _AXES["JointModelRX"], link1),
+            _Body(1, eye, M.vec(-p.L1, 0.0, 0.0), _AXES["JointModelRY"], link2)]
 
 
 def _rot_axis(axis, angle):
@@ -92,14 +117,20 @@ def _outer(a, b):
 
 
 def _spatial_inertia(body: _Body):
-    """Blocks of a rigid body's spatial inertia in its joint frame."""
-    m, c = body.mass, body.com
-    Pc = M.skew(c)
-    return m * np.eye(3), -m * Pc, body.I_com - m * (Pc @ Pc)
+    """Blocks of a body's spatial inertia in its joint frame (the sum over its parts)."""
+    out = None
+    for m, c, I_com in body.parts:
+        Pc = M.skew(c)
+        blocks = (M.diag3(m, m, m), -m * Pc, I_com - m * M.mv(Pc, Pc))
+        out = blocks if out is None else tuple(a + b for a, b in zip(out, blocks))
+    return out
 
 
-def aba(model_bodies: list[_Body], gravity: np.ndarray, q, v, tau):
-    """Joint accelerations ``a`` (nv) for (q, v, tau), Pinocchio's conventions."""
+def aba(model_bodies: list[_Body], gravity, q, v, tau):
+    """Joint accelerations ``a`` (nv) for (q, v, tau), Pinocchio's conventions.
+
+    ``gravity``: the gravity vector in I (3 numbers or symbols; Pinocchio's model.gravity).
+    """
     n = len(model_bodies)
     R_IB = M.quat_to_R(q[3], q[4], q[5], q[6])
     # pass 1: placements, velocities, bias accelerations and forces
@@ -157,7 +188,7 @@ def aba(model_bodies: list[_Body], gravity: np.ndarray, q, v, tau):
     rhs = M.concat(tau[0] - pA[0][0][0], tau[1] - pA[0][0][1], tau[2] - pA[0][0][2],
                    tau[3] - pA[0][1][0], tau[4] - pA[0][1][1], tau[5] - pA[0][1][2])
     a_root = M.spd_solve(I6, rhs)
-    g_B = M.mv(M.T(R_IB), M.vec(*(-np.asarray(gravity, dtype=float))))
+    g_B = M.mv(M.T(R_IB), M.vec(*[-gravity[i] for i in range(3)]))
     acc = [(M.concat(a_root[0], a_root[1], a_root[2]), M.concat(a_root[3], a_root[4],
                                                                    a_root[5]))]
     ddq = [a_root[0] - g_B[0], a_root[1] - g_B[1], a_root[2] - g_B[2],

@@ -32,17 +32,25 @@ def mixer_matrix(p: Params) -> np.ndarray:
     The paper prints rows 2-3 garbled ("0 -d b 0 d b"); from eqs. 48-52 they are
     d b (0, -1, 0, 1) and d b (-1, 0, 1, 0).
     """
+    return np.array(_mixer_rows(p), dtype=float)
+
+
+def _mixer_rows(p) -> tuple:
+    """Rows of G (eq. 55) as tuples: numbers, or CasADi symbols for symbolic parameters."""
     b, d, k = p.b, p.d, p.Kd
-    return np.array([[b, b, b, b],
-                     [0.0, -d * b, 0.0, d * b],
-                     [-d * b, 0.0, d * b, 0.0],
-                     [-k, k, -k, k]])
+    return ((b, b, b, b),
+            (0.0, -d * b, 0.0, d * b),
+            (-d * b, 0.0, d * b, 0.0),
+            (-k, k, -k, k))
 
 
 def wrench_from_speeds_squared(p: Params, W2) -> tuple:
-    """(T, Ta) from squared rotor speeds W_j^2 (rad^2/s^2): eqs. (48)-(52)."""
-    G = mixer_matrix(p)
-    rows = [sum(G[i, j] * W2[j] for j in range(4)) for i in range(4)]
+    """(T, Ta) from squared rotor speeds W_j^2 (rad^2/s^2): eqs. (48)-(52).
+
+    ``p`` may hold CasADi symbols (the simulator's plant takes its parameters as inputs).
+    """
+    G = _mixer_rows(p)
+    rows = [sum(G[i][j] * W2[j] for j in range(4)) for i in range(4)]
     return rows[0], M.concat(rows[1], rows[2], rows[3])
 
 

@@ -76,17 +76,16 @@ def _link(cc: str, flags: tuple[str, ...], source: Path, lib: Path) -> None:
     os.replace(partial, lib)
 
 
-def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
-             fallback: bool = False, quiet: bool = False) -> ca.Function:
-    """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
+def compiled_library(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """Path of the shared library of ``f``'s generated C (built once, cached on disk).
 
-    Without a C compiler, or if the build fails, ``fallback=True`` returns ``f`` itself
-    (CasADi's virtual machine, slower; a one-line note unless ``quiet``), and
-    ``fallback=False`` raises :class:`QmPinError`.
+    The library exports CasADi's C interface of ``f`` (``f.name()``, ``<name>_work``, ...),
+    for ``casadi.external`` or ``ctypes``.  Raises :class:`QmPinError` without a C compiler
+    or if the build fails.
     """
     cc = compiler()
     if cc is None:
-        return _fallback(f, "no C compiler found", fallback, quiet)
+        raise QmPinError("no C compiler found")
     content = f"{key}|{flags}|{machine_key()}|".encode() + f.serialize().encode()
     lib = cache_dir() / f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
     if not lib.exists():
@@ -97,8 +96,25 @@ def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
                 generator.add(f)
                 generator.generate(tmp + os.sep)
                 _link(cc, flags, source, lib)
-        except (QmPinError, OSError) as exc:
-            return _fallback(f, str(exc), fallback, quiet)
+        except OSError as exc:
+            raise QmPinError(f"cannot compile {f.name()}: {exc}") from None
+    return lib
+
+
+def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
+             fallback: bool = False, quiet: bool = False) -> ca.Function:
+    """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
+
+    Without a C compiler, or if the build fails, ``fallback=True`` returns ``f`` itself
+    (CasADi's virtual machine, slower; a one-line note unless ``quiet``), and
+    ``fallback=False`` raises :class:`QmPinError`.
+    """
+    try:
+        lib = compiled_library(f, key, flags)
+    except QmPinError as exc:
+        if not fallback:
+            raise
+        return _fallback(f, str(exc), fallback, quiet)
     return ca.external(f.name(), str(lib))
 
 

@@ -109,7 +109,8 @@ def test_cli_writes_results_and_rejects_bad_options(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("kwargs", [{"dt": 0.0}, {"control_every": 0}, {"engine": "ode"},
-                                    {"payload": 0.05}, {"t_final": float("nan")}])
+                                    {"payload": -0.05}, {"t_final": float("nan")},
+                                    {"integrator": "adaptive"}])
 def test_bad_simulation_options(kwargs):
     with pytest.raises(QmPinError):
         SimConfig(**kwargs)

@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--saturation", action="store_true", help="limit rotor speeds to W_max")
     p.add_argument("--motor-lag", type=float, help="first-order rotor lag time constant, s")
     p.add_argument("--payload", type=float, default=0.0,
-                   help="end-effector payload unknown to the controller, kg (Pinocchio engine)")
+                   help="end-effector payload unknown to the controller, kg")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     p.add_argument("--rate-jump-window", type=float, default=None, metavar="S",
                    help="duration of the pulse that realises each jump of the attitude-rate "
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sim import SimConfig, save_results, simulate
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
-    engine = "pinocchio" if (args.payload or args.integrator == "adaptive") else args.engine
+    engine = "pinocchio" if args.integrator == "adaptive" else args.engine
     cfg = SimConfig(scenario=args.scenario, controller=args.controller,
                     duration=args.duration, t_start=args.t_start, t_final=args.t_final,
                     dt=args.dt, control_every=args.control_every, integrator=args.integrator,

@@ -6,10 +6,12 @@
 
 Scenario ``paper`` (Section IV): quintics 0 -> 1 (m, rad) for X, Y, Z, th1, th2 and
 0 -> 0.1 rad for psi, all over ``duration`` seconds from ``t_start``; simulated for
-``t_final`` seconds.  Plant: Pinocchio (pin.aba) of ``load_robot(params)``, through the
-compiled CasADi twin (engine ``casadi``, proven equal to the Pinocchio step by the tests) or
-directly (engine ``pinocchio``: plain Python loop, also the only one with a payload or the
-adaptive integrator).
+``t_final`` seconds.  Plant: Pinocchio (pin.aba) of ``load_robot(plant_params)`` (default:
+the controller's ``params``) with an optional end-effector payload, motor lag and
+saturation, through the compiled CasADi twin (engine ``casadi``: one compiled loop for every
+plant, the plant a runtime input; proven equal to the Pinocchio loop by the tests) or
+directly (engine ``pinocchio``: plain Python loop, also the only one with the adaptive
+integrator).  Many plants at once: :func:`qm_pin.sim.batch.simulate_batch`.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ from ..params import TABLE_II, TABLE_III, Gains, Params
 from .closed_loop import RECORD, LoopSpec
 from .controller import ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
-from .plant import PlantConfig
+from .layout import STATE
+from .plant import PlantConfig, plant_inputs
 from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
 
@@ -51,6 +54,8 @@ class SimConfig:
             the quintics' initial jerk needs) or ``rest`` (all velocities zero).
         xy_feedback: (Kp, Kd) of an outer X/Y position loop, or None (paper: open loop).
         saturation, motor_lag, payload: plant options (:class:`PlantConfig`).
+        params: the controller's nominal model (Table II by default).
+        plant_params: the plant's parameters, unknown to the controller (None: ``params``).
         hold_lead: evaluate the controller half a period ahead (compensates the zero-order
             hold of the rotor speeds; see :func:`qm_pin.sim.controller.predict_half_period`).
         rate_jumps: realise the jumps of the attitude-rate reference (where the quintics'
@@ -85,6 +90,7 @@ class SimConfig:
     chunk: int = 500
     gains: Gains = field(default_factory=lambda: TABLE_III)
     params: Params = field(default=TABLE_II, repr=False)
+    plant_params: Params | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         for name, allowed in (("scenario", SCENARIOS), ("engine", ENGINES),
@@ -108,8 +114,10 @@ class SimConfig:
             raise QmPinError(f"chunk must be an integer >= 1, got {self.chunk!r}")
         if not 0 < self.tilt_min < 1:
             raise QmPinError(f"tilt_min must be in (0, 1), got {self.tilt_min!r}")
-        if self.engine == "casadi" and (self.payload or self.integrator == "adaptive"):
-            raise QmPinError("a payload and the adaptive integrator need engine 'pinocchio'")
+        if self.engine == "casadi" and self.integrator == "adaptive":
+            raise QmPinError("the adaptive integrator needs engine 'pinocchio'")
+        if self.plant_params is not None and not isinstance(self.plant_params, Params):
+            raise QmPinError(f"plant_params must be a Params, got {type(self.plant_params)}")
         self.controller_config()
         self.plant_config()
 
@@ -122,12 +130,28 @@ class SimConfig:
         return PlantConfig(saturation=self.saturation, motor_lag=self.motor_lag,
                            payload=self.payload)
 
+    @property
+    def plant(self) -> Params:
+        """The plant's parameters (``plant_params``, else the controller's ``params``)."""
+        return self.params if self.plant_params is None else self.plant_params
+
+    def plant_inputs(self) -> np.ndarray:
+        """The compiled loop's plant input vector (:data:`qm_pin.sim.layout.PLANT`)."""
+        return plant_inputs(self.plant, self.plant_config())
+
+    def loop_spec(self, n_ctrl: int) -> LoopSpec:
+        """What the compiled loop depends on (not the plant) for ``n_ctrl`` control steps."""
+        return LoopSpec(self.params, self.controller_config(), self.dt, self.control_every,
+                        balanced_chunk(n_ctrl, self.chunk))
+
     def reference(self) -> Reference:
         return paper_reference(self.duration, self.t_start)
 
     def as_dict(self) -> dict:
         d = asdict(self)
         d.pop("params")
+        if self.plant_params is None:
+            d.pop("plant_params")
         return d
 
 
@@ -142,7 +166,8 @@ class SimResult:
 
 # ----------------------------------------------------------------------------- set-up
 def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
-    """x0 = [q, v, xi = 0, W_m, v_prev = v]: on the reference at t = 0, or at rest there."""
+    """x0 (:data:`qm_pin.sim.layout.STATE`) = [q, v, xi = 0, W_m = hover speed of the
+    nominal model, v_prev = v]: on the reference at t = 0, or at rest there."""
     from ..kinematics import R_IB_from_euler, euler_rate_jacobian
     import pinocchio as pin
 
@@ -159,8 +184,7 @@ def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
         v[3:6] = euler_rate_jacobian(eta[0], eta[1]) @ eta_d
         v[6:8] = [r0[ref_index("th1", 1)], r0[ref_index("th2", 1)]]
     W_hover = math.sqrt(p.total_mass * p.g / (4 * p.b))
-    W_m = np.full(cfg.plant_config().n_motor, W_hover)
-    return np.concatenate([q, v, np.zeros(6), W_m, v])
+    return STATE.pack(q=q, v=v, xi=np.zeros(6), W_m=np.full(4, W_hover), v_prev=v)
 
 
 def control_reference(cfg: SimConfig, t_ctrl: np.ndarray) -> np.ndarray:
@@ -199,12 +223,10 @@ def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
 def _run_engine(cfg: SimConfig, x0: np.ndarray, R: np.ndarray, bar) -> Rollout:
     ctrl, plant = cfg.controller_config(), cfg.plant_config()
     if cfg.engine == "casadi":
-        spec = LoopSpec(cfg.params, ctrl, plant, cfg.dt, cfg.control_every,
-                        balanced_chunk(len(R), cfg.chunk))
-        return run_casadi(spec, x0, R, cfg.tilt_min, bar)
+        return run_casadi(cfg.loop_spec(len(R)), cfg.plant_inputs(), x0, R, cfg.tilt_min, bar)
     tol = cfg.adaptive_tol if cfg.integrator == "adaptive" else None
     return run_pinocchio(cfg.params, ctrl, plant, cfg.dt, cfg.control_every, x0, R,
-                         cfg.tilt_min, bar, tol)
+                         cfg.tilt_min, bar, tol, plant_params=cfg.plant)
 
 
 def _split(records: np.ndarray) -> dict[str, np.ndarray]:
@@ -228,12 +250,11 @@ def _arrays(cfg: SimConfig, rollout: Rollout, R: np.ndarray) -> dict[str, np.nda
     Rk = R[rows] if len(t) else np.zeros((0, R.shape[1]))
     att_d = Rk[:, [ref_index("phi"), ref_index("theta")]]
     q_des = _reference_configurations(desired, att_d)
-    robot = load_robot(cfg.params)
     return {
         "t": t, "q": rec["q"], "v": rec["v"], "rotor_speed": rec["rotor_speed"],
         "joint_torque": rec["joint_torque"], "desired": desired,
-        "attitude_desired": att_d, "ee_position": ee_positions(robot, rec["q"]),
-        "ee_desired": ee_positions(robot, q_des), "euler": _euler(rec["q"]),
+        "attitude_desired": att_d, "ee_position": ee_positions(load_robot(cfg.plant), rec["q"]),
+        "ee_desired": ee_positions(load_robot(cfg.params), q_des), "euler": _euler(rec["q"]),
         "saturated": _saturated(cfg, rec),
     }
 
@@ -260,7 +281,7 @@ def _euler(q: np.ndarray) -> np.ndarray:
 def _saturated(cfg: SimConfig, rec: dict[str, np.ndarray]) -> np.ndarray:
     """Per step: a demanded W^2 < 0 (clipped to 0) or, with saturation, W_cmd > W_max."""
     low = rec["W2_min"][:, 0] < 0.0
-    high = rec["W_cmd_max"][:, 0] > cfg.params.W_max if cfg.saturation else False
+    high = rec["W_cmd_max"][:, 0] > cfg.plant.W_max if cfg.saturation else False
     return low | high
 
 

@@ -1,26 +1,40 @@
 """Time-stepping loops of the closed loop: compiled CasADi, Pinocchio RK4, Pinocchio adaptive.
 
-Every engine takes the initial state, the reference samples at the control instants and
-returns per plant step the records of :data:`qm_pin.sim.closed_loop.RECORD` (state at the
-step's start, applied rotor speeds, joint torques, cos(phi)cos(theta), min W^2, max W_cmd),
-stopping early when :func:`first_bad_row` finds a bad state.  Wall time covers the loop
-alone (not the model build or the compilation).
+Every engine takes the initial state (:data:`qm_pin.sim.layout.STATE`), the reference
+samples at the control instants and returns per plant step the records of
+:data:`qm_pin.sim.layout.RECORD` (state at the step's start, applied rotor speeds, joint
+torques, cos(phi)cos(theta), min W^2, max W_cmd), stopping early when :func:`first_bad_row`
+finds a bad state.  Wall time covers the loop alone (not the model build or the
+compilation).
+
+The compiled engine calls the generated C of :func:`qm_pin.sim.closed_loop.chunk_function`
+through ``ctypes`` (:class:`CompiledLoop`) on numpy buffers: no conversion to CasADi DM, the
+records written in place, and the GIL released during each call, so threads run several
+loops at once (:func:`run_casadi_batch`).  Without a C compiler it falls back to CasADi's
+virtual machine.
 """
 
 from __future__ import annotations
 
+import ctypes
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable
+from pathlib import Path
+from typing import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from ..errors import QmPinError
 from ..params import Params
 from ..robot import load_robot
-from .closed_loop import RECORD_SIZE, LoopSpec, rollout_function
+from .closed_loop import (RECORD_SIZE, ROLLOUT_NAME, LoopSpec, rollout_function,
+                          rollout_library)
 from .controller import ControllerConfig, control, pinocchio_mass_bias, predict_half_period
+from .layout import PLANT, RECORD, STATE
 from .plant import PinocchioPlant, PlantConfig, applied_speeds
 
 Progress = Callable[[float], None]
@@ -40,9 +54,9 @@ class Rollout:
 
 def first_bad_row(records: np.ndarray, tilt_min: float) -> tuple[int, str] | None:
     """Index and reason of the first record with a non-finite state or a near-90 deg tilt."""
-    state = records[:, :17]
+    state = records[:, :RECORD.slices["v"].stop]  # q and v
     finite = np.all(np.abs(state) < BLOW_UP, axis=1)  # False for NaN and inf too
-    tilt = records[:, 23]
+    tilt = records[:, RECORD.index("tilt_cos")]
     bad = ~finite | ~(np.abs(tilt) >= tilt_min)
     if not bad.any():
         return None
@@ -85,24 +99,123 @@ def balanced_chunk(n_ctrl: int, chunk: int) -> int:
     return max(1, -(-n_ctrl // calls))
 
 
-def run_casadi(spec: LoopSpec, x0: np.ndarray, R: np.ndarray, tilt_min: float,
-               progress: Progress | None = None, native: bool = True) -> Rollout:
-    """The compiled closed loop, ``spec.chunk`` control steps per call.
+_LIBS: dict[str, ctypes.CDLL] = {}
+_LIBS_LOCK = threading.Lock()
 
-    ``R``: reference samples at the control instants, (N, N_REF).
+
+class CompiledLoop:
+    """The compiled chunk function called through ``ctypes`` on numpy buffers.
+
+    One instance holds one workspace: use one per thread (:func:`run_casadi_batch`).
     """
-    F = rollout_function(spec, native)
+
+    def __init__(self, spec: LoopSpec, library: Path) -> None:
+        with _LIBS_LOCK:
+            lib = _LIBS.get(str(library))
+            if lib is None:
+                lib = _LIBS[str(library)] = ctypes.CDLL(str(library))
+        self.spec = spec
+        self._fn = getattr(lib, ROLLOUT_NAME)
+        self._fn.restype = ctypes.c_int
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                             ctypes.c_void_p, ctypes.c_int]
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(lib, ROLLOUT_NAME + "_work")(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (max(1, s.value) for s in sizes)
+        self._arg = (ctypes.c_void_p * n_arg)()
+        self._res = (ctypes.c_void_p * n_res)()
+        self._iw = np.zeros(n_iw, dtype=np.int64)
+        self._w = np.zeros(n_w)
+        checkout = getattr(lib, ROLLOUT_NAME + "_checkout")
+        checkout.restype = ctypes.c_int
+        self._mem = checkout()
+
+    def run(self, theta: np.ndarray, x0: np.ndarray, R: np.ndarray, tilt_min: float,
+            progress: Progress | None = None) -> Rollout:
+        """The closed loop from ``x0`` (STATE) for the plant ``theta`` (PLANT) over the
+        reference samples ``R`` (N, N_REF), ``spec.chunk`` control steps per call."""
+        spec = self.spec
+        n_ctrl, n_sub, chunk = R.shape[0], spec.n_sub, spec.chunk
+        n_calls = -(-n_ctrl // chunk)
+        tic = time.perf_counter()
+        R_pad = np.empty((n_calls * chunk, R.shape[1]))
+        R_pad[:n_ctrl] = R
+        R_pad[n_ctrl:] = R[-1]
+        Theta = np.ascontiguousarray(np.broadcast_to(_plant_vector(theta), (chunk, PLANT.size)))
+        rec = np.empty((n_calls * chunk * n_sub, RECORD_SIZE))
+        X = np.empty((chunk, STATE.size))
+        x = np.array(_state_vector(x0), dtype=float)
+        t_ctrl = n_sub * spec.dt
+        arg, res, iw, w = self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data
+        arg[2], res[0] = Theta.ctypes.data, X.ctypes.data
+        arg[0] = x.ctypes.data
+        done = 0
+        for call in range(n_calls):
+            start = call * chunk
+            arg[1] = R_pad[start:].ctypes.data
+            res[1] = rec[start * n_sub:].ctypes.data
+            if self._fn(arg, res, iw, w, self._mem):
+                raise QmPinError("the compiled closed loop failed")
+            x[:] = X[-1]
+            done = min(n_ctrl, start + chunk)
+            if progress:
+                progress(done * t_ctrl)
+            if first_bad_row(rec[start * n_sub:done * n_sub], tilt_min) is not None:
+                break
+        wall = time.perf_counter() - tic
+        rec = rec[:done * n_sub]
+        return _truncate(np.arange(rec.shape[0]) * spec.dt, rec, tilt_min, wall)
+
+
+def _plant_vector(theta) -> np.ndarray:
+    theta = np.asarray(theta, dtype=float)
+    if theta.shape != (PLANT.size,):
+        raise ValueError(f"theta must be a PLANT vector of {PLANT.size}, got {theta.shape}")
+    return theta
+
+
+def _state_vector(x0) -> np.ndarray:
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (STATE.size,):
+        raise ValueError(f"x0 must be a STATE vector of {STATE.size}, got {x0.shape}")
+    return x0
+
+
+def compiled_loop(spec: LoopSpec) -> CompiledLoop | None:
+    """A :class:`CompiledLoop` of ``spec`` (library built or loaded), None without a C
+    compiler."""
+    try:
+        return CompiledLoop(spec, rollout_library(spec))
+    except QmPinError:
+        return None
+
+
+def run_casadi(spec: LoopSpec, theta: np.ndarray, x0: np.ndarray, R: np.ndarray,
+               tilt_min: float, progress: Progress | None = None,
+               native: bool = True) -> Rollout:
+    """The compiled closed loop for the plant ``theta`` (:func:`qm_pin.sim.plant.plant_inputs`).
+
+    ``R``: reference samples at the control instants, (N, N_REF).  ``native=False`` (or no
+    C compiler): the same function on CasADi's virtual machine.
+    """
+    loop = compiled_loop(spec) if native else None
+    if loop is not None:
+        return loop.run(theta, x0, R, tilt_min, progress)
+    return _run_casadi_vm(spec, _plant_vector(theta), _state_vector(x0), R, tilt_min, progress)
+
+
+def _run_casadi_vm(spec: LoopSpec, theta, x0, R, tilt_min, progress) -> Rollout:
+    F = rollout_function(spec, native=False)
     n_ctrl, n_sub, chunk = R.shape[0], spec.n_sub, spec.chunk
-    x, blocks, wall = np.asarray(x0, float), [], 0.0
+    x, blocks = np.asarray(x0, float), []
     t_ctrl = spec.n_sub * spec.dt
+    tic = time.perf_counter()
     for start in range(0, n_ctrl, chunk):
         block = R[start:start + chunk]
         pad = chunk - block.shape[0]
         if pad:
             block = np.vstack([block, np.repeat(block[-1:], pad, axis=0)])
-        tic = time.perf_counter()
-        X, rec = F(x, block.T)
-        wall += time.perf_counter() - tic
+        X, rec = F(x, block.T, theta)
         rec = np.asarray(rec).T.reshape(chunk * n_sub, RECORD_SIZE)[:(chunk - pad) * n_sub]
         blocks.append(rec)
         x = np.asarray(X)[:, -1]
@@ -110,8 +223,43 @@ def run_casadi(spec: LoopSpec, x0: np.ndarray, R: np.ndarray, tilt_min: float,
             progress((start + chunk - pad) * t_ctrl)
         if first_bad_row(rec, tilt_min) is not None:
             break
+    wall = time.perf_counter() - tic
     rec = np.vstack(blocks)
     return _truncate(np.arange(rec.shape[0]) * spec.dt, rec, tilt_min, wall)
+
+
+def run_casadi_batch(spec: LoopSpec, thetas: Sequence[np.ndarray], x0s: Sequence[np.ndarray],
+                     R: np.ndarray, tilt_min: float, threads: int = 0,
+                     reduce: Callable[[int, Rollout], object] | None = None) -> list:
+    """Many runs of the compiled loop, ``threads`` at once (0: one per CPU core).
+
+    Run ``i`` has plant ``thetas[i]`` and initial state ``x0s[i]``, all the reference ``R``.
+    ``reduce(i, rollout)`` (run in the worker thread, e.g. to compute metrics and drop the
+    records) gives the returned items; default: the rollouts themselves.
+    """
+    import os
+
+    if len(thetas) != len(x0s):
+        raise ValueError(f"{len(thetas)} plants but {len(x0s)} initial states")
+    loop0 = compiled_loop(spec)
+    if loop0 is None:
+        raise QmPinError("run_casadi_batch needs a C compiler (gcc or cc) for the closed loop")
+    n_threads = threads if threads > 0 else (os.cpu_count() or 1)
+    n_threads = max(1, min(n_threads, len(thetas)))
+    local = threading.local()
+    library = rollout_library(spec)
+
+    def one(i: int):
+        loop = getattr(local, "loop", None)
+        if loop is None:
+            loop = local.loop = CompiledLoop(spec, library)
+        rollout = loop.run(thetas[i], x0s[i], R, tilt_min)
+        return reduce(i, rollout) if reduce else rollout
+
+    if n_threads == 1:
+        return [one(i) for i in range(len(thetas))]
+    with ThreadPoolExecutor(n_threads) as pool:
+        return list(pool.map(one, range(len(thetas))))
 
 
 # ----------------------------------------------------------------------------- Pinocchio
@@ -127,19 +275,21 @@ def _pin_controller(p: Params, cfg: ControllerConfig):
 
 def run_pinocchio(p: Params, ctrl: ControllerConfig, plant_cfg: PlantConfig, dt: float,
                   n_sub: int, x0: np.ndarray, R: np.ndarray, tilt_min: float,
-                  progress: Progress | None = None, adaptive_tol: float | None = None
-                  ) -> Rollout:
+                  progress: Progress | None = None, adaptive_tol: float | None = None,
+                  plant_params: Params | None = None) -> Rollout:
     """Plain Python loop: numpy controller, pin.aba RK4 plant (fixed or adaptive steps).
 
+    ``p``: the controller's nominal model; ``plant_params``: the plant's (default ``p``).
     With ``adaptive_tol`` each control period is integrated by step-doubling RK4 to that
     local error (max norm of the state difference), and one record is kept per period.
     """
-    plant = PinocchioPlant(p, plant_cfg)
+    plant = PinocchioPlant(p if plant_params is None else plant_params, plant_cfg)
     ctrl_fn = _pin_controller(p, ctrl)
-    model = load_robot(p).model
+    model = plant.model
     n_m = plant_cfg.n_motor
-    q, v = x0[:9].copy(), x0[9:17].copy()
-    xi, W_m, v_prev = x0[17:23].copy(), x0[23:23 + n_m].copy(), x0[23 + n_m:].copy()
+    s = STATE.unpack(_state_vector(x0).copy())
+    q, v, xi, v_prev = s["q"], s["v"], s["xi"], s["v_prev"]
+    W_m = s["W_m"][:n_m]
     rows, times = [], []
     h = dt
     tic = time.perf_counter()
@@ -163,7 +313,7 @@ def run_pinocchio(p: Params, ctrl: ControllerConfig, plant_cfg: PlantConfig, dt:
             q, v, W_m, h = _adaptive_period(plant, q, v, W_m, u, n_sub * dt, h, adaptive_tol)
         xi = xi + ctrl.period * u["e"]
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-            rows.append(np.concatenate([q, v, np.full(RECORD_SIZE - 17, np.nan)]))
+            rows.append(np.concatenate([q, v, np.full(RECORD_SIZE - q.size - v.size, np.nan)]))
             times.append(times[-1] + dt)
             break
         if abs(u["tilt_cos"]) < tilt_min:

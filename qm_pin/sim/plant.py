@@ -19,6 +19,11 @@ Integration: classical RK4 in the tangent space at the step's start,
 exists twice: :class:`PinocchioPlant` (pin.aba, the reference) and :func:`casadi_step`
 (CasADi: any ``fd(q, v, tau)``; the compiled loop passes :mod:`qm_pin.aba`, Pinocchio's ABA
 ported to CasADi, and an SE(3) exponential), which a test proves equal to 1e-9.
+
+The compiled closed loop uses :func:`runtime_step`: the same RK4 with the plant's
+parameters, payload, motor lag and saturation as a runtime input vector ``theta``
+(:data:`qm_pin.sim.layout.PLANT`, packed by :func:`plant_inputs`), so one compiled
+function serves every perturbed plant.
 """
 
 from __future__ import annotations
@@ -29,11 +34,16 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from functools import lru_cache
+from types import SimpleNamespace
+
 from .. import _math as M
+from ..aba import aba, bodies_from_params
 from ..actuation import generalized_force
 from ..errors import QmPinError
 from ..params import Params
 from ..robot import load_robot
+from .layout import PLANT, PLANT_PARAMS
 
 
 @dataclass(frozen=True)
@@ -79,15 +89,19 @@ def generalized_input(p: Params, v, W, tau_joint):
 
 
 def plant_model(p: Params, payload: float = 0.0) -> pin.Model:
-    """Pinocchio model of ``load_robot(p)`` with a point mass ``payload`` (kg) at the EE."""
+    """Pinocchio model of ``load_robot(p)`` with a point mass ``payload`` (kg) at the EE,
+    and gravity (0, 0, -p.g) (set here too, whatever ``load_robot`` puts in the model)."""
     robot = load_robot(p)
-    if payload == 0.0:
+    gravity = np.array([0.0, 0.0, -p.g])
+    if payload == 0.0 and np.array_equal(robot.model.gravity.linear, gravity):
         return robot.model
     model = pin.Model(robot.model)
-    frame = model.frames[robot.frame_id("ee")]
-    joint = frame.parentJoint
-    model.inertias[joint] = model.inertias[joint] + pin.Inertia(
-        payload, frame.placement.translation, np.zeros((3, 3)))
+    model.gravity = pin.Motion(gravity, np.zeros(3))
+    if payload != 0.0:
+        frame = model.frames[robot.frame_id("ee")]
+        joint = frame.parentJoint
+        model.inertias[joint] = model.inertias[joint] + pin.Inertia(
+            payload, frame.placement.translation, np.zeros((3, 3)))
     return model
 
 
@@ -113,18 +127,24 @@ class PinocchioPlant:
              tau_joint: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One RK4 step of length dt (s) with the commands held: (q+, v+, W_m+)."""
         W_t = applied_speeds(self.p, self.cfg, W_cmd)
-        integ = lambda dq: pin.integrate(self.model, q, dq)
-        a1, w1 = self.rhs(q, v, W_m, W_t, tau_joint)
-        v2, W2 = v + 0.5 * dt * a1, W_m + 0.5 * dt * w1
-        a2, w2 = self.rhs(integ(0.5 * dt * v), v2, W2, W_t, tau_joint)
-        v3, W3 = v + 0.5 * dt * a2, W_m + 0.5 * dt * w2
-        a3, w3 = self.rhs(integ(0.5 * dt * v2), v3, W3, W_t, tau_joint)
-        v4, W4 = v + dt * a3, W_m + dt * w3
-        a4, w4 = self.rhs(integ(dt * v3), v4, W4, W_t, tau_joint)
-        q_next = integ(dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
-        v_next = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        W_next = W_m + dt / 6.0 * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
-        return q_next, v_next, W_next
+        return _rk4(lambda qs, vs, Ws: self.rhs(qs, vs, Ws, W_t, tau_joint),
+                    lambda dq: pin.integrate(self.model, q, dq), q, v, W_m, dt)
+
+
+def _rk4(rhs, integ, q, v, W_m, dt: float):
+    """One classical RK4 step in the tangent space at q (``integ(dq) = q (+) dq``):
+    ``rhs(q, v, W_m) -> (a, W_m_dot)``.  Returns (q+, v+, W_m+)."""
+    a1, w1 = rhs(q, v, W_m)
+    v2, W2 = v + 0.5 * dt * a1, W_m + 0.5 * dt * w1
+    a2, w2 = rhs(integ(0.5 * dt * v), v2, W2)
+    v3, W3 = v + 0.5 * dt * a2, W_m + 0.5 * dt * w2
+    a3, w3 = rhs(integ(0.5 * dt * v2), v3, W3)
+    v4, W4 = v + dt * a3, W_m + dt * w3
+    a4, w4 = rhs(integ(dt * v3), v4, W4)
+    q_next = integ(dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
+    v_next = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    W_next = W_m + dt / 6.0 * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
+    return q_next, v_next, W_next
 
 
 # ----------------------------------------------------------------------------- CasADi
@@ -164,7 +184,7 @@ def casadi_step(p: Params, cfg: PlantConfig, fd: ca.Function, q, v, W_m, W_cmd, 
                 dt: float):
     """Symbolic twin of :meth:`PinocchioPlant.step` (same stages, ``fd`` for pin.aba)."""
     if cfg.payload != 0.0:
-        raise QmPinError("a payload needs the Pinocchio plant (engine 'pinocchio')")
+        raise QmPinError("casadi_step has no payload: use runtime_step (plant as an input)")
     W_t = applied_speeds(p, cfg, W_cmd)
 
     def rhs(qs, vs, Ws):
@@ -174,14 +194,57 @@ def casadi_step(p: Params, cfg: PlantConfig, fd: ca.Function, q, v, W_m, W_cmd, 
             return a, Ws
         return a, (W_t - Ws) / cfg.motor_lag
 
-    a1, w1 = rhs(q, v, W_m)
-    v2, W2 = v + 0.5 * dt * a1, W_m + 0.5 * dt * w1
-    a2, w2 = rhs(integrate_casadi(q, 0.5 * dt * v), v2, W2)
-    v3, W3 = v + 0.5 * dt * a2, W_m + 0.5 * dt * w2
-    a3, w3 = rhs(integrate_casadi(q, 0.5 * dt * v2), v3, W3)
-    v4, W4 = v + dt * a3, W_m + dt * w3
-    a4, w4 = rhs(integrate_casadi(q, dt * v3), v4, W4)
-    q_next = integrate_casadi(q, dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4))
-    v_next = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    W_next = W_m + dt / 6.0 * (w1 + 2.0 * w2 + 2.0 * w3 + w4)
-    return q_next, v_next, W_next
+    return _rk4(rhs, lambda dq: integrate_casadi(q, dq), q, v, W_m, dt)
+
+
+def plant_inputs(p: Params, cfg: PlantConfig = PlantConfig()) -> np.ndarray:
+    """The plant input vector (:data:`qm_pin.sim.layout.PLANT`) of parameters ``p`` and
+    options ``cfg`` (gravity p.g, payload, motor lag, saturation at p.W_max)."""
+    lag = cfg.motor_lag
+    return PLANT.pack(**{n: getattr(p, n) for n in PLANT_PARAMS}, payload=cfg.payload,
+                      lag_on=0.0 if lag is None else 1.0,
+                      motor_lag=1.0 if lag is None else lag,
+                      W_sat=p.W_max if cfg.saturation else np.inf)
+
+
+def symbolic_plant(theta) -> SimpleNamespace:
+    """Attribute view (``.m``, ``.g``, ``.payload``, ...) of a PLANT input vector."""
+    return SimpleNamespace(**{name: PLANT.part(theta, name) for name, _ in PLANT.parts})
+
+
+@lru_cache(maxsize=1)
+def runtime_aba_function() -> ca.Function:
+    """``(q, v, tau, theta) -> a``: Pinocchio's ABA (:mod:`qm_pin.aba`) on the bodies of
+    the plant parameters ``theta`` (PLANT layout, payload at the end effector, gravity
+    (0, 0, -g)); equal to ``pin.aba`` of :func:`plant_model` of those parameters."""
+    q, v, tau = ca.SX.sym("q", 9), ca.SX.sym("v", 8), ca.SX.sym("tau", 8)
+    theta = ca.SX.sym("theta", PLANT.size)
+    P = symbolic_plant(theta)
+    a = aba(bodies_from_params(P, P.payload), [0.0, 0.0, -P.g], q, v, tau)
+    return ca.Function("aba_runtime", [q, v, tau, theta], [a], ["q", "v", "tau", "theta"],
+                       ["a"])
+
+
+def runtime_applied_speeds(theta, W_cmd):
+    """Rotor speeds the motors are driven to: W_cmd clipped to [0, W_sat] (W_sat = inf:
+    no saturation; W_cmd >= 0 already, so then the command itself)."""
+    return ca.fmin(ca.fmax(W_cmd, 0.0), PLANT.part(theta, "W_sat"))
+
+
+def runtime_step(theta, q, v, W_m, W_cmd, tau_joint, dt: float):
+    """:meth:`PinocchioPlant.step` with the plant as the input vector ``theta``.
+
+    The motor-lag state ``W_m`` (4) always exists: with ``lag_on = 0`` it is carried
+    unchanged and the applied speeds act directly.
+    """
+    P = symbolic_plant(theta)
+    fd = runtime_aba_function()
+    W_t = runtime_applied_speeds(theta, W_cmd)
+    zero = ca.DM.zeros(4)
+
+    def rhs(qs, vs, Ws):
+        W = ca.if_else(P.lag_on, Ws, W_t)
+        a = fd(qs, vs, generalized_input(P, vs, W, tau_joint), theta)
+        return a, ca.if_else(P.lag_on, (W_t - Ws) / P.motor_lag, zero)
+
+    return _rk4(rhs, lambda dq: integrate_casadi(q, dq), q, v, W_m, dt)
