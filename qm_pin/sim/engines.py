@@ -129,30 +129,50 @@ class CompiledLoop:
         checkout = getattr(lib, ROLLOUT_NAME + "_checkout")
         checkout.restype = ctypes.c_int
         self._mem = checkout()
+        self._X = np.empty((spec.chunk, STATE.size))
+        self._theta: np.ndarray | None = None
+        self._rec: np.ndarray | None = None
 
     def run(self, theta: np.ndarray, x0: np.ndarray, R: np.ndarray, tilt_min: float,
-            progress: Progress | None = None) -> Rollout:
+            progress: Progress | None = None, reuse: bool = False) -> Rollout:
         """The closed loop from ``x0`` (STATE) for the plant ``theta`` (PLANT) over the
-        reference samples ``R`` (N, N_REF), ``spec.chunk`` control steps per call."""
+        reference samples ``R`` (N, N_REF), ``spec.chunk`` control steps per call.
+
+        Between calls only the last state is checked (finite, below :data:`BLOW_UP`); the
+        run is cut at its first bad record (:func:`first_bad_row`) at the end.  ``reuse``:
+        write the records into this instance's buffer (valid until the next run).
+        """
         spec = self.spec
         n_ctrl, n_sub, chunk = R.shape[0], spec.n_sub, spec.chunk
         n_calls = -(-n_ctrl // chunk)
         tic = time.perf_counter()
-        R_pad = np.empty((n_calls * chunk, R.shape[1]))
-        R_pad[:n_ctrl] = R
-        R_pad[n_ctrl:] = R[-1]
-        Theta = np.ascontiguousarray(np.broadcast_to(_plant_vector(theta), (chunk, PLANT.size)))
-        rec = np.empty((n_calls * chunk * n_sub, RECORD_SIZE))
-        X = np.empty((chunk, STATE.size))
+        R = np.ascontiguousarray(R, dtype=float)
+        tail = None
+        if n_ctrl % chunk:  # the last call runs a padded copy of the last block
+            tail = np.empty((chunk, R.shape[1]))
+            start = (n_calls - 1) * chunk
+            tail[:n_ctrl - start] = R[start:]
+            tail[n_ctrl - start:] = R[-1]
+        theta = _plant_vector(theta)
+        if self._theta is None or not np.array_equal(self._theta[0], theta):
+            self._theta = np.ascontiguousarray(np.broadcast_to(theta, (chunk, PLANT.size)))
+        n_rec = n_calls * chunk * n_sub
+        if reuse:
+            if self._rec is None or self._rec.shape[0] < n_rec:
+                self._rec = np.empty((n_rec, RECORD_SIZE))
+            rec = self._rec
+        else:
+            rec = np.empty((n_rec, RECORD_SIZE))
+        X = self._X
         x = np.array(_state_vector(x0), dtype=float)
         t_ctrl = n_sub * spec.dt
         arg, res, iw, w = self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data
-        arg[2], res[0] = Theta.ctypes.data, X.ctypes.data
-        arg[0] = x.ctypes.data
+        arg[0], arg[2], res[0] = x.ctypes.data, self._theta.ctypes.data, X.ctypes.data
         done = 0
         for call in range(n_calls):
             start = call * chunk
-            arg[1] = R_pad[start:].ctypes.data
+            block = tail if (tail is not None and call == n_calls - 1) else R[start:]
+            arg[1] = block.ctypes.data
             res[1] = rec[start * n_sub:].ctypes.data
             if self._fn(arg, res, iw, w, self._mem):
                 raise QmPinError("the compiled closed loop failed")
@@ -160,11 +180,12 @@ class CompiledLoop:
             done = min(n_ctrl, start + chunk)
             if progress:
                 progress(done * t_ctrl)
-            if first_bad_row(rec[start * n_sub:done * n_sub], tilt_min) is not None:
+            if not np.max(np.abs(x)) < BLOW_UP:  # also stops on NaN
                 break
-        wall = time.perf_counter() - tic
         rec = rec[:done * n_sub]
-        return _truncate(np.arange(rec.shape[0]) * spec.dt, rec, tilt_min, wall)
+        out = _truncate(np.arange(rec.shape[0]) * spec.dt, rec, tilt_min, 0.0)
+        out.wall_time_s = time.perf_counter() - tic
+        return out
 
 
 def _plant_vector(theta) -> np.ndarray:
@@ -253,8 +274,9 @@ def run_casadi_batch(spec: LoopSpec, thetas: Sequence[np.ndarray], x0s: Sequence
         loop = getattr(local, "loop", None)
         if loop is None:
             loop = local.loop = CompiledLoop(spec, library)
-        rollout = loop.run(thetas[i], x0s[i], R, tilt_min)
-        return reduce(i, rollout) if reduce else rollout
+        if reduce is None:
+            return loop.run(thetas[i], x0s[i], R, tilt_min)
+        return reduce(i, loop.run(thetas[i], x0s[i], R, tilt_min, reuse=True))
 
     if n_threads == 1:
         return [one(i) for i in range(len(thetas))]

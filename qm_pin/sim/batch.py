@@ -1,0 +1,207 @@
+"""Many closed-loop runs of one scenario, each on its own perturbed plant, in one call.
+
+The controller keeps the nominal model of the base :class:`~qm_pin.sim.api.SimConfig`; each
+*sample* changes only the plant (parameters unknown to the controller) and the initial
+state.  One compiled loop serves every sample (the plant is a runtime input, see
+:mod:`qm_pin.sim.closed_loop`); the runs go through threads (the compiled C releases the
+GIL), and each returns a flat row of metrics, so studies can write it to a table::
+
+    from qm_pin.sim import SimConfig
+    from qm_pin.sim.batch import simulate_batch
+    rows = simulate_batch(SimConfig(), [{"m": 0.5}, {"payload": 0.05, "motor_lag": 0.02}])
+
+A sample is a mapping with any of:
+
+* a :class:`qm_pin.params.Params` field (``m``, ``Ix``, ``L1``, ``b``, ``Kd``, ``g``,
+  ``W_max``, ...): that parameter of the plant;
+* ``payload`` (kg), ``motor_lag`` (s, or None), ``saturation`` (bool): plant options
+  (default: the base configuration's);
+* ``dq0`` (8: tangent offset of the initial configuration, applied with pin.integrate, m and
+  rad) and ``dv0`` (8: offset of the initial velocity, m/s and rad/s).
+
+Row of metrics (:func:`run_metrics`): ``err_<c>_max`` and ``err_<c>_rms`` of the tracking
+error of each channel ``c`` in x, y, z, psi, th1, th2 (m or rad, t >= settle), ``ee_err_max``
+and ``ee_err_rms`` (m, end effector of the plant against the desired one), ``max_rotor_speed``
+(rad/s), ``saturated_time_s``, ``status`` (``ok``, ``saturated``: some time with a demanded
+W^2 < 0 or, with saturation, W_cmd > W_max; ``diverged``), ``reason``, ``sim_time_s``,
+``wall_time_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields, replace
+from functools import lru_cache
+from typing import Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import QmPinError
+from ..params import Params
+from ..robot import load_robot
+from .api import (SimConfig, _reference_configurations, _time_grid, control_reference,
+                  initial_state)
+from .engines import Rollout, compiled_loop, run_casadi_batch
+from .layout import RECORD, STATE
+from .outputs import ee_positions
+from .reference import ref_index, sample_reference
+
+CHANNELS = ("x", "y", "z", "psi", "th1", "th2")
+PLANT_OPTIONS = ("payload", "motor_lag", "saturation")
+STATE_OFFSETS = ("dq0", "dv0")
+METRICS = tuple(f"err_{c}_{k}" for c in CHANNELS for k in ("max", "rms")) + (
+    "ee_err_max", "ee_err_rms", "max_rotor_speed", "saturated_time_s", "status", "reason",
+    "sim_time_s", "wall_time_s")
+_PARAM_NAMES = tuple(f.name for f in fields(Params))
+
+
+def sample_keys() -> tuple[str, ...]:
+    """Every key a sample may hold."""
+    return _PARAM_NAMES + PLANT_OPTIONS + STATE_OFFSETS
+
+
+def ee_positions_fast(p: Params, q: np.ndarray) -> np.ndarray:
+    """(K, 3) end-effector positions in I of configurations q (K, 9), vectorised.
+
+    The arm of docs/conventions.md: ``p_ee_B = (0, 0, -L0) + Rx(th1) [(-L1, 0, 0) +
+    Ry(th2) (0, 0, -L2)]``, ``p_ee_I = p_B + R_IB p_ee_B`` (a test checks it against
+    Pinocchio's frame placement).
+    """
+    q = np.asarray(q, dtype=float)
+    s1, c1, s2, c2 = np.sin(q[:, 7]), np.cos(q[:, 7]), np.sin(q[:, 8]), np.cos(q[:, 8])
+    a_x, a_z = -p.L1 - p.L2 * s2, -p.L2 * c2
+    p_ee_B = np.stack([a_x, -s1 * a_z, c1 * a_z - p.L0], axis=1)
+    qx, qy, qz, qw = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
+    R_IB = np.empty((len(q), 3, 3))
+    R_IB[:, 0, 0] = 1 - 2 * (qy * qy + qz * qz)
+    R_IB[:, 0, 1] = 2 * (qx * qy - qz * qw)
+    R_IB[:, 0, 2] = 2 * (qx * qz + qy * qw)
+    R_IB[:, 1, 0] = 2 * (qx * qy + qz * qw)
+    R_IB[:, 1, 1] = 1 - 2 * (qx * qx + qz * qz)
+    R_IB[:, 1, 2] = 2 * (qy * qz - qx * qw)
+    R_IB[:, 2, 0] = 2 * (qx * qz - qy * qw)
+    R_IB[:, 2, 1] = 2 * (qy * qz + qx * qw)
+    R_IB[:, 2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    return q[:, :3] + np.einsum("kij,kj->ki", R_IB, p_ee_B)
+
+
+def yaw_from_quaternions(q: np.ndarray) -> np.ndarray:
+    """psi of ZYX Euler angles, atan2(R_IB[1, 0], R_IB[0, 0]), of configurations (K, 9)."""
+    qx, qy, qz, qw = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
+    return np.arctan2(2 * (qx * qy + qz * qw), 1 - 2 * (qy * qy + qz * qz))
+
+
+class BatchSimulator:
+    """The base scenario set up once (reference, initial state, desired end effector,
+    compiled loop); :meth:`run` simulates samples on it.  Build one per process and reuse
+    it (:func:`batch_simulator` memoises them)."""
+
+    def __init__(self, base: SimConfig) -> None:
+        if base.engine != "casadi" or base.integrator != "rk4":
+            raise QmPinError("batch runs use engine 'casadi' with integrator 'rk4', got "
+                             f"engine '{base.engine}', integrator '{base.integrator}'")
+        self.base = base
+        t_ctrl = _time_grid(base)
+        self.R = np.ascontiguousarray(control_reference(base, t_ctrl))
+        r0 = sample_reference(base.params, base.reference(), t_ctrl[:1], base.controller)[0]
+        self.x0 = initial_state(base, r0)
+        self.spec = base.loop_spec(len(self.R))
+        if compiled_loop(self.spec) is None:
+            raise QmPinError("batch runs need a C compiler (gcc or cc) for the closed loop")
+        n_steps = len(self.R) * base.control_every
+        self.t = np.arange(n_steps) * base.dt
+        self.desired = base.reference().values(self.t)
+        rows = np.minimum((self.t / (base.dt * base.control_every) + 1e-9).astype(int),
+                          len(self.R) - 1)
+        att_d = self.R[rows][:, [ref_index("phi"), ref_index("theta")]]
+        q_des = _reference_configurations(self.desired, att_d)
+        self.ee_desired = ee_positions(load_robot(base.params), q_des)
+
+    # ------------------------------------------------------------------ samples
+    def plant_of(self, sample: Mapping) -> tuple[SimConfig, np.ndarray]:
+        """(configuration with the sample's plant, initial state) of one sample."""
+        unknown = sorted(set(sample) - set(sample_keys()))
+        if unknown:
+            raise QmPinError(f"unknown sample key(s) {', '.join(unknown)} (allowed: "
+                             f"{', '.join(sample_keys())})")
+        base = self.base
+        changes = {k: sample[k] for k in _PARAM_NAMES if k in sample}
+        plant = base.plant.replace(**changes) if changes else base.plant
+        options = {k: sample[k] for k in PLANT_OPTIONS if k in sample}
+        cfg = replace(base, plant_params=plant, **options)
+        x0 = self.x0.copy()
+        if "dq0" in sample or "dv0" in sample:
+            s = STATE.unpack(x0)
+            dq = _offset(sample, "dq0")
+            dv = _offset(sample, "dv0")
+            q = pin.integrate(load_robot(base.params).model, s["q"], dq)
+            v = s["v"] + dv
+            x0 = STATE.pack(q=q, v=v, xi=s["xi"], W_m=s["W_m"], v_prev=v)
+        return cfg, x0
+
+    def run(self, samples: Sequence[Mapping], threads: int = 0) -> list[dict]:
+        """One row of metrics per sample (same order); ``threads`` at once (0: one per
+        core).  A diverging run is a row with ``status = 'diverged'``."""
+        plants = [self.plant_of(s) for s in samples]  # every sample checked before any run
+        thetas = [cfg.plant_inputs() for cfg, _ in plants]
+        x0s = [x0 for _, x0 in plants]
+        return run_casadi_batch(self.spec, thetas, x0s, self.R, self.base.tilt_min, threads,
+                                reduce=lambda i, ro: self.metrics(plants[i][0], ro))
+
+    def metrics(self, cfg: SimConfig, rollout: Rollout) -> dict:
+        return run_metrics(cfg, rollout, self.desired, self.ee_desired)
+
+
+def _offset(sample: Mapping, key: str) -> np.ndarray:
+    if key not in sample:
+        return np.zeros(8)
+    value = np.asarray(sample[key], dtype=float)
+    if value.shape != (8,) or not np.all(np.isfinite(value)):
+        raise QmPinError(f"sample key {key} must be 8 finite numbers, got {sample[key]!r}")
+    return value
+
+
+def run_metrics(cfg: SimConfig, rollout: Rollout, desired: np.ndarray,
+                ee_desired: np.ndarray) -> dict:
+    """The row of metrics (see the module docstring) of one rollout; ``desired`` (K, 6) and
+    ``ee_desired`` (K, 3) on the plant-step grid of the full run."""
+    rec = RECORD.unpack(rollout.records)
+    q, K = rec["q"], len(rollout.t)
+    step = cfg.dt
+    keep = rollout.t >= cfg.settle
+    row: dict = {}
+    actual = np.column_stack([q[:, 0], q[:, 1], q[:, 2], yaw_from_quaternions(q), q[:, 7],
+                              q[:, 8]]) if K else np.zeros((0, 6))
+    err = (actual - desired[:K])[keep]
+    for j, c in enumerate(CHANNELS):
+        e = err[:, j]
+        row[f"err_{c}_max"] = float(np.max(np.abs(e))) if e.size else math.nan
+        row[f"err_{c}_rms"] = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
+    ee = np.linalg.norm(ee_positions_fast(cfg.plant, q)[keep] - ee_desired[:K][keep], axis=1)
+    row["ee_err_max"] = float(np.max(ee)) if ee.size else math.nan
+    row["ee_err_rms"] = float(np.sqrt(np.mean(ee * ee))) if ee.size else math.nan
+    row["max_rotor_speed"] = float(np.max(rec["rotor_speed"])) if K else math.nan
+    saturated = rec["W2_min"][:, 0] < 0.0
+    if cfg.saturation:
+        saturated = saturated | (rec["W_cmd_max"][:, 0] > cfg.plant.W_max)
+    row["saturated_time_s"] = float(np.sum(saturated) * step)
+    if rollout.bad is not None:
+        row["status"], row["reason"] = "diverged", rollout.bad
+    else:
+        row["status"] = "saturated" if row["saturated_time_s"] > 0 else "ok"
+        row["reason"] = ""
+    row["sim_time_s"] = K * step
+    row["wall_time_s"] = rollout.wall_time_s
+    return row
+
+
+@lru_cache(maxsize=4)
+def batch_simulator(base: SimConfig) -> BatchSimulator:
+    """The memoised :class:`BatchSimulator` of ``base`` (built once per process)."""
+    return BatchSimulator(base)
+
+
+def simulate_batch(base: SimConfig, samples: Sequence[Mapping], threads: int = 0) -> list[dict]:
+    """One row of metrics per sample: the base scenario on each sample's plant."""
+    return batch_simulator(base).run(samples, threads)

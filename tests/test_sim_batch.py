@@ -1,0 +1,155 @@
+"""One compiled closed loop for every plant: the plant's parameters, payload, motor lag,
+saturation and gravity are runtime inputs; the loop equals the Pinocchio Python loop on
+perturbed plants; batches of runs equal single runs; named layouts."""
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qm_pin.errors import QmPinError
+from qm_pin.params import TABLE_II
+from qm_pin.robot import load_robot, random_state
+from qm_pin.sim import SimConfig, simulate
+from qm_pin.sim.batch import (METRICS, BatchSimulator, ee_positions_fast, simulate_batch,
+                              yaw_from_quaternions)
+from qm_pin.sim.closed_loop import rollout_library
+from qm_pin.sim.layout import PLANT, RECORD, STATE
+from qm_pin.sim.outputs import ee_positions
+from qm_pin.sim.plant import PlantConfig, plant_inputs, plant_model, runtime_aba_function
+
+SHORT = dict(t_final=0.3, duration=2.0, chunk=100)
+#: A plant a few percent off Table II everywhere, on another planet.
+PERTURBED = TABLE_II.replace(m=0.51, Ix=4.0e-3, Iy=3.7e-3, Iz=7.6e-3, L0=0.055, L1=0.11,
+                             L2=0.19, m0=0.012, m1=0.037, m2=0.075, b=3.05e-5, Kd=3.1e-7,
+                             Ir=3.0e-5, d=0.24, b1=2e-4, b2=1e-4, g=9.6)
+
+
+@pytest.mark.parametrize("params, payload", [(TABLE_II, 0.0), (PERTURBED, 0.04),
+                                             (TABLE_II.replace(g=3.7, L2=0.3), 0.1)])
+def test_runtime_aba_equals_pinocchio_of_the_urdf(params, payload, rng):
+    """The ABA with symbolic inertias/placements = pin.aba of the URDF built from the same
+    parameters (with the payload at the ee frame and gravity (0, 0, -g))."""
+    model = plant_model(params, payload)
+    data = model.createData()
+    assert np.allclose(model.gravity.linear, [0, 0, -params.g])
+    f = runtime_aba_function()
+    theta = plant_inputs(params, PlantConfig(payload=payload))
+    for _ in range(30):
+        q, v, _ = random_state(load_robot(params), rng)
+        tau = rng.uniform(-2, 2, 8)
+        ref = pin.aba(model, data, q, v, tau)
+        got = np.asarray(f(q, v, tau, theta)).ravel()
+        np.testing.assert_allclose(got, ref, atol=1e-12 * max(1.0, np.abs(ref).max()))
+
+
+@pytest.mark.parametrize("controller, kwargs", [
+    ("paper", dict(plant_params=PERTURBED, payload=0.03)),
+    ("paper", dict(plant_params=PERTURBED.replace(g=10.1), motor_lag=0.02, payload=0.05)),
+    ("exact", dict(plant_params=PERTURBED, motor_lag=0.015, payload=0.02)),
+    ("exact", dict(params=TABLE_II.replace(W_max=215.0), saturation=True,
+                   plant_params=PERTURBED.replace(W_max=212.0), motor_lag=0.01)),
+])
+def test_compiled_loop_equals_pinocchio_loop_on_perturbed_plants(controller, kwargs):
+    """Perturbed plant (unknown to the controller), payload, motor lag, gravity != 9.81,
+    saturation: the compiled loop and the Python pin.aba loop give the same run."""
+    fast = simulate(SimConfig(controller=controller, **SHORT, **kwargs))
+    ref = simulate(SimConfig(controller=controller, engine="pinocchio", **SHORT, **kwargs))
+    assert fast.summary["status"] == ref.summary["status"] == "ok"
+    assert len(fast.arrays["t"]) == len(ref.arrays["t"]) == 301
+    for key in ("q", "v", "rotor_speed", "joint_torque"):
+        assert np.allclose(fast.arrays[key], ref.arrays[key], rtol=0, atol=1e-9), key
+    assert fast.summary["saturated_time_s"] == ref.summary["saturated_time_s"]
+    if kwargs.get("saturation"):
+        assert fast.summary["saturated_time_s"] > 0  # the case tests the clip
+    # the payload and the lag do change the run (the inputs are not ignored)
+    nominal = simulate(SimConfig(controller=controller, **SHORT))
+    assert np.max(np.abs(nominal.arrays["q"] - fast.arrays["q"])) > 1e-4
+
+
+def test_one_library_serves_every_plant():
+    """Different plants, payloads, lags and saturation: no new compiled function."""
+    base = SimConfig(controller="paper", **SHORT)
+    simulate(base)
+    before = rollout_library.cache_info()
+    for kwargs in (dict(payload=0.05), dict(motor_lag=0.02), dict(saturation=True),
+                   dict(plant_params=PERTURBED)):
+        res = simulate(SimConfig(controller="paper", **SHORT, **kwargs))
+        assert res.summary["status"] == "ok"
+    after = rollout_library.cache_info()
+    assert after.misses == before.misses and after.hits > before.hits
+
+
+def test_batch_rows_equal_single_runs():
+    base = SimConfig(controller="paper", **SHORT)
+    samples = [{}, {"m": 0.5, "payload": 0.05}, {"motor_lag": 0.02, "g": 9.7, "Kd": 3.5e-7},
+               {"dq0": [0.01, 0, 0, 0, 0.02, 0, 0, 0], "dv0": [0, 0.1, 0, 0, 0, 0, 0, 0]}]
+    rows2 = simulate_batch(base, samples, threads=2)
+    rows1 = simulate_batch(base, samples, threads=1)
+    assert len(rows2) == len(samples)
+    for r1, r2 in zip(rows1, rows2):
+        assert set(r2) == set(METRICS)
+        assert {k: v for k, v in r1.items() if k != "wall_time_s"} == \
+               {k: v for k, v in r2.items() if k != "wall_time_s"}
+    for sample, row in zip(samples[:3], rows2):
+        plant = {k: v for k, v in sample.items() if k not in ("payload", "motor_lag")}
+        single = simulate(SimConfig(controller="paper", **SHORT,
+                                    plant_params=TABLE_II.replace(**plant),
+                                    payload=sample.get("payload", 0.0),
+                                    motor_lag=sample.get("motor_lag")))
+        tr = single.summary["tracking"]
+        for c in ("x", "y", "z", "psi", "th1", "th2"):
+            assert row[f"err_{c}_max"] == pytest.approx(tr[c]["max"], rel=1e-9, abs=1e-15)
+            assert row[f"err_{c}_rms"] == pytest.approx(tr[c]["rms"], rel=1e-9, abs=1e-15)
+        assert row["max_rotor_speed"] == pytest.approx(single.summary["max_rotor_speed"])
+        ee = np.linalg.norm(single.arrays["ee_position"] - single.arrays["ee_desired"], axis=1)
+        keep = single.arrays["t"] >= base.settle
+        assert row["ee_err_max"] == pytest.approx(ee[keep].max(), rel=1e-9)
+        assert row["status"] == "ok" and row["sim_time_s"] == pytest.approx(0.301)
+    # the initial-state error changes the run; the payload raises the rotor speeds
+    assert rows2[3]["err_x_max"] != rows2[0]["err_x_max"]
+    assert rows2[1]["max_rotor_speed"] > rows2[0]["max_rotor_speed"]
+
+
+def test_batch_diverged_run_is_a_row():
+    base = SimConfig(controller="paper", **SHORT)
+    rows = simulate_batch(base, [{"dq0": [0, 0, 0, 1.56, 0, 0, 0, 0]}, {}], threads=2)
+    assert rows[0]["status"] == "diverged" and "cos(phi)cos(theta)" in rows[0]["reason"]
+    assert rows[1]["status"] == "ok"
+
+
+@pytest.mark.parametrize("sample, match", [({"mass": 1.0}, "unknown sample key"),
+                                           ({"m": -1.0}, "'m' must be > 0"),
+                                           ({"payload": -0.1}, "payload"),
+                                           ({"motor_lag": 0.0}, "motor lag"),
+                                           ({"dq0": [0, 1]}, "dq0 must be 8")])
+def test_bad_samples_are_refused_before_any_run(sample, match):
+    sim = BatchSimulator(SimConfig(controller="paper", **SHORT))
+    with pytest.raises(QmPinError, match=match):
+        sim.run([{}, sample])
+
+
+def test_vectorised_metrics_equal_pinocchio(rng):
+    robot = load_robot(PERTURBED)
+    q = np.array([random_state(robot, rng)[0] for _ in range(50)])
+    np.testing.assert_allclose(ee_positions_fast(PERTURBED, q), ee_positions(robot, q),
+                               atol=1e-14)
+    psi = [np.arctan2(*pin.Quaternion(qq[6], *qq[3:6]).toRotationMatrix()[[1, 0], 0])
+           for qq in q]
+    np.testing.assert_allclose(yaw_from_quaternions(q), psi, atol=1e-14)
+
+
+def test_layouts_pack_and_unpack():
+    x = np.arange(STATE.size, dtype=float)
+    parts = STATE.unpack(x)
+    assert [len(parts[n]) for n, _ in STATE.parts] == [9, 8, 6, 4, 8]
+    np.testing.assert_array_equal(STATE.pack(**parts), x)
+    xs = ca.SX.sym("x", STATE.size)
+    assert ca.is_equal(STATE.pack(**STATE.unpack(xs)), xs, 1)
+    assert RECORD.index("tilt_cos") == 23 and RECORD.size == 26
+    rows = np.zeros((3, RECORD.size))
+    assert RECORD.part(rows, "q").shape == (3, 9)
+    theta = plant_inputs(TABLE_II, PlantConfig())
+    assert PLANT.part(theta, "g") == 9.81 and PLANT.part(theta, "W_sat") == np.inf
+    with pytest.raises(ValueError, match="width"):
+        STATE.pack(**{**parts, "xi": np.zeros(5)})
