@@ -1,31 +1,87 @@
-"""Closed-loop simulation speed: compiled CasADi loop vs a plain Python loop on pin.aba.
+"""Closed-loop simulation speed, side by side in one run: single runs and batches.
 
-Both run the paper scenario (5 s quintics) with the controller in the loop, RK4 at 1 ms,
-in this one process.  The compiled loop simulates the full --t-final; the plain loop
-(numpy controller + PinocchioPlant: pin.aba, pin.integrate) simulates --plain-span seconds
-of the same run, and its real-time factor is per simulated second (wall time scales
-linearly with the number of steps).  Wall times cover the time-stepping loop alone (not
-the model build, the reference or the compilation), best of --repeat.
+Paper scenario (5 s quintics), controller in the loop at every step, RK4 at 1 ms, all in
+this one process:
+
+* plain Python loop (numpy controller + PinocchioPlant: pin.aba, pin.integrate) over
+  --plain-span seconds of the run (its real-time factor is per simulated second);
+* the compiled closed loop called as a ``casadi.external`` Function, each reference block
+  converted to a CasADi DM per call (the previous engine);
+* the compiled closed loop called through ctypes on numpy buffers (``run_casadi``, what
+  ``simulate`` runs now);
+* the compiled RK4 plant alone, replaying the closed loop's rotor speeds and joint torques
+  (the floor of the closed loop);
+* a batch of --runs perturbed plants (``BatchSimulator.run``: metrics rows) on 1 thread and
+  on --threads threads: simulated seconds per wall second.
+
+Wall times cover the time stepping (not the model build, the reference or the
+compilation); each figure is the best of --repeat.  Thread CPU time is printed beside the
+wall time: on a loaded machine wall time includes waiting for a core, CPU time does not.
 
     python benchmarks/bench_sim.py [--controller exact] [--t-final 7] [--plain-span 1]
+                                   [--repeat 5] [--runs 40] [--threads 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
+import casadi as ca
 import numpy as np
 
+from qm_pin.compile import compiled
 from qm_pin.sim import SimConfig
 from qm_pin.sim.api import _time_grid, control_reference, initial_state
-from qm_pin.sim.closed_loop import LoopSpec, rollout_function
-from qm_pin.sim.engines import balanced_chunk, run_casadi, run_pinocchio
+from qm_pin.sim.batch import BatchSimulator
+from qm_pin.sim.closed_loop import COMPILE_FLAGS, RECORD_SIZE, rollout_function
+from qm_pin.sim.engines import compiled_loop, run_pinocchio
+from qm_pin.sim.layout import PLANT, RECORD, STATE
+from qm_pin.sim.plant import runtime_step
 from qm_pin.sim.reference import sample_reference
 
 from machine import machine  # benchmarks/machine.py
 
 
+def best(fn, repeat: int):
+    """(result of the fastest call, its wall s, its thread CPU s, median wall s)."""
+    out = []
+    for _ in range(repeat):
+        c, t = time.thread_time(), time.perf_counter()
+        res = fn()
+        out.append((time.perf_counter() - t, time.thread_time() - c, res))
+    walls = sorted(w for w, _, _ in out)
+    w, c, res = min(out, key=lambda o: o[0])
+    return res, w, c, walls[len(walls) // 2]
+
+
+def dm_engine(spec, theta, x0, R):
+    """The previous engine: casadi.external called per block with numpy -> DM conversion."""
+    F = rollout_function(spec)
+    chunk = spec.chunk
+    x, blocks = x0, []
+    for start in range(0, len(R), chunk):
+        block = R[start:start + chunk]
+        pad = chunk - len(block)
+        if pad:
+            block = np.vstack([block, np.repeat(block[-1:], pad, axis=0)])
+        X, rec = F(x, block.T, theta)
+        blocks.append(np.asarray(rec).T.reshape(-1, RECORD_SIZE)[:chunk - pad])
+        x = np.asarray(X)[:, -1]
+    return np.vstack(blocks)
+
+
+def plant_floor(cfg: SimConfig, n: int):
+    """Compiled RK4 plant over n steps, commands given per step (one call)."""
+    q, v, W, Wc = (ca.SX.sym(k, m) for k, m in (("q", 9), ("v", 8), ("W", 4), ("Wc", 4)))
+    tj, th = ca.SX.sym("tj", 2), ca.SX.sym("th", PLANT.size)
+    step = ca.Function("qm_plant_step", [ca.vertcat(q, v, W), Wc, tj, th],
+                       [ca.vertcat(*runtime_step(th, q, v, W, Wc, tj, cfg.dt))])
+    x = ca.SX.sym("x", 21)
+    f = ca.Function("qm_plant_step_x", [x, Wc, tj, th], [step(x, Wc, tj, th)])
+    F = compiled(f.mapaccum("qm_plant_open_loop", n), key="bench", flags=COMPILE_FLAGS)
+    return F
 
 
 def main() -> None:
@@ -33,47 +89,89 @@ def main() -> None:
     ap.add_argument("--controller", default="exact", choices=["exact", "paper"])
     ap.add_argument("--t-final", type=float, default=7.0)
     ap.add_argument("--plain-span", type=float, default=1.0)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
 
+    print(f"machine at start: {machine()}")
     cfg = SimConfig(controller=args.controller, t_final=args.t_final)
     t = _time_grid(cfg)
-    tic = time.perf_counter()
-    R = control_reference(cfg, t)
-    t_ref = time.perf_counter() - tic
+    R = np.ascontiguousarray(control_reference(cfg, t))
     x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t[:1],
                                              cfg.controller)[0])
-    spec = LoopSpec(cfg.params, cfg.controller_config(), cfg.plant_config(), cfg.dt, 1,
-                    balanced_chunk(len(R), cfg.chunk))
+    spec, theta = cfg.loop_spec(len(R)), cfg.plant_inputs()
     tic = time.perf_counter()
+    loop = compiled_loop(spec)
     rollout_function(spec)
     t_build = time.perf_counter() - tic
+    n_steps = len(R) * cfg.control_every
+    sim = n_steps * cfg.dt
 
-    fast = min((run_casadi(spec, x0, R, cfg.tilt_min) for _ in range(args.repeat)),
-               key=lambda r: r.wall_time_s)
+    rows = []  # (name, sim s, wall s, cpu s, median wall s)
     n_plain = int(round(args.plain_span / cfg.dt))
-    plain = min((run_pinocchio(cfg.params, cfg.controller_config(), cfg.plant_config(),
-                               cfg.dt, 1, x0, R[:n_plain], cfg.tilt_min)
-                 for _ in range(args.repeat)), key=lambda r: r.wall_time_s)
-    same = np.max(np.abs(fast.records[:n_plain, :17] - plain.records[:, :17]))
+    plain, w, c, med = best(lambda: run_pinocchio(cfg.params, cfg.controller_config(),
+                                                  cfg.plant_config(), cfg.dt, 1, x0,
+                                                  R[:n_plain], cfg.tilt_min), args.repeat)
+    rows.append(("plain Python loop (pin.aba + numpy ctrl)", len(plain.t) * cfg.dt, w, c, med))
+    rec_dm, w, c, med = best(lambda: dm_engine(spec, theta, x0, R), args.repeat)
+    rows.append(("compiled loop, DM per block (before)", sim, w, c, med))
+    fast, w, c, med = best(lambda: loop.run(theta, x0, R, cfg.tilt_min), args.repeat)
+    rows.append(("compiled loop, ctypes (simulate now)", sim, w, c, med))
+    F = plant_floor(cfg, n_steps)
+    xp = np.concatenate([x0[:17], STATE.part(x0, "W_m")])
+    W_cmd = np.ascontiguousarray(RECORD.part(fast.records, "rotor_speed").T)
+    tau = np.ascontiguousarray(RECORD.part(fast.records, "joint_torque").T)
+    X_open, w, c, med = best(lambda: F(xp, W_cmd, tau, theta), args.repeat)
+    rows.append(("compiled RK4 plant alone (same commands)", sim, w, c, med))
 
-    sim_fast = len(fast.t) * cfg.dt
-    sim_plain = len(plain.t) * cfg.dt
-    rtf_fast = sim_fast / fast.wall_time_s
-    rtf_plain = sim_plain / plain.wall_time_s
-    print(f"machine: {machine()}")
+    # batch: perturbed plants (a few % on masses, lengths, rotor constants; 0-10 g payload)
+    rng = np.random.default_rng(2026)
+    p = cfg.params
+    samples = [{"m": p.m * (1 + 0.03 * rng.standard_normal()),
+                "m2": p.m2 * (1 + 0.05 * rng.standard_normal()),
+                "L2": p.L2 * (1 + 0.02 * rng.standard_normal()),
+                "b": p.b * (1 + 0.02 * rng.standard_normal()),
+                "Kd": p.Kd * (1 + 0.05 * rng.standard_normal()),
+                "payload": 0.01 * rng.random()} for _ in range(args.runs)]
+    batch = BatchSimulator(cfg)
+    batch.run(samples[:2], threads=1)  # warm-up: per-thread workspaces, pages
+    batch_rows = {}
+    for threads in sorted({1, args.threads}):
+        best_w = None
+        for _ in range(max(1, args.repeat // 2)):
+            c, tw = time.process_time(), time.perf_counter()
+            out = batch.run(samples, threads=threads)
+            w, c = time.perf_counter() - tw, time.process_time() - c
+            if best_w is None or w < best_w[0]:
+                best_w = (w, c, out)
+        batch_rows[threads] = best_w
+
+    print(f"machine at end:   {machine()}")
     print(f"scenario: paper, {args.controller} controller, RK4 dt = {cfg.dt * 1e3:g} ms, "
-          f"controller every step")
-    print(f"(reference {t_ref:.2f} s and build/compile-or-load {t_build:.2f} s not timed)")
-    print(f"{'loop':<44} {'sim (s)':>8} {'wall (s)':>9} {'us/step':>8} {'x real time':>12}")
-    print(f"{'compiled CasADi closed loop (mapaccum)':<44} {sim_fast:8.3f} "
-          f"{fast.wall_time_s:9.4f} {fast.wall_time_s / len(fast.t) * 1e6:8.2f} "
-          f"{rtf_fast:12.0f}")
-    print(f"{'plain Python loop (pin.aba + numpy ctrl)':<44} {sim_plain:8.3f} "
-          f"{plain.wall_time_s:9.4f} {plain.wall_time_s / len(plain.t) * 1e6:8.2f} "
-          f"{rtf_plain:12.1f}")
-    print(f"speed-up: {rtf_fast / rtf_plain:.0f}x   (max |state difference| over the common "
-          f"{sim_plain:g} s: {same:.1e})")
+          f"controller every step, {sim:g} s simulated; best of {args.repeat}")
+    print(f"(reference, build and compile-or-load {t_build:.2f} s not timed)")
+    print(f"{'single run':<42} {'sim (s)':>7} {'wall (s)':>9} {'us/step':>8} "
+          f"{'x real time':>11} {'(median)':>9} {'x (CPU time)':>12}")
+    for name, s, w, c, med in rows:
+        print(f"{name:<42} {s:7.3f} {w:9.4f} {w / s * cfg.dt * 1e6:8.2f} {s / w:11.1f} "
+              f"{s / med:9.1f} {s / c if c > 0 else float('nan'):12.1f}")
+    base = rows[0][1] / rows[0][2]
+    print(f"speed-up of the ctypes loop over the plain loop: {rows[2][1] / rows[2][2] / base:.0f}x,"
+          f" over the DM engine: {rows[1][2] / rows[2][2]:.2f}x")
+    print(f"max |record difference| ctypes vs DM engine: "
+          f"{np.max(np.abs(fast.records - rec_dm[:len(fast.records)])):.1e}; "
+          f"vs plain loop over {rows[0][1]:g} s: "
+          f"{np.max(np.abs(fast.records[:len(plain.t), :17] - plain.records[:, :17])):.1e}")
+    replay = np.asarray(X_open)[:17, :-1].T - fast.records[1:, :17]
+    print(f"plant replay vs closed loop, max |state difference|: {np.max(np.abs(replay)):.1e}")
+    print(f"{'batch of ' + str(args.runs) + ' perturbed plants':<42} {'threads':>7} "
+          f"{'wall (s)':>9} {'sim s / wall s':>15} {'sim s / CPU s':>14}  statuses")
+    for threads, (w, c, out) in batch_rows.items():
+        s = sum(r["sim_time_s"] for r in out)
+        status = {k: sum(r["status"] == k for r in out) for k in ("ok", "saturated",
+                                                                   "diverged")}
+        print(f"{'':<42} {threads:7d} {w:9.3f} {s / w:15.0f} {s / c:14.0f}  {status}")
 
 
 if __name__ == "__main__":

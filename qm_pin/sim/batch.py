@@ -68,22 +68,23 @@ def ee_positions_fast(p: Params, q: np.ndarray) -> np.ndarray:
     Ry(th2) (0, 0, -L2)]``, ``p_ee_I = p_B + R_IB p_ee_B`` (a test checks it against
     Pinocchio's frame placement).
     """
-    q = np.asarray(q, dtype=float)
-    s1, c1, s2, c2 = np.sin(q[:, 7]), np.cos(q[:, 7]), np.sin(q[:, 8]), np.cos(q[:, 8])
-    a_x, a_z = -p.L1 - p.L2 * s2, -p.L2 * c2
-    p_ee_B = np.stack([a_x, -s1 * a_z, c1 * a_z - p.L0], axis=1)
-    qx, qy, qz, qw = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-    R_IB = np.empty((len(q), 3, 3))
-    R_IB[:, 0, 0] = 1 - 2 * (qy * qy + qz * qz)
-    R_IB[:, 0, 1] = 2 * (qx * qy - qz * qw)
-    R_IB[:, 0, 2] = 2 * (qx * qz + qy * qw)
-    R_IB[:, 1, 0] = 2 * (qx * qy + qz * qw)
-    R_IB[:, 1, 1] = 1 - 2 * (qx * qx + qz * qz)
-    R_IB[:, 1, 2] = 2 * (qy * qz - qx * qw)
-    R_IB[:, 2, 0] = 2 * (qx * qz - qy * qw)
-    R_IB[:, 2, 1] = 2 * (qy * qz + qx * qw)
-    R_IB[:, 2, 2] = 1 - 2 * (qx * qx + qy * qy)
-    return q[:, :3] + np.einsum("kij,kj->ki", R_IB, p_ee_B)
+    return _ee_from_columns(p, np.ascontiguousarray(np.asarray(q, dtype=float).T)).T
+
+
+def _ee_from_columns(p: Params, qT: np.ndarray) -> np.ndarray:
+    """(3, K) end-effector positions of configurations given as rows (9, K)."""
+    s1, c1, s2, c2 = np.sin(qT[7]), np.cos(qT[7]), np.sin(qT[8]), np.cos(qT[8])
+    a_z = -p.L2 * c2
+    b_x, b_y, b_z = -p.L1 - p.L2 * s2, -s1 * a_z, c1 * a_z - p.L0  # p_ee_B
+    qx, qy, qz, qw = qT[3], qT[4], qT[5], qT[6]
+    out = np.empty((3, qT.shape[1]))
+    out[0] = qT[0] + ((1 - 2 * (qy * qy + qz * qz)) * b_x + 2 * (qx * qy - qz * qw) * b_y
+                      + 2 * (qx * qz + qy * qw) * b_z)
+    out[1] = qT[1] + (2 * (qx * qy + qz * qw) * b_x + (1 - 2 * (qx * qx + qz * qz)) * b_y
+                      + 2 * (qy * qz - qx * qw) * b_z)
+    out[2] = qT[2] + (2 * (qx * qz - qy * qw) * b_x + 2 * (qy * qz + qx * qw) * b_y
+                      + (1 - 2 * (qx * qx + qy * qy)) * b_z)
+    return out
 
 
 def yaw_from_quaternions(q: np.ndarray) -> np.ndarray:
@@ -166,25 +167,27 @@ def run_metrics(cfg: SimConfig, rollout: Rollout, desired: np.ndarray,
                 ee_desired: np.ndarray) -> dict:
     """The row of metrics (see the module docstring) of one rollout; ``desired`` (K, 6) and
     ``ee_desired`` (K, 3) on the plant-step grid of the full run."""
-    rec = RECORD.unpack(rollout.records)
-    q, K = rec["q"], len(rollout.t)
+    K = len(rollout.t)
     step = cfg.dt
-    keep = rollout.t >= cfg.settle
+    k0 = int(np.searchsorted(rollout.t, cfg.settle, side="left"))  # t sorted: t >= settle
+    recT = np.ascontiguousarray(rollout.records.T)  # one row per field: contiguous below
+    rec = {name: recT[sl] for name, sl in RECORD.slices.items()}
+    qT = rec["q"][:, k0:]
     row: dict = {}
-    actual = np.column_stack([q[:, 0], q[:, 1], q[:, 2], yaw_from_quaternions(q), q[:, 7],
-                              q[:, 8]]) if K else np.zeros((0, 6))
-    err = (actual - desired[:K])[keep]
-    for j, c in enumerate(CHANNELS):
-        e = err[:, j]
+    des = desired[k0:K]
+    psi = np.arctan2(2 * (qT[3] * qT[4] + qT[5] * qT[6]), 1 - 2 * (qT[4] ** 2 + qT[5] ** 2))
+    for j, (c, actual) in enumerate(zip(CHANNELS, (qT[0], qT[1], qT[2], psi, qT[7], qT[8]))):
+        e = actual - des[:, j]
         row[f"err_{c}_max"] = float(np.max(np.abs(e))) if e.size else math.nan
-        row[f"err_{c}_rms"] = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
-    ee = np.linalg.norm(ee_positions_fast(cfg.plant, q)[keep] - ee_desired[:K][keep], axis=1)
+        row[f"err_{c}_rms"] = float(np.sqrt(np.dot(e, e) / e.size)) if e.size else math.nan
+    d_ee = _ee_from_columns(cfg.plant, qT) - ee_desired[k0:K].T
+    ee = np.sqrt(d_ee[0] ** 2 + d_ee[1] ** 2 + d_ee[2] ** 2)
     row["ee_err_max"] = float(np.max(ee)) if ee.size else math.nan
-    row["ee_err_rms"] = float(np.sqrt(np.mean(ee * ee))) if ee.size else math.nan
+    row["ee_err_rms"] = float(np.sqrt(np.dot(ee, ee) / ee.size)) if ee.size else math.nan
     row["max_rotor_speed"] = float(np.max(rec["rotor_speed"])) if K else math.nan
-    saturated = rec["W2_min"][:, 0] < 0.0
+    saturated = rec["W2_min"][0] < 0.0
     if cfg.saturation:
-        saturated = saturated | (rec["W_cmd_max"][:, 0] > cfg.plant.W_max)
+        saturated = saturated | (rec["W_cmd_max"][0] > cfg.plant.W_max)
     row["saturated_time_s"] = float(np.sum(saturated) * step)
     if rollout.bad is not None:
         row["status"], row["reason"] = "diverged", rollout.bad

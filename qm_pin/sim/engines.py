@@ -55,8 +55,11 @@ class Rollout:
 def first_bad_row(records: np.ndarray, tilt_min: float) -> tuple[int, str] | None:
     """Index and reason of the first record with a non-finite state or a near-90 deg tilt."""
     state = records[:, :RECORD.slices["v"].stop]  # q and v
-    finite = np.all(np.abs(state) < BLOW_UP, axis=1)  # False for NaN and inf too
     tilt = records[:, RECORD.index("tilt_cos")]
+    if not len(records) or (np.max(state) < BLOW_UP and np.min(state) > -BLOW_UP
+                            and np.min(np.abs(tilt)) >= tilt_min):  # fast path (NaN: False)
+        return None
+    finite = np.all(np.abs(state) < BLOW_UP, axis=1)  # False for NaN and inf too
     bad = ~finite | ~(np.abs(tilt) >= tilt_min)
     if not bad.any():
         return None
