@@ -9,8 +9,6 @@ this one process:
   converted to a CasADi DM per call (the previous engine);
 * the compiled closed loop called through ctypes on numpy buffers (``run_casadi``, what
   ``simulate`` runs now);
-* the compiled RK4 plant alone, replaying the closed loop's rotor speeds and joint torques
-  (the floor of the closed loop);
 * a batch of --runs perturbed plants (``BatchSimulator.run``: metrics rows) on 1 thread and
   on --threads threads: simulated seconds per wall second.
 
@@ -28,17 +26,13 @@ import argparse
 import os
 import time
 
-import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled
 from qm_pin.sim import SimConfig
 from qm_pin.sim.api import _time_grid, control_reference, initial_state
 from qm_pin.sim.batch import BatchSimulator
-from qm_pin.sim.closed_loop import COMPILE_FLAGS, RECORD_SIZE, rollout_function
+from qm_pin.sim.closed_loop import RECORD_SIZE, rollout_function
 from qm_pin.sim.engines import compiled_loop, run_pinocchio
-from qm_pin.sim.layout import PLANT, RECORD, STATE
-from qm_pin.sim.plant import runtime_step
 from qm_pin.sim.reference import sample_reference
 
 from machine import machine  # benchmarks/machine.py
@@ -70,18 +64,6 @@ def dm_engine(spec, theta, x0, R):
         blocks.append(np.asarray(rec).T.reshape(-1, RECORD_SIZE)[:chunk - pad])
         x = np.asarray(X)[:, -1]
     return np.vstack(blocks)
-
-
-def plant_floor(cfg: SimConfig, n: int):
-    """Compiled RK4 plant over n steps, commands given per step (one call)."""
-    q, v, W, Wc = (ca.SX.sym(k, m) for k, m in (("q", 9), ("v", 8), ("W", 4), ("Wc", 4)))
-    tj, th = ca.SX.sym("tj", 2), ca.SX.sym("th", PLANT.size)
-    step = ca.Function("qm_plant_step", [ca.vertcat(q, v, W), Wc, tj, th],
-                       [ca.vertcat(*runtime_step(th, q, v, W, Wc, tj, cfg.dt))])
-    x = ca.SX.sym("x", 21)
-    f = ca.Function("qm_plant_step_x", [x, Wc, tj, th], [step(x, Wc, tj, th)])
-    F = compiled(f.mapaccum("qm_plant_open_loop", n), key="bench", flags=COMPILE_FLAGS)
-    return F
 
 
 def main() -> None:
@@ -118,12 +100,6 @@ def main() -> None:
     rows.append(("compiled loop, DM per block (before)", sim, w, c, med))
     fast, w, c, med = best(lambda: loop.run(theta, x0, R, cfg.tilt_min), args.repeat)
     rows.append(("compiled loop, ctypes (simulate now)", sim, w, c, med))
-    F = plant_floor(cfg, n_steps)
-    xp = np.concatenate([x0[:17], STATE.part(x0, "W_m")])
-    W_cmd = np.ascontiguousarray(RECORD.part(fast.records, "rotor_speed").T)
-    tau = np.ascontiguousarray(RECORD.part(fast.records, "joint_torque").T)
-    X_open, w, c, med = best(lambda: F(xp, W_cmd, tau, theta), args.repeat)
-    rows.append(("compiled RK4 plant alone (same commands)", sim, w, c, med))
 
     # batch: perturbed plants (a few % on masses, lengths, rotor constants; 0-10 g payload)
     rng = np.random.default_rng(2026)
@@ -163,8 +139,6 @@ def main() -> None:
           f"{np.max(np.abs(fast.records - rec_dm[:len(fast.records)])):.1e}; "
           f"vs plain loop over {rows[0][1]:g} s: "
           f"{np.max(np.abs(fast.records[:len(plain.t), :17] - plain.records[:, :17])):.1e}")
-    replay = np.asarray(X_open)[:17, :-1].T - fast.records[1:, :17]
-    print(f"plant replay vs closed loop, max |state difference|: {np.max(np.abs(replay)):.1e}")
     print(f"{'batch of ' + str(args.runs) + ' perturbed plants':<42} {'threads':>7} "
           f"{'wall (s)':>9} {'sim s / wall s':>15} {'sim s / CPU s':>14}  statuses")
     for threads, (w, c, out) in batch_rows.items():

@@ -1,7 +1,8 @@
 """A payload of 0-100 g at the end effector, unknown to the controller (paper scenario).
 
 The plant is Pinocchio's model with a point mass at the ``ee`` frame; the controller keeps
-the nominal model.  Pinocchio engine (the compiled loop has no payload).
+the nominal model.  The compiled loop takes the payload as a runtime input (one compiled
+function for all five runs; a test checks it against the Pinocchio Python loop).
 
     python examples/sim_payload.py [--controller exact] [--duration 5] [--t-final 7]
 """
@@ -24,7 +25,7 @@ def main() -> None:
     print(f"{args.controller} controller, max |error| for t >= 0.1 s (m or rad)")
     print(f"{'payload':>8} " + " ".join(f"{c:>9}" for c in CH) + f" {'max W':>7}  status")
     for grams in (0, 25, 50, 75, 100):
-        res = simulate(SimConfig(controller=args.controller, engine="pinocchio",
+        res = simulate(SimConfig(controller=args.controller,
                                  payload=grams / 1000.0, duration=args.duration,
                                  t_final=args.t_final))
         tr, s = res.summary["tracking"], res.summary
