@@ -31,7 +31,7 @@ import numpy as np
 from qm_pin.sim import SimConfig
 from qm_pin.sim.api import _time_grid, control_reference, initial_state
 from qm_pin.sim.batch import BatchSimulator
-from qm_pin.sim.closed_loop import RECORD_SIZE, rollout_function
+from qm_pin.sim.closed_loop import RECORD_SIZE, gain_inputs, rollout_function
 from qm_pin.sim.engines import compiled_loop, run_pinocchio
 from qm_pin.sim.reference import sample_reference
 
@@ -53,6 +53,7 @@ def best(fn, repeat: int):
 def dm_engine(spec, theta, x0, R):
     """The previous engine: casadi.external called per block with numpy -> DM conversion."""
     F = rollout_function(spec)
+    k = gain_inputs(spec.controller.gains)
     chunk = spec.chunk
     x, blocks = x0, []
     for start in range(0, len(R), chunk):
@@ -60,7 +61,7 @@ def dm_engine(spec, theta, x0, R):
         pad = chunk - len(block)
         if pad:
             block = np.vstack([block, np.repeat(block[-1:], pad, axis=0)])
-        X, rec = F(x, block.T, theta)
+        X, rec = F(x, block.T, theta, k)
         blocks.append(np.asarray(rec).T.reshape(-1, RECORD_SIZE)[:chunk - pad])
         x = np.asarray(X)[:, -1]
     return np.vstack(blocks)

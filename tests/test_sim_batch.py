@@ -8,12 +8,12 @@ import pinocchio as pin
 import pytest
 
 from qm_pin.errors import QmPinError
-from qm_pin.params import TABLE_II
+from qm_pin.params import PID, TABLE_II, TABLE_III
 from qm_pin.robot import load_robot, random_state
 from qm_pin.sim import SimConfig, simulate
 from qm_pin.sim.batch import (METRICS, BatchSimulator, ee_positions_fast, simulate_batch,
                               yaw_from_quaternions)
-from qm_pin.sim.closed_loop import rollout_library
+from qm_pin.compile import cache_dir
 from qm_pin.sim.layout import PLANT, RECORD, STATE
 from qm_pin.sim.outputs import ee_positions
 from qm_pin.sim.plant import PlantConfig, plant_inputs, plant_model, runtime_aba_function
@@ -67,17 +67,21 @@ def test_compiled_loop_equals_pinocchio_loop_on_perturbed_plants(controller, kwa
     assert np.max(np.abs(nominal.arrays["q"] - fast.arrays["q"])) > 1e-4
 
 
-def test_one_library_serves_every_plant():
-    """Different plants, payloads, lags and saturation: no new compiled function."""
+def test_one_library_serves_every_plant_and_gain_set():
+    """Different plants, payloads, lags, saturation and gains: no new compiled library."""
     base = SimConfig(controller="paper", **SHORT)
     simulate(base)
-    before = rollout_library.cache_info()
-    for kwargs in (dict(payload=0.05), dict(motor_lag=0.02), dict(saturation=True),
-                   dict(plant_params=PERTURBED)):
-        res = simulate(SimConfig(controller="paper", **SHORT, **kwargs))
-        assert res.summary["status"] == "ok"
-    after = rollout_library.cache_info()
-    assert after.misses == before.misses and after.hits > before.hits
+    before = sorted(cache_dir().glob("qm_closed_loop_*.so"))
+    gains = TABLE_III.__class__(z=PID(20.0, 2.0, 4.0), psi=PID(50.0, 5.0, 1.0))
+    runs = {}
+    for name, kwargs in (("payload", dict(payload=0.05)), ("lag", dict(motor_lag=0.02)),
+                         ("sat", dict(saturation=True)), ("plant", dict(plant_params=PERTURBED)),
+                         ("gains", dict(gains=gains))):
+        runs[name] = simulate(SimConfig(controller="paper", **SHORT, **kwargs))
+        assert runs[name].summary["status"] == "ok"
+    assert sorted(cache_dir().glob("qm_closed_loop_*.so")) == before
+    ref = simulate(SimConfig(controller="paper", engine="pinocchio", gains=gains, **SHORT))
+    assert np.allclose(runs["gains"].arrays["q"], ref.arrays["q"], rtol=0, atol=1e-9)
 
 
 def test_batch_rows_equal_single_runs():
@@ -111,6 +115,20 @@ def test_batch_rows_equal_single_runs():
     assert rows2[1]["max_rotor_speed"] > rows2[0]["max_rotor_speed"]
 
 
+def test_batch_gain_samples_equal_single_runs():
+    base = SimConfig(controller="paper", **SHORT)
+    rows = simulate_batch(base, [{"phi_Kp": 50.0, "phi_Kd": 12.0}, {"z_Ki": 4.0}], threads=2)
+    for row, pid in zip(rows, ({"phi": PID(50.0, 12.0, 1.0)}, {"z": PID(16.0, 1.0, 4.0)})):
+        single = simulate(SimConfig(controller="paper", gains=TABLE_III.__class__(**{
+            **{c: getattr(TABLE_III, c) for c in ("z", "phi", "theta", "psi", "th1", "th2")},
+            **pid}), **SHORT))
+        for c in ("x", "y", "z", "psi", "th1", "th2"):
+            assert row[f"err_{c}_max"] == pytest.approx(single.summary["tracking"][c]["max"],
+                                                        rel=1e-9, abs=1e-15)
+    nominal = simulate_batch(base, [{}])[0]
+    assert rows[0]["err_y_max"] != nominal["err_y_max"]
+
+
 def test_batch_diverged_run_is_a_row():
     base = SimConfig(controller="paper", **SHORT)
     rows = simulate_batch(base, [{"dq0": [0, 0, 0, 1.56, 0, 0, 0, 0]}, {}], threads=2)
@@ -122,7 +140,8 @@ def test_batch_diverged_run_is_a_row():
                                            ({"m": -1.0}, "'m' must be > 0"),
                                            ({"payload": -0.1}, "payload"),
                                            ({"motor_lag": 0.0}, "motor lag"),
-                                           ({"dq0": [0, 1]}, "dq0 must be 8")])
+                                           ({"dq0": [0, 1]}, "dq0 must be 8"),
+                                           ({"z_Kp": "a"}, "z_Kp must be a finite")])
 def test_bad_samples_are_refused_before_any_run(sample, match):
     sim = BatchSimulator(SimConfig(controller="paper", **SHORT))
     with pytest.raises(QmPinError, match=match):

@@ -17,7 +17,10 @@ A sample is a mapping with any of:
 * ``payload`` (kg), ``motor_lag`` (s, or None), ``saturation`` (bool): plant options
   (default: the base configuration's);
 * ``dq0`` (8: tangent offset of the initial configuration, applied with pin.integrate, m and
-  rad) and ``dv0`` (8: offset of the initial velocity, m/s and rad/s).
+  rad) and ``dv0`` (8: offset of the initial velocity, m/s and rad/s);
+* a controller gain ``<channel>_<Kp|Kd|Ki>`` (channel z, phi, theta, psi, th1, th2; Table III
+  by default): the gains are runtime inputs too (a phi or theta gain also changes the
+  reference's kick compensation, recomputed for that sample).
 
 Row of metrics (:func:`run_metrics`): ``err_<c>_max`` and ``err_<c>_rms`` of the tracking
 error of each channel ``c`` in x, y, z, psi, th1, th2 (m or rad, t >= settle), ``ee_err_max``
@@ -38,12 +41,13 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import QmPinError
-from ..params import Params
+from ..params import PID, Gains, Params
 from ..robot import load_robot
 from .api import (SimConfig, _reference_configurations, _time_grid, control_reference,
                   initial_state)
+from .closed_loop import gain_inputs
 from .engines import Rollout, compiled_loop, run_casadi_batch
-from .layout import RECORD, STATE
+from .layout import GAIN_CHANNELS, GAINS, RECORD, STATE
 from .outputs import ee_positions
 from .reference import ref_index, sample_reference
 
@@ -58,7 +62,7 @@ _PARAM_NAMES = tuple(f.name for f in fields(Params))
 
 def sample_keys() -> tuple[str, ...]:
     """Every key a sample may hold."""
-    return _PARAM_NAMES + PLANT_OPTIONS + STATE_OFFSETS
+    return _PARAM_NAMES + PLANT_OPTIONS + STATE_OFFSETS + tuple(n for n, _ in GAINS.parts)
 
 
 def ee_positions_fast(p: Params, q: np.ndarray) -> np.ndarray:
@@ -108,6 +112,7 @@ class BatchSimulator:
         r0 = sample_reference(base.params, base.reference(), t_ctrl[:1], base.controller)[0]
         self.x0 = initial_state(base, r0)
         self.spec = base.loop_spec(len(self.R))
+        self._refs: dict = {}
         if compiled_loop(self.spec) is None:
             raise QmPinError("batch runs need a C compiler (gcc or cc) for the closed loop")
         n_steps = len(self.R) * base.control_every
@@ -130,6 +135,9 @@ class BatchSimulator:
         changes = {k: sample[k] for k in _PARAM_NAMES if k in sample}
         plant = base.plant.replace(**changes) if changes else base.plant
         options = {k: sample[k] for k in PLANT_OPTIONS if k in sample}
+        gain_keys = [n for n, _ in GAINS.parts if n in sample]
+        if gain_keys:
+            options["gains"] = _gains(base.gains, sample)
         cfg = replace(base, plant_params=plant, **options)
         x0 = self.x0.copy()
         if "dq0" in sample or "dv0" in sample:
@@ -147,11 +155,40 @@ class BatchSimulator:
         plants = [self.plant_of(s) for s in samples]  # every sample checked before any run
         thetas = [cfg.plant_inputs() for cfg, _ in plants]
         x0s = [x0 for _, x0 in plants]
-        return run_casadi_batch(self.spec, thetas, x0s, self.R, self.base.tilt_min, threads,
-                                reduce=lambda i, ro: self.metrics(plants[i][0], ro))
+        gains = [gain_inputs(cfg.gains) for cfg, _ in plants]
+        refs = [self.reference_of(cfg) for cfg, _ in plants]
+        return run_casadi_batch(self.spec, thetas, x0s, refs, self.base.tilt_min, threads,
+                                reduce=lambda i, ro: self.metrics(plants[i][0], ro),
+                                gains=gains)
+
+    def reference_of(self, cfg: SimConfig) -> np.ndarray:
+        """The controller's reference samples for ``cfg`` (the base's unless the phi/theta
+        gains, which set the kick compensation of the rate jumps, differ)."""
+        key = (cfg.gains.phi, cfg.gains.theta)
+        if not cfg.rate_jumps or key == (self.base.gains.phi, self.base.gains.theta):
+            return self.R
+        if key not in self._refs:
+            self._refs[key] = np.ascontiguousarray(control_reference(cfg, _time_grid(cfg)))
+        return self._refs[key]
 
     def metrics(self, cfg: SimConfig, rollout: Rollout) -> dict:
         return run_metrics(cfg, rollout, self.desired, self.ee_desired)
+
+
+def _gains(base: Gains, sample: Mapping) -> Gains:
+    """``base`` with the gains named in the sample changed (finite numbers)."""
+    out = {}
+    for c in GAIN_CHANNELS:
+        pid = getattr(base, c)
+        values = []
+        for k in ("Kp", "Kd", "Ki"):
+            value = sample.get(f"{c}_{k}", getattr(pid, k))
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise QmPinError(f"sample key {c}_{k} must be a finite number, got {value!r}")
+            values.append(float(value))
+        out[c] = PID(*values)
+    return Gains(**out)
 
 
 def _offset(sample: Mapping, key: str) -> np.ndarray:

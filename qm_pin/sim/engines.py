@@ -31,10 +31,10 @@ import pinocchio as pin
 from ..errors import QmPinError
 from ..params import Params
 from ..robot import load_robot
-from .closed_loop import (RECORD_SIZE, ROLLOUT_NAME, LoopSpec, rollout_function,
+from .closed_loop import (RECORD_SIZE, ROLLOUT_NAME, LoopSpec, gain_inputs, rollout_function,
                           rollout_library)
 from .controller import ControllerConfig, control, pinocchio_mass_bias, predict_half_period
-from .layout import PLANT, RECORD, STATE
+from .layout import GAINS, PLANT, RECORD, STATE
 from .plant import PinocchioPlant, PlantConfig, applied_speeds
 
 Progress = Callable[[float], None]
@@ -134,12 +134,16 @@ class CompiledLoop:
         self._mem = checkout()
         self._X = np.empty((spec.chunk, STATE.size))
         self._theta: np.ndarray | None = None
+        self._gains: np.ndarray | None = None
+        self._default_gains = gain_inputs(spec.controller.gains)
         self._rec: np.ndarray | None = None
 
     def run(self, theta: np.ndarray, x0: np.ndarray, R: np.ndarray, tilt_min: float,
-            progress: Progress | None = None, reuse: bool = False) -> Rollout:
+            progress: Progress | None = None, reuse: bool = False,
+            gains: np.ndarray | None = None) -> Rollout:
         """The closed loop from ``x0`` (STATE) for the plant ``theta`` (PLANT) over the
-        reference samples ``R`` (N, N_REF), ``spec.chunk`` control steps per call.
+        reference samples ``R`` (N, N_REF), ``spec.chunk`` control steps per call;
+        ``gains`` (GAINS; default ``spec.controller.gains``).
 
         Between calls only the last state is checked (finite, below :data:`BLOW_UP`); the
         run is cut at its first bad record (:func:`first_bad_row`) at the end.  ``reuse``:
@@ -159,6 +163,9 @@ class CompiledLoop:
         theta = _plant_vector(theta)
         if self._theta is None or not np.array_equal(self._theta[0], theta):
             self._theta = np.ascontiguousarray(np.broadcast_to(theta, (chunk, PLANT.size)))
+        gains = self._default_gains if gains is None else _gain_vector(gains)
+        if self._gains is None or not np.array_equal(self._gains[0], gains):
+            self._gains = np.ascontiguousarray(np.broadcast_to(gains, (chunk, GAINS.size)))
         n_rec = n_calls * chunk * n_sub
         if reuse:
             if self._rec is None or self._rec.shape[0] < n_rec:
@@ -171,6 +178,7 @@ class CompiledLoop:
         t_ctrl = n_sub * spec.dt
         arg, res, iw, w = self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data
         arg[0], arg[2], res[0] = x.ctypes.data, self._theta.ctypes.data, X.ctypes.data
+        arg[3] = self._gains.ctypes.data
         done = 0
         for call in range(n_calls):
             start = call * chunk
@@ -198,6 +206,13 @@ def _plant_vector(theta) -> np.ndarray:
     return theta
 
 
+def _gain_vector(k) -> np.ndarray:
+    k = np.asarray(k, dtype=float)
+    if k.shape != (GAINS.size,):
+        raise ValueError(f"gains must be a GAINS vector of {GAINS.size}, got {k.shape}")
+    return k
+
+
 def _state_vector(x0) -> np.ndarray:
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (STATE.size,):
@@ -217,7 +232,8 @@ def compiled_loop(spec: LoopSpec) -> CompiledLoop | None:
 def run_casadi(spec: LoopSpec, theta: np.ndarray, x0: np.ndarray, R: np.ndarray,
                tilt_min: float, progress: Progress | None = None,
                native: bool = True) -> Rollout:
-    """The compiled closed loop for the plant ``theta`` (:func:`qm_pin.sim.plant.plant_inputs`).
+    """The compiled closed loop for the plant ``theta`` (:func:`qm_pin.sim.plant.plant_inputs`)
+    and the gains ``spec.controller.gains`` (a runtime input: no compile per gain set).
 
     ``R``: reference samples at the control instants, (N, N_REF).  ``native=False`` (or no
     C compiler): the same function on CasADi's virtual machine.
@@ -225,10 +241,11 @@ def run_casadi(spec: LoopSpec, theta: np.ndarray, x0: np.ndarray, R: np.ndarray,
     loop = compiled_loop(spec) if native else None
     if loop is not None:
         return loop.run(theta, x0, R, tilt_min, progress)
-    return _run_casadi_vm(spec, _plant_vector(theta), _state_vector(x0), R, tilt_min, progress)
+    return _run_casadi_vm(spec, _plant_vector(theta), _state_vector(x0), R, tilt_min, progress,
+                          gain_inputs(spec.controller.gains))
 
 
-def _run_casadi_vm(spec: LoopSpec, theta, x0, R, tilt_min, progress) -> Rollout:
+def _run_casadi_vm(spec: LoopSpec, theta, x0, R, tilt_min, progress, gains) -> Rollout:
     F = rollout_function(spec, native=False)
     n_ctrl, n_sub, chunk = R.shape[0], spec.n_sub, spec.chunk
     x, blocks = np.asarray(x0, float), []
@@ -239,7 +256,7 @@ def _run_casadi_vm(spec: LoopSpec, theta, x0, R, tilt_min, progress) -> Rollout:
         pad = chunk - block.shape[0]
         if pad:
             block = np.vstack([block, np.repeat(block[-1:], pad, axis=0)])
-        X, rec = F(x, block.T, theta)
+        X, rec = F(x, block.T, theta, gains)
         rec = np.asarray(rec).T.reshape(chunk * n_sub, RECORD_SIZE)[:(chunk - pad) * n_sub]
         blocks.append(rec)
         x = np.asarray(X)[:, -1]
@@ -253,11 +270,14 @@ def _run_casadi_vm(spec: LoopSpec, theta, x0, R, tilt_min, progress) -> Rollout:
 
 
 def run_casadi_batch(spec: LoopSpec, thetas: Sequence[np.ndarray], x0s: Sequence[np.ndarray],
-                     R: np.ndarray, tilt_min: float, threads: int = 0,
-                     reduce: Callable[[int, Rollout], object] | None = None) -> list:
+                     R, tilt_min: float, threads: int = 0,
+                     reduce: Callable[[int, Rollout], object] | None = None,
+                     gains: Sequence[np.ndarray] | None = None) -> list:
     """Many runs of the compiled loop, ``threads`` at once (0: one per CPU core).
 
-    Run ``i`` has plant ``thetas[i]`` and initial state ``x0s[i]``, all the reference ``R``.
+    Run ``i`` has plant ``thetas[i]``, initial state ``x0s[i]``, gains ``gains[i]`` (GAINS;
+    default ``spec.controller.gains``) and the reference ``R`` (an (N, N_REF) array, or a
+    sequence of them, one per run).
     ``reduce(i, rollout)`` (run in the worker thread, e.g. to compute metrics and drop the
     records) gives the returned items; default: the rollouts themselves.
     """
@@ -277,9 +297,11 @@ def run_casadi_batch(spec: LoopSpec, thetas: Sequence[np.ndarray], x0s: Sequence
         loop = getattr(local, "loop", None)
         if loop is None:
             loop = local.loop = CompiledLoop(spec, library)
+        R_i = R if isinstance(R, np.ndarray) else R[i]
+        k_i = None if gains is None else gains[i]
         if reduce is None:
-            return loop.run(thetas[i], x0s[i], R, tilt_min)
-        return reduce(i, loop.run(thetas[i], x0s[i], R, tilt_min, reuse=True))
+            return loop.run(thetas[i], x0s[i], R_i, tilt_min, gains=k_i)
+        return reduce(i, loop.run(thetas[i], x0s[i], R_i, tilt_min, reuse=True, gains=k_i))
 
     if n_threads == 1:
         return [one(i) for i in range(len(thetas))]

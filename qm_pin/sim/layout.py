@@ -10,6 +10,8 @@ work on numpy arrays (last axis) and on CasADi column vectors.
   cos(phi) cos(theta), min W^2 demanded, max W commanded.
 * :data:`PLANT`  the plant's parameters, runtime inputs of the compiled loop (the controller
   keeps its own nominal :class:`qm_pin.params.Params`); see :func:`qm_pin.sim.plant.plant_inputs`.
+* :data:`GAINS`  the controller's PID gains (Table III rows), runtime inputs too:
+  ``<channel>_Kp``, ``_Kd``, ``_Ki`` for z, phi, theta, psi, th1, th2.
 * :data:`REF`    a reference sample (:mod:`qm_pin.sim.reference`): value, rate and
   acceleration of each coordinate, then F_mq / m.
 """
@@ -85,6 +87,8 @@ PLANT_PARAMS = ("m", "Ix", "Iy", "Iz", "L0", "L1", "L2", "m0", "m1", "m2",
                 "rod_axial_inertia", "b", "Kd", "d", "Ir", "b1", "b2", "g")
 PLANT = Layout("plant", tuple((n, 1) for n in PLANT_PARAMS)
                + (("payload", 1), ("lag_on", 1), ("motor_lag", 1), ("W_sat", 1)))
+GAIN_CHANNELS = ("z", "phi", "theta", "psi", "th1", "th2")
+GAINS = Layout("gains", tuple((f"{c}_{k}", 1) for c in GAIN_CHANNELS for k in ("Kp", "Kd", "Ki")))
 REF = Layout("reference", tuple((f"{c}{suffix}", 1) for c in COORDS
                                 for suffix in ("", "_d", "_dd")) + (("F_mq_over_m", 3),))
 assert REF.size == N_REF
