@@ -98,7 +98,7 @@ def main() -> None:
                                                   R[:n_plain], cfg.tilt_min), args.repeat)
     rows.append(("plain Python loop (pin.aba + numpy ctrl)", len(plain.t) * cfg.dt, w, c, med))
     rec_dm, w, c, med = best(lambda: dm_engine(spec, theta, x0, R), args.repeat)
-    rows.append(("compiled loop, DM per block (before)", sim, w, c, med))
+    rows.append(("same function, casadi.external + DM per call", sim, w, c, med))
     fast, w, c, med = best(lambda: loop.run(theta, x0, R, cfg.tilt_min), args.repeat)
     rows.append(("compiled loop, ctypes (simulate now)", sim, w, c, med))
 
