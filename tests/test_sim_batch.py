@@ -14,7 +14,8 @@ from qm_pin.sim import SimConfig, simulate
 from qm_pin.sim.batch import (METRICS, BatchSimulator, ee_positions_fast, simulate_batch,
                               yaw_from_quaternions)
 from qm_pin.compile import cache_dir
-from qm_pin.sim.layout import PLANT, RECORD, STATE
+from qm_pin.sim.layout import PLANT, RECORD, REF, STATE
+from qm_pin.sim.reference import COORDS, N_REF, ref_index
 from qm_pin.sim.outputs import ee_positions
 from qm_pin.sim.plant import PlantConfig, plant_inputs, plant_model, runtime_aba_function
 
@@ -172,3 +173,7 @@ def test_layouts_pack_and_unpack():
     assert PLANT.part(theta, "g") == 9.81 and PLANT.part(theta, "W_sat") == np.inf
     with pytest.raises(ValueError, match="width"):
         STATE.pack(**{**parts, "xi": np.zeros(5)})
+    for c in COORDS:  # the reference layout is reference.ref_index's
+        for order, suffix in enumerate(("", "_d", "_dd")):
+            assert REF.index(c + suffix) == ref_index(c, order)
+    assert REF.slices["F_mq_over_m"] == slice(24, 27) and REF.size == N_REF

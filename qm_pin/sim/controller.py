@@ -46,6 +46,7 @@ from ..actuation import GYRO_SIGNS, mixer_matrix
 from ..errors import QmPinError
 from ..kinematics import euler_rate_jacobian, euler_rate_jacobian_dot
 from ..params import TABLE_III, Gains, Params
+from .layout import REF
 from .reference import asin, atan2, attitude_from_constraints, ref_index
 
 #: Controlled channels, in the order of the integrals ``xi`` and errors ``e``.
@@ -168,7 +169,8 @@ def desired_attitude(p: Params, cfg: ControllerConfig, meas: Measured, r) -> tup
         a_cmd.append(r[ref_index(coord, 2)] + kp * (r[ref_index(coord)] - pos)
                      + kd * (r[ref_index(coord, 1)] - rate))
     a_I = _vec([a_cmd[0], a_cmd[1], r[ref_index("z", 2)]])
-    F = _vec([r[24], r[25], r[26]])
+    F_part = REF.slices["F_mq_over_m"]
+    F = _vec([r[i] for i in range(F_part.start, F_part.stop)])
     return attitude_from_constraints(a_I, F, r[ref_index("psi")], p.g)
 
 
