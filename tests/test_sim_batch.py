@@ -177,3 +177,21 @@ def test_layouts_pack_and_unpack():
         for order, suffix in enumerate(("", "_d", "_dd")):
             assert REF.index(c + suffix) == ref_index(c, order)
     assert REF.slices["F_mq_over_m"] == slice(24, 27) and REF.size == N_REF
+
+
+def test_virtual_machine_fallback_equals_compiled_loop():
+    """Without a C compiler the same function runs on CasADi's VM: the same records."""
+    from qm_pin.sim.api import _time_grid, control_reference, initial_state
+    from qm_pin.sim.engines import run_casadi
+    from qm_pin.sim.reference import sample_reference
+
+    cfg = SimConfig(controller="paper", plant_params=PERTURBED, payload=0.02, motor_lag=0.02,
+                    gains=TABLE_III.__class__(z=PID(20.0, 2.0, 4.0)), **SHORT)
+    t = _time_grid(cfg)
+    R = control_reference(cfg, t)
+    x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t[:1], "paper")[0])
+    spec = cfg.loop_spec(len(R))
+    fast = run_casadi(spec, cfg.plant_inputs(), x0, R, cfg.tilt_min)
+    vm = run_casadi(spec, cfg.plant_inputs(), x0, R, cfg.tilt_min, native=False)
+    assert fast.records.shape == vm.records.shape == (301, RECORD.size)
+    np.testing.assert_allclose(vm.records, fast.records, rtol=0, atol=1e-9)
