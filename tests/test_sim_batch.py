@@ -195,3 +195,22 @@ def test_virtual_machine_fallback_equals_compiled_loop():
     vm = run_casadi(spec, cfg.plant_inputs(), x0, R, cfg.tilt_min, native=False)
     assert fast.records.shape == vm.records.shape == (301, RECORD.size)
     np.testing.assert_allclose(vm.records, fast.records, rtol=0, atol=1e-9)
+
+
+def test_cli_plant_params(tmp_path, capsys):
+    import json
+
+    from qm_pin.cli import main
+
+    plant = tmp_path / "plant.toml"
+    PERTURBED.to_toml(plant)
+    out = tmp_path / "run"
+    assert main(["simulate", "--controller", "paper", "--t-final", "0.3", "--duration", "2",
+                 "--plant-params", str(plant), "--payload", "0.02", "--out", str(out),
+                 "--no-html", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["config"]["plant_params"]["g"] == 9.6
+    bad = tmp_path / "bad.toml"
+    bad.write_text("m = -1\n")
+    assert main(["simulate", "--plant-params", str(bad), "--out", str(out), "--no-html"]) == 2
+    assert "'m' must be > 0" in capsys.readouterr().err

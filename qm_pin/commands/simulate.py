@@ -39,6 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--payload", type=float, default=0.0,
                    help="end-effector payload unknown to the controller, kg")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    p.add_argument("--plant-params", metavar="TOML",
+                   help="parameters of the simulated plant, unknown to the controller, which "
+                        "keeps --params (default: the same as --params)")
     p.add_argument("--rate-jump-window", type=float, default=None, metavar="S",
                    help="duration of the pulse that realises each jump of the attitude-rate "
                         "reference (default: qm_pin.sim.reference.RATE_JUMP_WINDOW)")
@@ -62,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
                     saturation=args.saturation, motor_lag=args.motor_lag,
                     payload=args.payload, rate_jumps=not args.no_rate_jumps,
                     params=params,
+                    plant_params=Params.from_toml(args.plant_params) if args.plant_params
+                    else None,
                     **({"rate_jump_window": args.rate_jump_window}
                        if args.rate_jump_window is not None else {}))
     result = simulate(cfg, progress=not args.no_progress)
