@@ -116,17 +116,18 @@ def _library(name: str, cc: str, flags: tuple[str, ...], build, force: bool) -> 
     return lib
 
 
-def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
-             fallback: bool = False, quiet: bool = False) -> ca.Function:
-    """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
+def compiled_library(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
+                     force: bool = False) -> Path:
+    """Path of the shared library of ``f``, checked against its stamp (built if needed).
 
-    Without a C compiler or a usable cache folder, or if the build fails, ``fallback=True``
-    returns ``f`` itself (CasADi's virtual machine, slower; a one-line note unless
-    ``quiet``), and ``fallback=False`` raises :class:`QmPinError`.
+    The library exports CasADi's C interface of ``f`` (``f.name()``, ``<name>_work``, ...),
+    for ``casadi.external`` or ``ctypes``.  ``force``: rebuild it even if it passes its
+    check (a verified library that still does not load).  Raises :class:`QmPinError`
+    without a C compiler or a usable cache folder, or if the build fails.
     """
     cc = compiler()
     if cc is None:
-        return _fallback(f, "no C compiler found", fallback, quiet)
+        raise QmPinError(f"cannot compile {f.name()}: no C compiler found")
     content = f"{key}|{flags}|{machine_key()}|".encode() + f.serialize().encode()
     name = f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
 
@@ -138,17 +139,33 @@ def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
             generator.generate(tmp + os.sep)
             _link(cc, flags, source, lib)
 
+    try:
+        return _library(name, cc, flags, build, force=force)
+    except OSError as exc:
+        raise QmPinError(f"cannot compile {f.name()}: {exc}") from None
+
+
+def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
+             fallback: bool = False, quiet: bool = False) -> ca.Function:
+    """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
+
+    Without a C compiler or a usable cache folder, or if the build fails, ``fallback=True``
+    returns ``f`` itself (CasADi's virtual machine, slower; a one-line note unless
+    ``quiet``), and ``fallback=False`` raises :class:`QmPinError`.
+    """
     why = ""
     for attempt in range(2):
         try:
-            lib = _library(name, cc, flags, build, force=attempt > 0)
-        except (QmPinError, OSError) as exc:
+            lib = compiled_library(f, key, flags, force=attempt > 0)
+        except QmPinError as exc:
+            if not fallback:
+                raise
             return _fallback(f, str(exc), fallback, quiet)
         try:
             return ca.external(f.name(), str(lib))
         except RuntimeError as exc:  # verified but not loadable (e.g. built elsewhere)
             why = str(exc).strip().splitlines()[-1][:200] if str(exc).strip() else "load failed"
-    return _fallback(f, f"{name} does not load ({why})", fallback, quiet)
+    return _fallback(f, f"{f.name()} does not load ({why})", fallback, quiet)
 
 
 def _fallback(f: ca.Function, why: str, fallback: bool, quiet: bool) -> ca.Function:

@@ -36,8 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--saturation", action="store_true", help="limit rotor speeds to W_max")
     p.add_argument("--motor-lag", type=float, help="first-order rotor lag time constant, s")
     p.add_argument("--payload", type=float, default=0.0,
-                   help="end-effector payload unknown to the controller, kg (Pinocchio engine)")
+                   help="end-effector payload unknown to the controller, kg")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    p.add_argument("--plant-params", metavar="TOML",
+                   help="parameters of the simulated plant, unknown to the controller, which "
+                        "keeps --params (default: the same as --params)")
     p.add_argument("--rate-jump-window", type=float, default=None, metavar="S",
                    help="duration of the pulse that realises each jump of the attitude-rate "
                         "reference (default: qm_pin.sim.reference.RATE_JUMP_WINDOW)")
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sim import SimConfig, save_results, simulate
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
-    engine = "pinocchio" if (args.payload or args.integrator == "adaptive") else args.engine
+    engine = "pinocchio" if args.integrator == "adaptive" else args.engine
     cfg = SimConfig(scenario=args.scenario, controller=args.controller,
                     duration=args.duration, t_start=args.t_start, t_final=args.t_final,
                     dt=args.dt, control_every=args.control_every, integrator=args.integrator,
@@ -66,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
                     saturation=args.saturation, motor_lag=args.motor_lag,
                     payload=args.payload, rate_jumps=not args.no_rate_jumps,
                     params=params,
+                    plant_params=Params.from_toml(args.plant_params) if args.plant_params
+                    else None,
                     **({"rate_jump_window": args.rate_jump_window}
                        if args.rate_jump_window is not None else {}))
     from ..report import emit_json, simulation_table
