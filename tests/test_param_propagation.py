@@ -31,9 +31,9 @@ from qm_pin import newton_euler as NE
 from qm_pin.actuation import mixer_matrix
 from qm_pin.params import PID, TABLE_II, TABLE_III, Gains, Params
 from qm_pin.robot import load_robot
-from qm_pin.sim.closed_loop import plant_forward_dynamics
 from qm_pin.sim.controller import ControllerConfig, casadi_mass_bias, control
-from qm_pin.sim.plant import PinocchioPlant, PlantConfig, casadi_step
+from qm_pin.sim.plant import (PinocchioPlant, PlantConfig, plant_inputs, runtime_aba_function,
+                              runtime_step)
 from qm_pin.sim.reference import sample_reference
 from qm_pin.sim.trajectory import paper_reference
 from qm_pin.urdf import generate_urdf
@@ -89,12 +89,14 @@ def _plant_pin(p: Params, cfg: PlantConfig) -> np.ndarray:
 
 
 def _plant_casadi(p: Params, cfg: PlantConfig) -> np.ndarray:
-    fd = plant_forward_dynamics(p)
+    """The compiled loop's plant step, its parameters a runtime input (plant_inputs)."""
+    theta = ca.DM(plant_inputs(p, cfg))
     out = []
     for q, v, _ in STATES:
-        qn, vn, _ = casadi_step(p, cfg, fd, ca.DM(q), ca.DM(v), ca.DM.zeros(0), ca.DM(W_CMD),
-                                ca.DM(TAU_J), DT)
-        out.append(np.concatenate([np.array(qn).ravel(), np.array(vn).ravel()]))
+        qn, vn, _ = runtime_step(theta, ca.DM(q), ca.DM(v), ca.DM.zeros(4), ca.DM(W_CMD),
+                                 ca.DM(TAU_J), DT)
+        out.append(np.concatenate([np.array(ca.evalf(qn)).ravel(),
+                                   np.array(ca.evalf(vn)).ravel()]))
     return np.concatenate(out)
 
 
@@ -186,8 +188,10 @@ def test_independent_models_agree_at_the_perturbed_parameters(name):
         tau_pin = pin.rnea(robot.model, data, q, v, a) + robot.model.damping * v
         tau_hand = NE.inverse_dynamics_exact(p, q, v, a)
         assert np.max(np.abs(tau_pin - tau_hand)) < 1e-12 * max(1.0, np.max(np.abs(tau_pin)))
-    # the compiled loop's CasADi plant (qm_pin.aba) against the reference Pinocchio plant
-    assert np.max(np.abs(_plant_casadi(p, PlantConfig()) - _plant_pin(p, PlantConfig()))) < 1e-9
+    # the compiled loop's CasADi plant (qm_pin.aba, parameters as inputs) against the
+    # reference Pinocchio plant, without and with rotor saturation
+    for cfg in (PlantConfig(), PlantConfig(saturation=True)):
+        assert np.max(np.abs(_plant_casadi(p, cfg) - _plant_pin(p, cfg))) < 1e-9
 
 
 @pytest.mark.parametrize("g", [0.0, 1.62, 5.0, 9.81, 24.79])
@@ -199,7 +203,8 @@ def test_gravity_reaches_the_plant(g):
     q = pin.neutral(robot.model)
     v = np.zeros(8)
     for fd in (lambda: pin.aba(robot.model, robot.model.createData(), q, v, np.zeros(8)),
-               lambda: np.array(plant_forward_dynamics(p)(q, v, np.zeros(8))).ravel()):
+               lambda: np.array(runtime_aba_function()(q, v, np.zeros(8),
+                                                       plant_inputs(p))).ravel()):
         a = fd()
         assert np.allclose(a[:3], [0, 0, -g], atol=1e-12) and np.allclose(a[3:], 0, atol=1e-12)
     hover = NE.inverse_dynamics_exact(p, q, v, np.zeros(8))
