@@ -18,14 +18,24 @@ structure).  Bounds: F_min <= F_j <= F_max (from 0 <= W_j <= W_max: F_max = b W_
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from qm_pin.errors import QmPinError
+from qm_pin import checks as C
+from qm_pin.errors import InputTypeError, QmPinError
 from qm_pin.params import TABLE_II, Params
 
 from .model import NX, hover_state
+
+
+#: Ceilings of a problem (docs/reliability.md, "Bad input"): steps N, horizon T (s), and the
+#: magnitude of positions, heights (m), forces (N) and torques (N m) it may name.
+MAX_KNOTS = 1000
+MAX_HORIZON = 100.0
+MAX_LENGTH = 1e3
+MAX_FORCE = 1e3
+STEPS = ("euler", "rk4")
 
 
 class OcpError(QmPinError):
@@ -115,6 +125,7 @@ class Problem:
 
 def validate(pb: Problem) -> None:
     """Clear one-line errors for a malformed problem (before any solver runs)."""
+    _validate_types(pb)
     if pb.knots < 2:
         raise OcpError(f"the number of knots must be >= 2, got {pb.knots}")
     if not (math.isfinite(pb.horizon) and pb.horizon > 0):
@@ -129,6 +140,45 @@ def validate(pb: Problem) -> None:
                        f"[{b.thrust_min}, {b.thrust_max}] N")
     for t in pb.targets:
         _validate_target(t, pb)
+
+
+def _validate_types(pb: Problem) -> None:
+    """Types and ranges of every field (InputError / InputTypeError naming the field)."""
+    C.integer("knots", pb.knots, 2, MAX_KNOTS)
+    C.number("horizon", pb.horizon, 0.0, MAX_HORIZON, lo_open=True, unit="s")
+    C.instance("params", pb.params, Params, "a qm_pin.params.Params")
+    C.vector("x0", pb.x0, NX)
+    C.instance("weights", pb.weights, Weights)
+    C.instance("bounds", pb.bounds, Bounds)
+    C.choice("step", pb.step, STEPS)
+    C.flag("stationary_final", pb.stationary_final)
+    C.flag("free_time", pb.free_time)
+    lo, hi = C.vector("time_bounds", pb.time_bounds, 2)
+    C.number("time_bounds[0]", lo, 0.0, MAX_HORIZON, lo_open=True, unit="s")
+    C.number("time_bounds[1]", hi, lo, MAX_HORIZON, lo_open=True, unit="s")
+    if not isinstance(pb.targets, (tuple, list)):
+        raise InputTypeError(f"targets must be a tuple of EndEffectorTarget, got "
+                             f"{type(pb.targets).__name__}")
+    for t in pb.targets:
+        C.instance("targets[...]", t, EndEffectorTarget)
+        if t.time is not None:
+            C.number("target time", t.time, 0.0, MAX_HORIZON, unit="s")
+        C.number("weight_position", t.weight_position, 0.0, 1e12)
+        C.number("weight_orientation", t.weight_orientation, 0.0, 1e12)
+    for f in fields(Weights):
+        C.number(f"weights.{f.name}", getattr(pb.weights, f.name), 0.0, 1e12)
+    b = pb.bounds
+    C.number("bounds.thrust_min", b.thrust_min, -MAX_FORCE, MAX_FORCE, unit="N")
+    C.number("bounds.thrust_max", b.thrust_max, -MAX_FORCE, MAX_FORCE, unit="N")
+    C.number("bounds.torque_max", b.torque_max, 0.0, MAX_FORCE, lo_open=True, unit="N m")
+    if b.tilt_max is not None:
+        C.number("bounds.tilt_max", b.tilt_max, 0.0, math.pi, lo_open=True, unit="rad")
+    for name in ("body_floor", "ee_floor"):
+        if getattr(b, name) is not None:
+            C.number(f"bounds.{name}", getattr(b, name), -MAX_LENGTH, MAX_LENGTH, unit="m")
+    for name in ("joint_min", "joint_max"):
+        if getattr(b, name) is not None:
+            C.vector(f"bounds.{name}", getattr(b, name), 2)
 
 
 def _validate_target(t: EndEffectorTarget, pb: Problem) -> None:

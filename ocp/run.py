@@ -11,10 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from qm_pin import checks as C
+from qm_pin.errors import InputError
+
 from .gauss_newton import supports
 from .problem import OcpError, Problem
 from .results import Solution, save
-from .solvers import solve
+from .solvers import SOLVERS, solve
 
 #: End-effector error (m) above which a target counts as not reached.
 EE_TOLERANCE = 1e-3
@@ -29,18 +32,38 @@ class Outcome:
     notes: list[str]
 
 
-def choose_solver(pb: Problem, solver: str) -> str:
-    """'auto': the gn solver when it supports the problem, else IPOPT."""
+def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
+    """'auto': the gn solver when it supports the problem (shooting only), else IPOPT."""
     if solver != "auto":
         return solver
-    return "gn" if supports(pb) else "ipopt"
+    return "gn" if method == "shooting" and supports(pb) else "ipopt"
+
+
+#: Ceiling of the iterations of one solve.
+MAX_ITER = 100_000
+METHODS = ("shooting", "collocation")
+
+
+def check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance) -> None:
+    """Types, ranges and conflicts of :func:`optimize`'s arguments, before any solve."""
+    C.instance("pb", pb, Problem, "an ocp.Problem")
+    C.choice("solver", solver, ("auto",) + tuple(SOLVERS))
+    C.choice("method", method, METHODS)
+    C.integer("max_iter", max_iter, 1, MAX_ITER)
+    C.flag("html", html)
+    C.number("ee_tolerance", ee_tolerance, 0.0, 1.0, lo_open=True, unit="m")
+    C.output_dir("out_dir", out_dir)
+    if solver == "gn" and method != "shooting":
+        raise InputError("the gn solver is a shooting method: use --transcription shooting, "
+                         "or --solver ipopt/fatrop for collocation")
 
 
 def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_out",
              method: str = "shooting", max_iter: int = 300, html: bool = True,
              ee_tolerance: float = EE_TOLERANCE) -> Outcome:
     """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure."""
-    name = choose_solver(pb, solver)
+    check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance)
+    name = choose_solver(pb, solver, method)
     kwargs = {"max_iter": max_iter}
     if name != "gn":
         kwargs["method"] = method

@@ -27,14 +27,19 @@ import casadi as ca
 from . import _math as M
 from . import newton_euler as NE
 from .kinematics import R_IB_from_euler
+from .checks import choice, instance
 from .params import TABLE_II, Params
 
 NQ, NV = 9, 8
 
 
-@lru_cache(maxsize=16)
 def exact_functions(p: Params = TABLE_II) -> dict[str, ca.Function]:
     """CasADi Functions of the exact variant (see module docstring)."""
+    return _exact_functions(instance("p", p, Params, "a qm_pin.params.Params"))
+
+
+@lru_cache(maxsize=16)
+def _exact_functions(p: Params) -> dict[str, ca.Function]:
     q, v, a, tau = (ca.SX.sym(n, k) for n, k in (("q", NQ), ("v", NV), ("a", NV), ("tau", NV)))
     u = ca.SX.sym("u", 6)
     id_expr = NE.inverse_dynamics_exact(p, q, v, a)
@@ -58,10 +63,15 @@ def exact_functions(p: Params = TABLE_II) -> dict[str, ca.Function]:
     return f
 
 
-@lru_cache(maxsize=16)
 def paper_functions(p: Params = TABLE_II,
                     mp: NE.Misprints = NE.CORRECTED) -> dict[str, ca.Function]:
     """CasADi Functions of the paper variant (see module docstring)."""
+    return _paper_functions(instance("p", p, Params, "a qm_pin.params.Params"),
+                            instance("mp", mp, NE.Misprints, "a Misprints"))
+
+
+@lru_cache(maxsize=16)
+def _paper_functions(p: Params, mp: NE.Misprints) -> dict[str, ca.Function]:
     x, xd, xdd = (ca.SX.sym(n, NV) for n in ("x", "xd", "xdd"))
     u = ca.SX.sym("u", 6)
     id_expr = NE.inverse_dynamics_paper(p, x, xd, xdd, mp)
@@ -82,10 +92,11 @@ def paper_functions(p: Params = TABLE_II,
     }
 
 
+exact_functions.cache_clear = _exact_functions.cache_clear  # type: ignore[attr-defined]
+paper_functions.cache_clear = _paper_functions.cache_clear  # type: ignore[attr-defined]
+
+
 def functions(variant: str = "exact", p: Params = TABLE_II) -> dict[str, ca.Function]:
     """The Functions of ``variant`` ('exact' or 'paper')."""
-    if variant == "exact":
-        return exact_functions(p)
-    if variant == "paper":
-        return paper_functions(p)
-    raise ValueError(f"unknown model variant '{variant}' (choose 'exact' or 'paper')")
+    choice("variant", variant, ("exact", "paper"))
+    return exact_functions(p) if variant == "exact" else paper_functions(p)

@@ -21,3 +21,14 @@ class ModelError(QmPinError):
 
 class SimulationError(QmPinError):
     """A simulation stopped on a bad state (NaN, singular tilt); results up to then are kept."""
+
+
+class InputError(QmPinError, ValueError):
+    """A value given to a command or a public function is out of its allowed range, or two
+    options conflict: the message names the field and the allowed range
+    (see :mod:`qm_pin.checks`)."""
+
+
+class InputTypeError(InputError, TypeError):
+    """A value given to a public function has the wrong type: the message names the field
+    and the type expected."""

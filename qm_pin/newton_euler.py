@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from . import _math as M
+from .checks import instance, vector
 from .kinematics import A_0B, A_10, A_21, DH_THETA1_OFFSET, R_IB_from_euler
 from .params import Params
 
@@ -179,6 +180,13 @@ def quadrotor_wrench_exact(p: Params, R_IB, w_B, a_B, dw_B, F_mq_B, M_mq_B):
     return f_B, n_B
 
 
+def _checked(p, **arrays):
+    """The entry checks of the public functions: ``p`` a Params, each array of its length
+    (numbers or CasADi expressions); InputError/InputTypeError naming the argument."""
+    instance("p", p, Params, "a qm_pin.params.Params")
+    return [vector(name, value, n, symbolic=True) for name, (value, n) in arrays.items()]
+
+
 def split_q(q):
     """(p_B_I, R_IB, th) of a Pinocchio configuration [x y z qx qy qz qw th1 th2]."""
     return M.concat(q[0], q[1], q[2]), M.quat_to_R(q[3], q[4], q[5], q[6]), [q[7], q[8]]
@@ -192,6 +200,7 @@ def inverse_dynamics_exact(p: Params, q, v, a, mp: Misprints = CORRECTED):
     ``v[:3]``, ``a[:3]`` are Pinocchio's body-frame linear velocity and its (spatial)
     derivative; the classical acceleration of the CoM is ``a_B = a[:3] + w_B x v[:3]``.
     """
+    q, v, a = _checked(p, q=(q, 9), v=(v, 8), a=(a, 8))
     _, R_IB, th = split_q(q)
     v_B, w_B = M.concat(v[0], v[1], v[2]), M.concat(v[3], v[4], v[5])
     dw_B = M.concat(a[3], a[4], a[5])
@@ -203,6 +212,7 @@ def inverse_dynamics_exact(p: Params, q, v, a, mp: Misprints = CORRECTED):
 
 def interaction_wrench_exact(p: Params, q, v, a):
     """[F_mq_B, M_mq_B] (6): wrench of the arm on the quadrotor, in B about the CoM."""
+    q, v, a = _checked(p, q=(q, 9), v=(v, 8), a=(a, 8))
     _, R_IB, th = split_q(q)
     v_B, w_B = M.concat(v[0], v[1], v[2]), M.concat(v[3], v[4], v[5])
     a_B = M.concat(a[0], a[1], a[2]) + M.cross(w_B, v_B)
@@ -222,6 +232,7 @@ def inverse_dynamics_paper(p: Params, x, xd, xdd, mp: Misprints = CORRECTED):
     (eqs. 42-44: ``m Xdd = F_I + F_mq_I - m g e_z``), the body moment (eqs. 45-47, without
     rotor gyroscopic terms, which belong to the actuation) and the joint torques.
     """
+    x, xd, xdd = _checked(p, x=(x, 8), xd=(xd, 8), xdd=(xdd, 8))
     R_IB = R_IB_from_euler(x[3], x[4], x[5])
     eta_d = M.concat(xd[3], xd[4], xd[5])  # taken as w_B
     eta_dd = M.concat(xdd[3], xdd[4], xdd[5])  # taken as dw_B
@@ -240,6 +251,7 @@ def inverse_dynamics_paper(p: Params, x, xd, xdd, mp: Misprints = CORRECTED):
 
 def interaction_wrench_paper(p: Params, x, xd, xdd):
     """[F_mq_I (3), M_mq_B (3)] of the paper's model (eqs. 38-39), its small-angle reading."""
+    x, xd, xdd = _checked(p, x=(x, 8), xd=(xd, 8), xdd=(xdd, 8))
     R_IB = R_IB_from_euler(x[3], x[4], x[5])
     a_B = M.mv(M.T(R_IB), M.concat(xdd[0], xdd[1], xdd[2]))
     _, F_mq, M_mq = arm_rnea(p, R_IB, M.concat(xd[3], xd[4], xd[5]), a_B,

@@ -20,7 +20,16 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from .checks import read_text
 from .errors import ParameterError
+
+#: Upper end of the sane physical range of each field (SI units): far beyond any vehicle
+#: this tool models, low enough that no product of parameters overflows a double (a mass
+#: of 1e300 kg ends in OverflowError deep inside the models).  Lower ends are in
+#: ``Params.__post_init__`` (> 0, or >= 0 for Ir, b1, b2, g).
+UPPER = {"b": 1.0, "Kd": 1.0, "d": 100.0, "Ir": 1e3, "m": 1e4, "Ix": 1e6, "Iy": 1e6,
+         "Iz": 1e6, "L0": 100.0, "L1": 100.0, "L2": 100.0, "m0": 1e4, "m1": 1e4, "m2": 1e4,
+         "b1": 1e6, "b2": 1e6, "g": 100.0, "rod_axial_inertia": 1e3, "W_max": 1e6}
 
 #: Inertia about a slender rod's own axis (kg m^2).  Exactly zero makes the mass matrix
 #: singular at th2 = +-pi/2 (both links on the joint-1 axis), so every model (URDF,
@@ -74,12 +83,19 @@ class Params:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParameterError(
                     f"parameter '{f.name}' must be a number, got {value!r}")
-            if not math.isfinite(value):
+            try:
+                finite = math.isfinite(value)
+            except OverflowError:  # an int beyond the double range
+                finite = False
+            if not finite:
                 raise ParameterError(f"parameter '{f.name}' must be finite, got {value!r}")
             if f.name in positive and value <= 0.0:
                 raise ParameterError(f"parameter '{f.name}' must be > 0, got {value!r}")
             if f.name in nonnegative and value < 0.0:
                 raise ParameterError(f"parameter '{f.name}' must be >= 0, got {value!r}")
+            if value > UPPER[f.name]:
+                raise ParameterError(f"parameter '{f.name}' must be <= {UPPER[f.name]:g} "
+                                     f"(sane physical range, SI units), got {value!r}")
             object.__setattr__(self, f.name, float(value))
         # Triangle inequality of the body inertia, with a relative tolerance: Table II has
         # Iz = Ix + Iy exactly, which floating point turns into Ix + Iy - Iz ~ -9e-19.
@@ -116,6 +132,9 @@ class Params:
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "parameters") -> "Params":
         """Build from a mapping; missing keys keep Table II values, unknown keys are refused."""
+        if not isinstance(data, dict):
+            raise ParameterError(f"{source}: expected a mapping of parameter names to "
+                                 f"numbers, got {type(data).__name__}")
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
@@ -128,10 +147,7 @@ class Params:
     def from_toml(cls, path: str | Path) -> "Params":
         """Load a TOML file of ``name = value`` lines (a ``[params]`` table is also accepted)."""
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ParameterError(f"cannot read parameter file {path}: {exc.strerror}") from None
+        text = read_text(path, "parameter file", ParameterError)
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:

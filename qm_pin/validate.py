@@ -24,6 +24,7 @@ import pinocchio as pin
 
 from . import kinematics as K
 from . import newton_euler as NE
+from . import checks as C
 from .actuation import ROTOR_POSITIONS_D, YAW_SIGNS, mixer_matrix
 from .dynamics import exact_functions, paper_functions
 from .params import TABLE_II, Params
@@ -80,6 +81,23 @@ def _columns(fun: ca.Function, *args: np.ndarray) -> np.ndarray:
     return np.array(out).T
 
 
+#: Ceilings of the cross-validation (docs/reliability.md): random states per run, the seed
+#: range of numpy's generator, and the bytes one state costs (its arrays and Pinocchio's
+#: and CasADi's results, with headroom) for the memory ceiling.
+MAX_SAMPLES = 1_000_000
+MAX_SEED = 2 ** 32 - 1
+BYTES_PER_SAMPLE = 8192
+
+
+def check_sampling(samples: Any, seed: Any, params: Any) -> tuple[int, int]:
+    """(samples, seed) checked at the boundary of the validation entry points."""
+    samples = C.integer("samples", samples, 1, MAX_SAMPLES)
+    seed = C.integer("seed", seed, 0, MAX_SEED)
+    C.instance("params", params, Params, "a qm_pin.params.Params")
+    C.check_memory(f"validating at {samples} random states", samples * BYTES_PER_SAMPLE)
+    return samples, seed
+
+
 @dataclass
 class States:
     q: np.ndarray
@@ -126,6 +144,7 @@ def _quadrotor_inertia(params: Params) -> pin.Inertia:
 def cross_validate(samples: int = 1000, seed: int = 0,
                    params: Params = TABLE_II) -> list[Check]:
     """Compare the exact hand-derived model with Pinocchio at ``samples`` random states."""
+    samples, seed = check_sampling(samples, seed, params)
     s = draw_states(samples, seed, params)
     ref = _pinocchio_reference(params, s)
     F = exact_functions(params)
@@ -364,6 +383,7 @@ def _erratum_mixer(params: Params, rng: np.random.Generator) -> Erratum:
 # ------------------------------------------------------------------------------ report
 def run(samples: int = 1000, seed: int = 0, params: Params = TABLE_II) -> dict[str, Any]:
     """Checks and errata as the JSON-ready dictionary that ``--json`` writes."""
+    samples, seed = check_sampling(samples, seed, params)
     t0 = time.perf_counter()
     checks = cross_validate(samples, seed, params)
     t1 = time.perf_counter()

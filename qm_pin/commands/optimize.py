@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from ..checks import arg_float, arg_int, as_option, number, output_dir
+from ..errors import InputError
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
 
@@ -16,14 +18,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "controls the four rotor thrusts and two joint torques). No options: "
                     "the canonical benchmark problem of the README.")
     p.add_argument("--problem", choices=("canonical", "demining"), default="canonical")
-    p.add_argument("--target", nargs=3, type=float, metavar=("X", "Y", "Z"),
+    p.add_argument("--target", nargs=3, type=arg_float(), metavar=("X", "Y", "Z"),
                    help="end-effector target at the final time, m in I")
-    p.add_argument("--orientation", nargs=3, type=float, metavar=("ROLL", "PITCH", "YAW"),
+    p.add_argument("--orientation", nargs=3, type=arg_float(), metavar=("ROLL", "PITCH", "YAW"),
                    help="end-effector orientation at the final time, ZYX angles in degrees")
-    p.add_argument("--via", nargs=4, type=float, action="append", metavar=("T", "X", "Y", "Z"),
+    p.add_argument("--via", nargs=4, type=arg_float(), action="append",
+                   metavar=("T", "X", "Y", "Z"),
                    help="via-point: end effector at (X, Y, Z) m at time T s (repeatable)")
-    p.add_argument("--horizon", type=float, help="final time T, s (default 2)")
-    p.add_argument("--knots", type=int, help="number of steps N (default 50)")
+    p.add_argument("--horizon", type=arg_float(), help="final time T, s (default 2)")
+    p.add_argument("--knots", type=arg_int(), help="number of steps N (default 50)")
     p.add_argument("--solver", choices=("auto", "gn", "ipopt", "fatrop"), default="auto",
                    help="auto: the fast Gauss-Newton Riccati solver when it supports the "
                         "problem (control bounds only), else IPOPT")
@@ -32,10 +35,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
     p.add_argument("--free-time", action="store_true", help="optimise the final time too")
     p.add_argument("--stationary", action="store_true", help="impose v_N = 0")
-    p.add_argument("--thrust-max", type=float, help="upper rotor thrust, N")
-    p.add_argument("--tilt-max", type=float, help="largest tilt of z_B from Z, degrees")
-    p.add_argument("--floor", type=float, help="lowest body height, m")
-    p.add_argument("--max-iter", type=int, default=300)
+    p.add_argument("--thrust-max", type=arg_float(), help="upper rotor thrust, N")
+    p.add_argument("--tilt-max", type=arg_float(), help="largest tilt of z_B from Z, degrees")
+    p.add_argument("--floor", type=arg_float(), help="lowest body height, m")
+    p.add_argument("--max-iter", type=arg_int(), default=300)
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     p.add_argument("--out", default="optimize_out", metavar="DIR",
                    help="output folder (default optimize_out)")
@@ -43,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--track", action="store_true",
                    help="track the optimal motion in closed loop with the paper's "
                         "controller on the Pinocchio plant and report the EE error")
-    p.add_argument("--xy-feedback", nargs=2, type=float, metavar=("KP", "KD"),
+    p.add_argument("--xy-feedback", nargs=2, type=arg_float(), metavar=("KP", "KD"),
                    help="with --track: outer X/Y position loop gains (paper: none)")
     other = p.add_argument_group(
         "another vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; the reach "
@@ -60,16 +63,31 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def build_problem(args: argparse.Namespace):
     """The ocp.Problem described by the command-line options."""
-    from dataclasses import replace
-
-    from ocp import PROBLEMS, EndEffectorTarget, OcpError
-    from ocp.problem import rotation_from_rpy_deg
+    from ocp import OcpError
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
+    if args.tilt_max is not None:
+        number("--tilt-max", args.tilt_max, 0.0, 180.0, lo_open=True, unit="degrees")
+    if args.thrust_max is not None:
+        number("--thrust-max", args.thrust_max, 0.0, 1e3, lo_open=True, unit="N")
+    if args.floor is not None:
+        number("--floor", args.floor, -1e3, 1e3, unit="m")
     if args.knots is not None and args.knots < 2:
         raise OcpError(f"--knots must be >= 2, got {args.knots}")
     if args.horizon is not None and not (math.isfinite(args.horizon) and args.horizon > 0):
         raise OcpError(f"--horizon must be a positive number of seconds, got {args.horizon}")
+    try:
+        return _problem(args, params)
+    except InputError as exc:
+        raise as_option(exc) from None
+
+
+def _problem(args: argparse.Namespace, params: Params):
+    from dataclasses import replace
+
+    from ocp import PROBLEMS, EndEffectorTarget
+    from ocp.problem import rotation_from_rpy_deg
+
     pb = PROBLEMS[args.problem](knots=args.knots or 50, horizon=args.horizon or 2.0,
                                 step=args.step, params=params)
     final = pb.targets[-1]
@@ -93,8 +111,20 @@ def build_problem(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from ocp.run import optimize
 
-    if args.max_iter < 1:
-        raise QmPinError(f"--max-iter must be >= 1, got {args.max_iter}")
+    from ocp.run import MAX_ITER
+
+    if not 1 <= args.max_iter <= MAX_ITER:
+        raise QmPinError(f"--max-iter must be >= 1 and <= {MAX_ITER}, got {args.max_iter}")
+    output_dir("--out", args.out)
+    if args.xy_feedback is not None and not args.track:
+        raise QmPinError("--xy-feedback is a gain of the closed-loop tracking: it needs "
+                         "--track")
+    if args.xy_feedback is not None:
+        for value, what in zip(args.xy_feedback, ("KP", "KD")):
+            number(f"--xy-feedback {what}", value, 0.0, 1e4)
+    if args.solver == "gn" and args.transcription != "shooting":
+        raise QmPinError("--solver gn is a shooting method: it cannot run --transcription "
+                         "collocation (use --solver ipopt or fatrop)")
     if args.urdf or args.thrusters or args.ee or args.vehicle:
         return run_other_vehicle(args)
     pb = build_problem(args)

@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from ..errors import SimulationError
+from ..checks import arg_float, arg_int, as_option, output_dir
+from ..errors import InputError, SimulationError
 from ..params import TABLE_II, Params
 
 
@@ -21,25 +22,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", default="exact", choices=["paper", "exact"],
                    help="controller's internal model (default: %(default)s)")
     p.add_argument("--out", default="sim_out", help="output folder (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=5.0, help="quintic duration, s")
-    p.add_argument("--t-start", type=float, default=0.0, help="quintic start time, s")
-    p.add_argument("--t-final", type=float, default=7.0, help="simulated time, s")
-    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step, s (default 1e-3)")
-    p.add_argument("--control-every", type=int, default=1,
+    p.add_argument("--duration", type=arg_float(), default=5.0, help="quintic duration, s")
+    p.add_argument("--t-start", type=arg_float(), default=0.0, help="quintic start time, s")
+    p.add_argument("--t-final", type=arg_float(), default=7.0, help="simulated time, s")
+    p.add_argument("--dt", type=arg_float(), default=1e-3, help="RK4 step, s (default 1e-3)")
+    p.add_argument("--control-every", type=arg_int(), default=1,
                    help="plant steps per controller sample (default 1)")
     p.add_argument("--integrator", default="rk4", choices=["rk4", "adaptive"])
-    p.add_argument("--engine", default="casadi", choices=["casadi", "pinocchio"],
-                   help="compiled CasADi closed loop or plain Python loop on pin.aba")
+    p.add_argument("--engine", default=None, choices=["casadi", "pinocchio"],
+                   help="compiled CasADi closed loop or plain Python loop on pin.aba "
+                        "(default: casadi; pinocchio with --payload or --integrator "
+                        "adaptive, which only it honours)")
     p.add_argument("--start", default="reference", choices=["reference", "rest"],
                    help="initial state: on the reference at t=0, or at rest")
-    p.add_argument("--xy-feedback", type=float, nargs=2, metavar=("KP", "KD"),
+    p.add_argument("--xy-feedback", type=arg_float(), nargs=2, metavar=("KP", "KD"),
                    help="outer X/Y position loop gains (the paper: open loop)")
     p.add_argument("--saturation", action="store_true", help="limit rotor speeds to W_max")
-    p.add_argument("--motor-lag", type=float, help="first-order rotor lag time constant, s")
-    p.add_argument("--payload", type=float, default=0.0,
+    p.add_argument("--motor-lag", type=arg_float(), help="first-order rotor lag time constant, s")
+    p.add_argument("--payload", type=arg_float(), default=0.0,
                    help="end-effector payload unknown to the controller, kg (Pinocchio engine)")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--rate-jump-window", type=float, default=None, metavar="S",
+    p.add_argument("--rate-jump-window", type=arg_float(), default=None, metavar="S",
                    help="duration of the pulse that realises each jump of the attitude-rate "
                         "reference (default: qm_pin.sim.reference.RATE_JUMP_WINDOW)")
     p.add_argument("--no-rate-jumps", action="store_true",
@@ -50,20 +53,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sim import SimConfig, save_results, simulate
+    from ..sim import save_results, simulate
 
+    output_dir("--out", args.out)
     params = Params.from_toml(args.params) if args.params else TABLE_II
-    engine = "pinocchio" if (args.payload or args.integrator == "adaptive") else args.engine
-    cfg = SimConfig(scenario=args.scenario, controller=args.controller,
-                    duration=args.duration, t_start=args.t_start, t_final=args.t_final,
-                    dt=args.dt, control_every=args.control_every, integrator=args.integrator,
-                    engine=engine, start=args.start,
-                    xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None,
-                    saturation=args.saturation, motor_lag=args.motor_lag,
-                    payload=args.payload, rate_jumps=not args.no_rate_jumps,
-                    params=params,
-                    **({"rate_jump_window": args.rate_jump_window}
-                       if args.rate_jump_window is not None else {}))
+    engine = args.engine or ("pinocchio" if (args.payload or args.integrator == "adaptive")
+                             else "casadi")
+    try:
+        cfg = _config(args, engine, params)
+    except InputError as exc:
+        raise as_option(exc) from None
     result = simulate(cfg, progress=not args.no_progress)
     paths = save_results(result, args.out, html=not args.no_html)
     s = result.summary
@@ -74,3 +73,18 @@ def run(args: argparse.Namespace) -> int:
         raise SimulationError(f"simulation {s['status']} (results up to then saved in "
                               f"{args.out})")
     return 0
+
+
+def _config(args: argparse.Namespace, engine: str, params: Params):
+    from ..sim import SimConfig
+
+    return SimConfig(scenario=args.scenario, controller=args.controller,
+                     duration=args.duration, t_start=args.t_start, t_final=args.t_final,
+                     dt=args.dt, control_every=args.control_every, integrator=args.integrator,
+                     engine=engine, start=args.start,
+                     xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None,
+                     saturation=args.saturation, motor_lag=args.motor_lag,
+                     payload=args.payload, rate_jumps=not args.no_rate_jumps,
+                     params=params,
+                     **({"rate_jump_window": args.rate_jump_window}
+                        if args.rate_jump_window is not None else {}))

@@ -16,6 +16,7 @@ import time
 import webbrowser
 from pathlib import Path
 
+from ..checks import arg_float, arg_int
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
 
@@ -33,20 +34,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "rotor_speed or thrust); omit to show one configuration")
     p.add_argument("--html", metavar="FILE", help="write a standalone HTML file and exit")
     p.add_argument("--open", action="store_true", help="open the page in the web browser")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=arg_float(), default=1.0,
                    help="playback speed, 1 = real time (default: %(default)s)")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=arg_float(), default=None,
                    help="animation keyframes per second of playback (default: "
                         "qm_pin.viewer.DEFAULT_FPS)")
     p.add_argument("--host", default=None,
                    help="address the live server listens on (default: 127.0.0.1 only)")
-    p.add_argument("--port", type=int, default=None,
+    p.add_argument("--port", type=arg_int(), default=None,
                    help="web port of the live server (default: first free from 7000)")
     p.add_argument("--frames", action="store_true",
                    help="draw the body, joint and end-effector frames as triads")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     for name in ANGLES:
-        p.add_argument(f"--{name}", type=float, default=None, metavar="DEG",
+        p.add_argument(f"--{name}", type=arg_float(), default=None, metavar="DEG",
                        help=f"{name} in degrees (configuration view only; default 0)")
     p.set_defaults(func=run)
 

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..params import TABLE_II, Params
-from ..validate import Check, _check, _columns, format_checks
+from ..validate import Check, _check, _columns, check_sampling, format_checks
 from . import PinFunctions, paper_vehicle_functions, pinocchio_functions
 
 TOLERANCE = 1e-10
@@ -168,6 +168,7 @@ def run(samples: int = 200, seed: int = 0, params: Params = TABLE_II) -> dict[st
     """Checks of both vehicles as a JSON-ready dictionary (same layout as qm_pin.validate)."""
     from .vehicles import BORINOT_EE, borinot_urdf
 
+    samples, seed = check_sampling(samples, seed, params)
     t0 = time.perf_counter()
     paper = paper_vehicle_functions(params, ("ee",))
     borinot = pinocchio_functions(borinot_urdf(), "free-flyer", (BORINOT_EE,))

@@ -19,19 +19,34 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .. import checks as C
 from ..errors import QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
-from .closed_loop import RECORD, LoopSpec
+from .closed_loop import RECORD, RECORD_SIZE, LoopSpec
 from .controller import ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
 from .plant import PlantConfig
-from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
+from .reference import (N_REF, RATE_JUMP_WINDOW, add_rate_jumps, ref_index,
+                        sample_reference)
 from .trajectory import Reference, paper_reference
 
 SCENARIOS = ("paper",)
+CONTROLLERS = ("paper", "exact")
 ENGINES = ("casadi", "pinocchio")
 INTEGRATORS = ("rk4", "adaptive")
 STARTS = ("reference", "rest")
+#: Ceilings (docs/reliability.md, "Bad input"): longest simulated time and quintic, s;
+MAX_TIME = 1e4
+#: finest and coarsest RK4 step, s (the coarsest also bounds the control period);
+MIN_DT, MAX_PERIOD = 1e-6, 0.05
+#: plant steps per control sample (the compiled loop unrolls them: its build time grows
+#: with this number);
+MAX_CONTROL_EVERY = 100
+#: plant steps of one run (7000 for the paper's scenario).
+MAX_PLANT_STEPS = 10_000_000
+#: bytes recorded per plant step, beyond the RECORD floats (results.npz arrays), for the
+#: memory ceiling of :func:`simulate`.
+_ARRAY_FLOATS_PER_STEP = 48
 
 
 @dataclass(frozen=True)
@@ -87,29 +102,39 @@ class SimConfig:
     params: Params = field(default=TABLE_II, repr=False)
 
     def __post_init__(self) -> None:
-        for name, allowed in (("scenario", SCENARIOS), ("engine", ENGINES),
-                              ("integrator", INTEGRATORS), ("start", STARTS)):
-            if getattr(self, name) not in allowed:
-                raise QmPinError(f"unknown {name} '{getattr(self, name)}' "
-                                 f"(choose {', '.join(allowed)})")
-        for name in ("dt", "duration", "t_final", "adaptive_tol", "rate_jump_window"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise QmPinError(f"{name} must be a number > 0, got {value!r}")
-        if not (math.isfinite(self.t_start) and self.t_start >= 0):
-            raise QmPinError(f"t_start must be >= 0 s, got {self.t_start!r}")
-        if self.dt > 0.05:
-            raise QmPinError(f"dt = {self.dt} s is too coarse for RK4 on this system "
-                             "(use <= 0.05 s)")
-        if not (isinstance(self.control_every, int) and self.control_every >= 1):
-            raise QmPinError(f"control_every must be an integer >= 1, got "
-                             f"{self.control_every!r}")
-        if not (isinstance(self.chunk, int) and self.chunk >= 1):
-            raise QmPinError(f"chunk must be an integer >= 1, got {self.chunk!r}")
-        if not 0 < self.tilt_min < 1:
-            raise QmPinError(f"tilt_min must be in (0, 1), got {self.tilt_min!r}")
+        """Types, ranges and conflicts, refused at construction (docs/reliability.md)."""
+        for name, allowed in (("scenario", SCENARIOS), ("controller", CONTROLLERS),
+                              ("engine", ENGINES), ("integrator", INTEGRATORS),
+                              ("start", STARTS)):
+            C.choice(name, getattr(self, name), allowed)
+        C.number("duration", self.duration, 0.0, MAX_TIME, lo_open=True, unit="s")
+        C.number("t_start", self.t_start, 0.0, MAX_TIME, unit="s")
+        C.number("t_final", self.t_final, 0.0, MAX_TIME, lo_open=True, unit="s")
+        C.number("dt", self.dt, MIN_DT, MAX_PERIOD, unit="s")
+        C.integer("control_every", self.control_every, 1, MAX_CONTROL_EVERY)
+        C.number("dt * control_every (the control period)", self.dt * self.control_every,
+                 hi=MAX_PERIOD, unit="s")
+        C.number("adaptive_tol", self.adaptive_tol, 0.0, 1e-2, lo_open=True)
+        if self.xy_feedback is not None:
+            gains = C.vector("xy_feedback", self.xy_feedback, 2)
+            for g, what in zip(gains, ("Kp", "Kd")):
+                C.number(f"xy_feedback {what}", g, 0.0, 1e4)
+        for name in ("saturation", "rate_jumps", "hold_lead"):
+            C.flag(name, getattr(self, name))
+        if self.motor_lag is not None:
+            C.number("motor_lag", self.motor_lag, 0.0, 10.0, lo_open=True, unit="s")
+        C.number("payload", self.payload, 0.0, 100.0, unit="kg")
+        C.number("rate_jump_window", self.rate_jump_window, 0.0, 1.0, lo_open=True, unit="s")
+        C.number("settle", self.settle, 0.0, MAX_TIME, unit="s")
+        C.number("tilt_min", self.tilt_min, 0.0, 1.0, lo_open=True, hi_open=True)
+        C.integer("chunk", self.chunk, 1, 100_000)
+        C.instance("gains", self.gains, Gains, "a qm_pin.params.Gains")
+        C.instance("params", self.params, Params, "a qm_pin.params.Params")
+        C.check_steps(f"t_final = {self.t_final:g} s at dt = {self.dt:g} s",
+                      self.t_final / self.dt, MAX_PLANT_STEPS)
         if self.engine == "casadi" and (self.payload or self.integrator == "adaptive"):
-            raise QmPinError("a payload and the adaptive integrator need engine 'pinocchio'")
+            raise QmPinError("a payload and the adaptive integrator need engine 'pinocchio' "
+                             "(the compiled 'casadi' loop has neither)")
         self.controller_config()
         self.plant_config()
 
@@ -183,8 +208,19 @@ def _time_grid(cfg: SimConfig) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- run
+def check_memory(cfg: SimConfig) -> None:
+    """Refuse a run whose records and result arrays exceed the memory ceiling
+    (:data:`qm_pin.checks.MEMORY_FRACTION` of the memory available now)."""
+    steps = cfg.t_final / cfg.dt + 1
+    floats = (steps * (2 * RECORD_SIZE + _ARRAY_FLOATS_PER_STEP)
+              + steps / cfg.control_every * N_REF)
+    C.check_memory(f"simulating {cfg.t_final:g} s at dt = {cfg.dt:g} s", 8.0 * floats)
+
+
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
+    C.instance("cfg", cfg, SimConfig, "a qm_pin.sim.SimConfig")
+    check_memory(cfg)
     t_ctrl = _time_grid(cfg)
     R = control_reference(cfg, t_ctrl)
     x0 = initial_state(cfg, sample_reference(cfg.params, cfg.reference(), t_ctrl[:1],
