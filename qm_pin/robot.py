@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from .checks import read_text
 from .errors import ModelError
 from .params import TABLE_II, Params
 from .urdf import generate_urdf
@@ -81,11 +82,7 @@ def _load_robot_cached(p: Params, with_visuals: bool) -> Robot:
 
 def load_urdf_file(path: str | Path) -> pin.Model:
     """Pinocchio model of a URDF file on a free-flyer root."""
-    path = Path(path)
-    try:
-        xml = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ModelError(f"cannot read URDF {path}: {exc.strerror}") from None
+    xml = read_text(Path(path), "URDF", ModelError)
     return build_model_from_xml(xml, str(path))
 
 

@@ -178,8 +178,9 @@ def run_other_vehicle(args: argparse.Namespace) -> int:
     elif not (args.urdf and args.thrusters and args.ee):
         raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
     else:
+        layout = layout_from_toml(args.thrusters)  # read first: the build below takes minutes
         funcs = pinocchio_functions(args.urdf, "free-flyer", (args.ee,))
-        veh = urdf_vehicle(funcs, layout_from_toml(args.thrusters), args.ee)
+        veh = urdf_vehicle(funcs, layout, args.ee)
     pb = ReachProblem(**{k: v for k, v in (("target", tuple(args.target or ())),
                                           ("horizon", args.horizon), ("knots", args.knots))
                          if v})

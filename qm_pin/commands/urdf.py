@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..checks import output_file
 from ..params import TABLE_II, Params
 from ..urdf import URDF_PATH, write_urdf
 
@@ -16,6 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file("--out", args.out)
     params = Params.from_toml(args.params) if args.params else TABLE_II
     path = write_urdf(args.out, params)
     print(f"wrote {path}")

@@ -16,7 +16,7 @@ import time
 import webbrowser
 from pathlib import Path
 
-from ..checks import arg_float, arg_int
+from ..checks import arg_float, arg_int, number, output_file
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
 
@@ -53,10 +53,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
-    if args.speed <= 0 or not math.isfinite(args.speed):
-        raise QmPinError(f"--speed must be a positive number, got {args.speed}")
-    if args.fps is not None and (args.fps <= 0 or not math.isfinite(args.fps)):
-        raise QmPinError(f"--fps must be a positive number, got {args.fps}")
+    from ..viewer.results import MAX_FPS, MAX_SPEED, MIN_SPEED
+
+    number("--speed", args.speed, MIN_SPEED, MAX_SPEED)
+    if args.fps is not None:
+        number("--fps", args.fps, 0.0, MAX_FPS, lo_open=True, unit="frames/s")
+    for name in ANGLES:
+        if getattr(args, name) is not None:
+            number(f"--{name}", getattr(args, name), -720.0, 720.0, unit="degrees")
+    if args.html:
+        output_file("--html", args.html)
     given = [f"--{n}" for n in ANGLES if getattr(args, n) is not None]
     if args.results and given:
         raise QmPinError(f"{', '.join(given)}: joint angles and attitude are for the "

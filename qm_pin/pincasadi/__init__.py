@@ -36,6 +36,7 @@ from pathlib import Path
 import casadi as ca
 import pinocchio as pin
 
+from ..checks import read_text
 from ..errors import ModelError
 from ..params import TABLE_II, Params
 from .build import (PinCasadiBuildError, PinCasadiUnavailable, cache_root, generator,
@@ -83,11 +84,9 @@ def _read_urdf(urdf: str | Path) -> str:
     """URDF text of a path, or ``urdf`` itself when it is already XML text."""
     if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
         return urdf
-    path = Path(urdf)
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ModelError(f"cannot read URDF {path}: {exc.strerror}") from None
+    if not isinstance(urdf, (str, Path)):
+        raise ModelError(f"urdf must be a path or URDF text, got {type(urdf).__name__}")
+    return read_text(Path(urdf), "URDF", ModelError)
 
 
 def parse_model(xml: str, root: str = "free-flyer") -> pin.Model:

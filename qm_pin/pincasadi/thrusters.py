@@ -146,11 +146,11 @@ def layout_from_toml(path) -> ThrusterLayout:
 
     from ..errors import ParameterError
 
+    from ..checks import read_text
+
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError(f"cannot read thruster file {path}: {exc.strerror}") from None
+        data = tomllib.loads(read_text(path, "thruster file", ParameterError))
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML ({exc})") from None
     rows = data.get("thruster")
@@ -158,6 +158,8 @@ def layout_from_toml(path) -> ThrusterLayout:
         raise ParameterError(f"{path}: no [[thruster]] tables")
     thrusters = []
     for j, row in enumerate(rows, start=1):
+        if not isinstance(row, dict):
+            raise ParameterError(f"{path}: thruster {j} is not a [[thruster]] table")
         missing, unknown = _THRUSTER_KEYS - set(row), set(row) - _THRUSTER_KEYS
         if missing or unknown:
             raise ParameterError(f"{path}: thruster {j}: missing {sorted(missing)} / "

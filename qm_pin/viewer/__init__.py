@@ -18,17 +18,20 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 from pathlib import Path
 
 import meshcat
 import numpy as np
 import pinocchio as pin
 
+from .. import checks as C
 from ..kinematics import R_IB_from_euler
 from ..params import TABLE_II, Params
 from .animation import DEFAULT_FPS, play_motion
 from .recording import RecordingWindow
-from .results import Motion, ResultsError, ResultsSource, load_motion, select_frames
+from .results import (Motion, ResultsError, ResultsSource, check_playback, load_motion,
+                      select_frames)
 from .scene import Scene, build_scene, frame_camera, robot_points
 from .server import LOOPBACK, MeshcatServer, start_server
 
@@ -38,11 +41,18 @@ __all__ = ["DEFAULT_FPS", "Motion", "ResultsError", "configuration", "export_htm
 
 #: Where :func:`configuration` puts the body by default (I, m): clear of the ground grid.
 HOVER_POSITION = (0.0, 0.0, 0.5)
+#: Largest joint or attitude angle :func:`configuration` accepts, rad (two turns).
+MAX_ANGLE = 4 * math.pi
 
 
 def configuration(th1: float = 0.0, th2: float = 0.0, roll: float = 0.0, pitch: float = 0.0,
                   yaw: float = 0.0, position=HOVER_POSITION) -> np.ndarray:
     """Pinocchio q (9,) from joint angles and ZYX attitude, all in rad; position in I, m."""
+    th1, th2, roll, pitch, yaw = (
+        C.number(name, value, -MAX_ANGLE, MAX_ANGLE, unit="rad")
+        for name, value in zip(("th1", "th2", "roll", "pitch", "yaw"),
+                               (th1, th2, roll, pitch, yaw)))
+    position = C.vector("position", position, 3)
     R = np.asarray(R_IB_from_euler(roll, pitch, yaw), dtype=float)
     quat = pin.Quaternion(R).coeffs()  # x, y, z, w
     return np.concatenate([np.asarray(position, dtype=float), quat, [th1, th2]])
@@ -56,8 +66,9 @@ def recording_visualizer() -> meshcat.Visualizer:
 def show_configuration(vis: meshcat.Visualizer, q: np.ndarray, params: Params = TABLE_II,
                        frames: bool = False, thrust: np.ndarray | None = None) -> Scene:
     """Draw the system at configuration ``q`` (optional thrusts, N) and frame the camera."""
+    q = C.vector("q", q, 9)
     scene = build_scene(vis, params, frames=frames)
-    scene.display(np.asarray(q, dtype=float), thrust)
+    scene.display(q, thrust)
     frame_camera(vis, robot_points(scene.robot, q, params))
     return scene
 
@@ -90,6 +101,8 @@ def export_html(results: ResultsSource | Motion, html_path: str | Path, speed: f
     ``results`` is a results-file path, a mapping of arrays with the same keys, or a
     :class:`Motion`.  The page needs no server and no network (open it with any browser).
     """
+    check_playback(speed, fps)
+    C.output_file("html_path", html_path)
     vis = recording_visualizer()
     show_motion(vis, results, speed=speed, fps=fps, params=params, frames=frames)
     return _write(vis, html_path)
@@ -98,6 +111,7 @@ def export_html(results: ResultsSource | Motion, html_path: str | Path, speed: f
 def configuration_html(q: np.ndarray, html_path: str | Path, params: Params = TABLE_II,
                        frames: bool = False) -> Path:
     """Write a standalone HTML page of the system at configuration ``q``."""
+    C.output_file("html_path", html_path)
     vis = recording_visualizer()
     show_configuration(vis, q, params, frames=frames)
     return _write(vis, html_path)

@@ -19,6 +19,7 @@ Other arrays (``v``, ``joint_torque``, ``desired``, ...) are ignored.
 from __future__ import annotations
 
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -26,7 +27,8 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from ..errors import QmPinError
+from .. import checks as C
+from ..errors import InputError, QmPinError
 from ..params import TABLE_II, Params
 from ..robot import NQ, load_robot
 
@@ -86,7 +88,7 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
                 raise ResultsError(f"{path} is a single .npy array, not an .npz results "
                                    "file with arrays 't' and 'q'")
             return {key: data[key] for key in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, zlib.error, EOFError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ResultsError(f"{path} is not a readable NumPy .npz results file ({first})"
                            ) from None
@@ -192,6 +194,22 @@ def ee_path(q: np.ndarray, params: Params = TABLE_II) -> np.ndarray:
     return out
 
 
+#: Playback ranges and ceiling (docs/reliability.md): speed factor, keyframes per second of
+#: playback, keyframes of one animation.
+MIN_SPEED, MAX_SPEED = 1e-3, 1e3
+MAX_FPS = 240.0
+MAX_FRAMES = 100_000
+
+
+def check_playback(speed: Any, fps: Any) -> tuple[float, float]:
+    """(speed, fps) within their ranges, else ResultsError naming the field."""
+    try:
+        return (C.number("speed", speed, MIN_SPEED, MAX_SPEED),
+                C.number("fps", fps, 0.0, MAX_FPS, lo_open=True, unit="frames/s"))
+    except InputError as exc:
+        raise ResultsError(str(exc)) from None
+
+
 def select_frames(t: np.ndarray, fps: float, speed: float = 1.0) -> np.ndarray:
     """Indices of the rows of ``t`` to use as animation keyframes.
 
@@ -199,9 +217,13 @@ def select_frames(t: np.ndarray, fps: float, speed: float = 1.0) -> np.ndarray:
     playback (the nearest row at or after each frame instant), the first and last rows
     always; a motion sampled more coarsely keeps every row (Meshcat interpolates).
     """
-    if fps <= 0 or speed <= 0:
-        raise ResultsError(f"fps and speed must be > 0, got fps={fps}, speed={speed}")
+    check_playback(speed, fps)
     playback = (t - t[0]) / speed
+    n = playback[-1] * fps
+    if n > MAX_FRAMES:
+        raise ResultsError(f"{playback[-1]:.3g} s of playback at {fps:g} frames/s would need "
+                           f"{n:.3g} keyframes; the ceiling is {MAX_FRAMES}: raise --speed or "
+                           "lower --fps")
     grid = np.arange(0.0, playback[-1], 1.0 / fps)
     idx = np.searchsorted(playback, grid - 1e-12)
     idx = np.unique(np.concatenate([idx[idx < len(t)], [0, len(t) - 1]]))
