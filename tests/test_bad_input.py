@@ -1,0 +1,480 @@
+"""Bad input: every command and public entry point refuses it in one line, never a traceback.
+
+Two parts (docs/reliability.md, "Bad input"):
+
+* one explicit test per case of issue 9's list, each of which failed before the validation
+  layer (traceback, hang, silent acceptance or silent change of the physics);
+* property-based tests (hypothesis, derandomized, bounded examples) that drive the CLI's
+  parser with generated bad values for each option of each command, and the public API with
+  generated bad values of each field.  The heavy engines (simulation, solver, cross-
+  validation, HTML export) are replaced by a stub that records the validated request, so a
+  value that passes the checks is shown to reach the engine finite and in range, and the
+  suite stays fast.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import zipfile
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qm_pin import checks, cli
+from qm_pin import newton_euler as NE
+from qm_pin.errors import InputError, InputTypeError, ParameterError, QmPinError
+from qm_pin.params import TABLE_II, Params
+
+SETTINGS = settings(derandomize=True, max_examples=40, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+class Accepted(BaseException):
+    """Raised by the engine stubs: the request passed every check (not an Exception, so that
+    the CLI's guard does not turn it into an exit status)."""
+
+    def __init__(self, request):
+        super().__init__("accepted")
+        self.request = request
+
+
+def run_cli(argv: list[str]) -> tuple[int | None, str, object]:
+    """(exit status or None if the engine stub was reached, stderr, the accepted request)."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            return cli.main(argv), err.getvalue(), None
+        except SystemExit as exc:  # argparse
+            return int(exc.code), err.getvalue(), None
+        except Accepted as acc:
+            return None, err.getvalue(), acc.request
+
+
+def assert_clean_refusal(argv: list[str], *words: str) -> str:
+    rc, err, _ = run_cli(argv)
+    assert rc == 2, (argv, rc, err)
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+def install_stubs(monkeypatch) -> None:
+    """Replace the heavy engines by stubs that run the engines' own entry checks."""
+    import ocp.run
+    import qm_pin.sim
+    import qm_pin.validate
+    import qm_pin.viewer
+
+    def fake_simulate(cfg, progress=False):
+        qm_pin.sim.api.check_memory(cfg)
+        raise Accepted(cfg)
+
+    def fake_optimize(pb, solver="auto", out_dir="optimize_out", method="shooting",
+                      max_iter=300, html=True, ee_tolerance=1e-3):
+        ocp.run.check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance)
+        raise Accepted(pb)
+
+    def fake_validate(samples=1000, seed=0, params=TABLE_II):
+        raise Accepted(qm_pin.validate.check_sampling(samples, seed, params))
+
+    def fake_export(results, html_path, speed=1.0, fps=30.0, params=TABLE_II, frames=False):
+        raise Accepted(qm_pin.viewer.results.check_playback(speed, fps))
+
+    def fake_configuration_html(q, html_path, params=TABLE_II, frames=False):
+        raise Accepted(q)
+
+    monkeypatch.setattr(qm_pin.sim, "simulate", fake_simulate)
+    monkeypatch.setattr(ocp.run, "optimize", fake_optimize)
+    monkeypatch.setattr(qm_pin.validate, "run", fake_validate)
+    monkeypatch.setattr(qm_pin.viewer, "export_html", fake_export)
+    monkeypatch.setattr(qm_pin.viewer, "configuration_html", fake_configuration_html)
+
+
+@pytest.fixture
+def stubs(monkeypatch):
+    install_stubs(monkeypatch)
+    return monkeypatch
+
+
+@pytest.fixture
+def motion_npz(tmp_path):
+    path = tmp_path / "motion.npz"
+    t = np.linspace(0.0, 2.0, 101)
+    q = np.tile([0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], (101, 1))
+    np.savez_compressed(path, t=t, q=q)
+    return path
+
+
+# ============================================================================ issue 9's list
+@pytest.mark.parametrize("argv,words", [
+    (["validate", "--samples", "1e9"], ["--samples", "<= 1000000"]),
+    (["validate", "--samples", "1000000000"], ["--samples", "<= 1000000"]),
+    (["validate", "--seed", "-1"], ["--seed", ">= 0"]),
+    (["simulate", "--dt", "1e-9"], ["--dt", ">= 1e-06"]),
+    (["simulate", "--t-final", "1e300"], ["--t-final", "<= 10000"]),
+    (["simulate", "--duration", "1e300"], ["--duration", "<= 10000"]),
+    (["simulate", "--control-every", "1000000"], ["--control-every", "<= 100"]),
+    (["simulate", "--dt", "1e-6", "--t-final", "9000"], ["would take", "ceiling"]),
+    (["simulate", "--engine", "casadi", "--payload", "0.1"], ["engine 'pinocchio'"]),
+    (["simulate", "--engine", "casadi", "--integrator", "adaptive"], ["engine 'pinocchio'"]),
+    (["optimize", "--tilt-max", "-10"], ["--tilt-max", "> 0"]),
+    (["optimize", "--knots", "20000"], ["--knots", "<= 1000"]),
+    (["optimize", "--knots", "2.5"], ["--knots", "not an integer"]),
+    (["optimize", "--xy-feedback", "1", "1"], ["--xy-feedback", "--track"]),
+    (["optimize", "--transcription", "collocation", "--solver", "gn"], ["gn", "collocation"]),
+    (["view", "--th1", "nan", "--html", "x.html"], ["--th1", "finite"]),
+    (["view", "--pitch", "inf", "--html", "x.html"], ["--pitch", "finite"]),
+])
+def test_issue_cases_are_refused_in_one_line(argv, words, stubs, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_clean_refusal(argv, *words)
+
+
+@pytest.mark.parametrize("option,value", [("--fps", "1e12"), ("--speed", "1e-300")])
+def test_view_absurd_playback_is_refused_before_any_allocation(option, value, motion_npz,
+                                                               tmp_path):
+    assert_clean_refusal(["view", str(motion_npz), option, value, "--html",
+                          str(tmp_path / "x.html")], option)
+
+
+def test_view_keyframe_ceiling(motion_npz, tmp_path):
+    # 2 s at speed 1e-3 is 2000 s of playback: 4.8e5 keyframes at 240 fps.
+    assert_clean_refusal(["view", str(motion_npz), "--speed", "1e-3", "--fps", "240",
+                          "--html", str(tmp_path / "x.html")], "keyframes", "ceiling")
+
+
+def test_view_corrupted_npz(motion_npz, tmp_path):
+    data = bytearray(motion_npz.read_bytes())
+    with zipfile.ZipFile(motion_npz) as z:  # damage the compressed bytes of 'q'
+        info = z.getinfo("q.npy")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra) + 10
+    data[start:start + 40] = b"\x00" * 40
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(bytes(data))
+    assert_clean_refusal(["view", str(bad), "--html", str(tmp_path / "x.html")],
+                         "not a readable NumPy .npz")
+    half = tmp_path / "half.npz"
+    half.write_bytes(motion_npz.read_bytes()[:200])
+    assert_clean_refusal(["view", str(half), "--html", str(tmp_path / "x.html")],
+                         "not a readable NumPy .npz")
+
+
+def test_simconfig_wrong_types_raise_at_the_call():
+    from qm_pin.sim import SimConfig, simulate
+
+    with pytest.raises(InputTypeError, match="t_start must be a number"):
+        SimConfig(t_start="a")
+    with pytest.raises(InputTypeError, match="params must be a qm_pin.params.Params"):
+        SimConfig(params="table")
+    with pytest.raises(TypeError, match="cfg must be a qm_pin.sim.SimConfig"):
+        simulate("nonsense")
+    with pytest.raises(InputTypeError, match="control_every must be an integer"):
+        SimConfig(control_every=2.5)
+    with pytest.raises(InputError, match="control_every must be >= 1 and <= 100"):
+        SimConfig(control_every=1_000_000)
+
+
+def test_problem_knots_must_be_an_integer():
+    from ocp import EndEffectorTarget, Problem
+
+    with pytest.raises(InputTypeError, match="knots must be an integer"):
+        Problem(targets=(EndEffectorTarget((0.0, 0.0, 0.3)),), knots=2.5)
+    with pytest.raises(QmPinError, match="knots must be >= 2 and <= 1000"):
+        Problem(targets=(EndEffectorTarget((0.0, 0.0, 0.3)),), knots=20000)
+
+
+def test_optimize_auto_solver_honours_collocation():
+    """'auto' picked the gn solver for a shooting-only problem and dropped collocation."""
+    from ocp.canonical import canonical
+    from ocp.run import choose_solver
+
+    pb = canonical(knots=10)
+    assert choose_solver(pb, "auto", "shooting") == "gn"
+    assert choose_solver(pb, "auto", "collocation") == "ipopt"
+
+
+def test_simulate_routes_payload_and_adaptive_to_the_engine_that_honours_them(stubs,
+                                                                              tmp_path):
+    for extra in (["--payload", "0.2"], ["--integrator", "adaptive"]):
+        rc, err, cfg = run_cli(["simulate", "--out", str(tmp_path / "o"), *extra])
+        assert rc is None, err
+        assert cfg.engine == "pinocchio"
+    rc, err, cfg = run_cli(["simulate", "--out", str(tmp_path / "o")])
+    assert cfg.engine == "casadi" and cfg.payload == 0.0
+
+
+def test_thruster_files_without_thrusters_or_binary(tmp_path):
+    from qm_pin.pincasadi.thrusters import layout_from_toml
+
+    cases = {"empty.toml": b"", "none.toml": b"name = 'x'\nthruster = []\n",
+             "rows.toml": b"thruster = [1, 2]\n", "bin.toml": b"\xff\xfe\x00garbage",
+             "latin.toml": "name = 'h\u00e9xa'\n".encode("latin-1")}
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(ParameterError):
+            layout_from_toml(tmp_path / name)
+
+
+def test_binary_parameter_and_urdf_files(tmp_path):
+    from qm_pin.errors import ModelError
+    from qm_pin.robot import load_urdf_file
+
+    path = tmp_path / "bin"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00")
+    with pytest.raises(ParameterError, match="binary file"):
+        Params.from_toml(path)
+    with pytest.raises(ModelError, match="binary file"):
+        load_urdf_file(path)
+    path.write_bytes("m = 0.5 # \u00e9".encode("latin-1"))
+    with pytest.raises(ParameterError, match="not UTF-8"):
+        Params.from_toml(path)
+    assert_clean_refusal(["urdf", "--params", str(path), "--out", str(tmp_path / "x.urdf")],
+                         "not UTF-8")
+
+
+@pytest.mark.parametrize("field", ["m", "Ix", "L2", "b", "g", "W_max"])
+def test_params_of_1e300_are_refused(field):
+    with pytest.raises(ParameterError, match=f"'{field}' must be <="):
+        TABLE_II.replace(**{field: 1e300})
+    with pytest.raises(ParameterError, match=f"'{field}' must be finite"):
+        TABLE_II.replace(**{field: 10 ** 400})
+
+
+def test_newton_euler_arrays_of_the_wrong_length():
+    q, v = np.zeros(9), np.zeros(8)
+    q[6] = 1.0
+    with pytest.raises(InputError, match="q must be 9 numbers"):
+        NE.inverse_dynamics_exact(TABLE_II, q[:3], v, v)
+    with pytest.raises(InputError, match="a must be 8 numbers"):
+        NE.interaction_wrench_exact(TABLE_II, q, v, v[:7])
+    with pytest.raises(InputError, match="xdd must be finite"):
+        NE.inverse_dynamics_paper(TABLE_II, v, v, np.full(8, np.nan))
+    with pytest.raises(InputTypeError, match="p must be a qm_pin.params.Params"):
+        NE.interaction_wrench_paper("table", v, v, v)
+    assert np.all(np.isfinite(NE.inverse_dynamics_exact(TABLE_II, q, v, v)))
+
+
+def test_dynamics_functions_check_their_arguments():
+    from qm_pin import dynamics
+
+    with pytest.raises(InputTypeError, match="p must be"):
+        dynamics.exact_functions({"m": 1.0})
+    with pytest.raises(InputError, match="variant must be one of exact, paper"):
+        dynamics.functions("exactly")
+
+
+@pytest.mark.parametrize("make,words", [
+    (lambda d: ["simulate", "--out", str(d / "file")], "is not a folder"),
+    (lambda d: ["optimize", "--out", str(d / "file")], "is not a folder"),
+    (lambda d: ["validate", "--json", str(d)], "is a folder"),
+    (lambda d: ["validate", "--json", str(d / ("n" * 300))], "at most"),
+    (lambda d: ["simulate", "--out", "/proc/qm-pin-out"], "not writable"),
+    (lambda d: ["urdf", "--out", str(d / "file" / "x.urdf")], "not a folder"),
+    (lambda d: ["view", "--html", str(d)], "is a folder"),
+])
+def test_output_paths_are_checked_before_any_work(make, words, stubs, tmp_path):
+    (tmp_path / "file").write_text("x")
+    assert_clean_refusal(make(tmp_path), words)
+
+
+def test_memory_ceiling_says_how_much_is_needed(stubs, monkeypatch, tmp_path):
+    monkeypatch.setattr(checks, "available_memory", lambda: 10 * 2 ** 20)  # 10 MiB free
+    line = assert_clean_refusal(["validate", "--samples", "10000"], "would need", "MiB")
+    assert "ceiling is 0.5 of the 10 MiB" in line
+    assert_clean_refusal(["simulate", "--t-final", "100", "--out", str(tmp_path)],
+                         "would need", "ceiling")
+
+
+def test_cli_guard_shows_a_bug_in_one_line_with_exit_1(monkeypatch):
+    import qm_pin.commands.urdf as urdf_command
+
+    def broken(args):
+        raise IndexError("index 3 is out of bounds")
+
+    monkeypatch.setattr(urdf_command, "run", broken)
+    rc, err, _ = run_cli(["urdf"])
+    assert rc == 1
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert "internal error: IndexError" in err and "bug" in err
+
+
+def test_parser_errors_are_one_line():
+    assert_clean_refusal(["simulate", "--controller", "pid"], "invalid choice")
+    assert_clean_refusal(["nonsense"], "invalid choice")
+
+
+# ============================================================================ properties
+BAD_NUMBERS = ["nan", "inf", "-inf", "1e300", "-1e300", "1e-300", "-1", "0", "abc", "",
+               "1e9", "2.5", "-0.5", "99999999999999999999"]
+
+
+def _option_values(draw_from: list[str]):
+    return st.one_of(st.sampled_from(draw_from),
+                     st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                     st.integers(-10 ** 12, 10 ** 12).map(str))
+
+
+SIM_OPTIONS = ["--duration", "--t-start", "--t-final", "--dt", "--control-every",
+               "--xy-feedback", "--motor-lag", "--payload", "--rate-jump-window"]
+
+
+def _check_outcome(argv, rc, err, request) -> None:
+    assert "Traceback" not in err, err
+    if request is None:
+        assert rc == 2, (argv, rc, err)
+        assert len(err.strip().splitlines()) == 1, err
+
+
+@SETTINGS
+@given(option=st.sampled_from(SIM_OPTIONS), value=_option_values(BAD_NUMBERS))
+def test_simulate_options_property(tmp_path_factory, option, value):
+    from qm_pin.sim import SimConfig
+
+    out = tmp_path_factory.mktemp("sim")
+    values = [value, "1"] if option == "--xy-feedback" else [value]
+    argv = ["simulate", "--out", str(out), option, *values]
+    with pytest.MonkeyPatch.context() as mp:
+        install_stubs(mp)
+        rc, err, cfg = run_cli(argv)
+    _check_outcome(argv, rc, err, cfg)
+    if cfg is not None:  # accepted: every number finite and in the documented range
+        assert isinstance(cfg, SimConfig)
+        for name in ("duration", "t_start", "t_final", "dt", "payload", "rate_jump_window"):
+            assert math.isfinite(getattr(cfg, name))
+        assert 1e-6 <= cfg.dt <= 0.05 and cfg.t_final / cfg.dt <= 1e7
+
+
+OPT_OPTIONS = ["--horizon", "--knots", "--thrust-max", "--tilt-max", "--floor", "--max-iter",
+               "--target", "--orientation", "--via"]
+
+
+@SETTINGS
+@given(option=st.sampled_from(OPT_OPTIONS), value=_option_values(BAD_NUMBERS))
+def test_optimize_options_property(tmp_path_factory, option, value):
+    out = tmp_path_factory.mktemp("opt")
+    n = {"--target": 3, "--orientation": 3, "--via": 4}.get(option, 1)
+    values = [value] + ["0.5"] * (n - 1)
+    if option == "--via":
+        values = ["1.0", value, "0.0", "0.0"]
+    argv = ["optimize", "--out", str(out), "--no-html", option, *values]
+    with pytest.MonkeyPatch.context() as mp:
+        install_stubs(mp)
+        rc, err, pb = run_cli(argv)
+    _check_outcome(argv, rc, err, pb)
+    if pb is not None:
+        assert 2 <= pb.knots <= 1000 and 0 < pb.horizon <= 100
+        for t in pb.targets:
+            assert np.all(np.isfinite(t.position))
+
+
+VIEW_OPTIONS = ["--speed", "--fps", "--port", "--th1", "--th2", "--roll", "--pitch", "--yaw"]
+
+
+@SETTINGS
+@given(option=st.sampled_from(VIEW_OPTIONS), value=_option_values(BAD_NUMBERS))
+def test_view_options_property(tmp_path_factory, option, value):
+    out = tmp_path_factory.mktemp("view") / "x.html"
+    argv = ["view", "--html", str(out), option, value]
+    with pytest.MonkeyPatch.context() as mp:
+        install_stubs(mp)
+        rc, err, request = run_cli(argv)
+    _check_outcome(argv, rc, err, request)
+    if request is not None:
+        assert np.all(np.isfinite(np.asarray(request, dtype=float)))
+
+
+@SETTINGS
+@given(option=st.sampled_from(["--samples", "--seed"]), value=_option_values(BAD_NUMBERS))
+def test_validate_options_property(option, value):
+    argv = ["validate", option, value]
+    with pytest.MonkeyPatch.context() as mp:
+        install_stubs(mp)
+        rc, err, request = run_cli(argv)
+    _check_outcome(argv, rc, err, request)
+    if request is not None:
+        samples, seed = request
+        assert 1 <= samples <= 1_000_000 and 0 <= seed < 2 ** 32
+
+
+BAD_VALUES = st.one_of(
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e300, -1.0, 0.0, 2.5, True,
+                     None, "a", "1.0", [1.0, 2.0], (math.nan, 1.0), 10 ** 400, -(10 ** 9)]),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-10 ** 10, 10 ** 10))
+
+SIM_FIELDS = ["scenario", "controller", "duration", "t_start", "t_final", "dt",
+              "control_every", "integrator", "adaptive_tol", "engine", "start", "xy_feedback",
+              "saturation", "motor_lag", "payload", "rate_jumps", "hold_lead",
+              "rate_jump_window", "settle", "tilt_min", "chunk", "gains", "params"]
+
+
+@SETTINGS
+@given(field=st.sampled_from(SIM_FIELDS), value=BAD_VALUES)
+def test_simconfig_property(field, value):
+    from qm_pin.sim import SimConfig
+
+    try:
+        cfg = SimConfig(**{field: value})
+    except (QmPinError, ValueError, TypeError) as exc:
+        assert isinstance(exc, QmPinError), repr(exc)
+        assert field in str(exc) or "engine" in str(exc), str(exc)
+        assert "\n" not in str(exc)
+        return
+    value = getattr(cfg, field)
+    if isinstance(value, float):
+        assert math.isfinite(value)
+
+
+PARAM_FIELDS = list(TABLE_II.as_dict())
+
+
+@SETTINGS
+@given(field=st.sampled_from(PARAM_FIELDS), value=BAD_VALUES)
+def test_params_property(field, value):
+    try:
+        p = TABLE_II.replace(**{field: value})
+    except ParameterError as exc:
+        assert f"'{field}'" in str(exc) or "triangle" in str(exc)
+        return
+    assert all(math.isfinite(x) and abs(x) <= 1e6 for x in p.as_dict().values())
+
+
+PROBLEM_FIELDS = ["horizon", "knots", "params", "x0", "weights", "bounds", "step",
+                  "stationary_final", "free_time", "time_bounds"]
+
+
+@SETTINGS
+@given(field=st.sampled_from(PROBLEM_FIELDS), value=BAD_VALUES)
+def test_problem_property(field, value):
+    from ocp import EndEffectorTarget, Problem
+
+    try:
+        pb = Problem(targets=(EndEffectorTarget((0.0, 0.0, 0.3)),), **{field: value})
+    except QmPinError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert isinstance(pb.knots, int) and 2 <= pb.knots <= 1000
+
+
+@SETTINGS
+@given(n=st.integers(0, 12), fill=st.sampled_from([0.0, math.nan, math.inf]),
+       which=st.sampled_from(["q", "v", "a"]))
+def test_newton_euler_property(n, fill, which):
+    arrays = {"q": np.r_[np.zeros(6), 1.0, 0.0, 0.0], "v": np.zeros(8), "a": np.zeros(8)}
+    arrays[which] = np.full(n, fill)
+    good = n == len(np.zeros(9 if which == "q" else 8)) and fill == 0.0
+    if which == "q" and good:
+        arrays["q"][6] = 1.0
+    try:
+        tau = NE.inverse_dynamics_exact(TABLE_II, arrays["q"], arrays["v"], arrays["a"])
+    except InputError as exc:
+        assert not good and str(exc).startswith(which)
+        return
+    assert good and np.all(np.isfinite(tau))
