@@ -182,16 +182,23 @@ def _validate_types(pb: Problem) -> None:
 
 
 def _validate_target(t: EndEffectorTarget, pb: Problem) -> None:
-    p = np.asarray(t.position, dtype=float)
+    try:
+        p = np.asarray(t.position, dtype=float)
+        R = None if t.orientation is None else np.asarray(t.orientation, dtype=float)
+    except (TypeError, ValueError):
+        raise OcpError(f"end-effector target must be 3 numbers (m) and an optional 3x3 "
+                       f"rotation, got {t.position!r}, {t.orientation!r}") from None
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise OcpError(f"end-effector target must be 3 finite numbers (m), got {t.position}")
+    if np.max(np.abs(p)) > MAX_LENGTH:
+        raise OcpError(f"end-effector target must lie within {MAX_LENGTH:g} m of the origin "
+                       f"on each axis, got {t.position}")
     if t.time is not None and not (0 < t.time <= pb.horizon):
         raise OcpError(f"via-point time {t.time} s is outside the horizon (0, {pb.horizon}] s")
     if pb.bounds.ee_floor is not None and p[2] < pb.bounds.ee_floor - 1e-9:
         raise OcpError(f"end-effector target z = {p[2]:.3f} m is below the floor "
                        f"({pb.bounds.ee_floor:.3f} m): unreachable")
-    if t.orientation is not None:
-        R = np.asarray(t.orientation, dtype=float)
+    if R is not None:
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
             raise OcpError("end-effector orientation must be a 3x3 rotation matrix")
 

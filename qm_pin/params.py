@@ -166,6 +166,10 @@ class Params:
         return text
 
 
+#: Largest magnitude of a controller gain (Table III's largest is 115).
+MAX_GAIN = 1e6
+
+
 @dataclass(frozen=True)
 class PID:
     """Gains of one PID channel: U = x_dd_d + Kp e + Kd e_dot + Ki int(e) (eqs. 60-71)."""
@@ -173,6 +177,19 @@ class PID:
     Kp: float
     Kd: float
     Ki: float
+
+    def __post_init__(self) -> None:
+        for name in ("Kp", "Kd", "Ki"):  # any sign (a test destabilises on purpose)
+            value = getattr(self, name)
+            try:
+                ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+                      and abs(float(value)) <= MAX_GAIN)
+            except (TypeError, ValueError, OverflowError):
+                ok = False
+            if not ok:
+                raise ParameterError(f"gain '{name}' must be a finite number of magnitude "
+                                     f"<= {MAX_GAIN:g}, got {value!r}")
+            object.__setattr__(self, name, float(value))
 
 
 @dataclass(frozen=True)
@@ -185,6 +202,12 @@ class Gains:
     psi: PID = PID(64.0, 6.0, 2.0)
     th1: PID = PID(64.0, 16.0, 1.0)
     th2: PID = PID(64.0, 16.0, 1.0)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not isinstance(getattr(self, f.name), PID):
+                raise ParameterError(f"gains '{f.name}' must be a PID(Kp, Kd, Ki), got "
+                                     f"{getattr(self, f.name)!r}")
 
 
 #: Table II, as printed (with the ambiguities settled by geometry.md).

@@ -60,6 +60,10 @@ ResultsSource = str | Path | Mapping[str, Any]
 
 def load_motion(source: ResultsSource, params: Params = TABLE_II) -> Motion:
     """Validated :class:`Motion` from a results file path or a mapping of arrays."""
+    if not isinstance(source, (str, Path, Mapping)) or isinstance(source, bool):
+        raise ResultsError(f"results must be a path of an .npz file or a mapping of arrays, "
+                           f"got {type(source).__name__}")
+    C.instance("params", params, Params, "a qm_pin.params.Params")
     name = "results" if isinstance(source, Mapping) else str(source)
     arrays = dict(source) if isinstance(source, Mapping) else _read_npz(Path(source))
     t = _time(arrays, name)
