@@ -73,7 +73,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as cache:  # a cold compile cache for every k
         env = dict(os.environ, QM_PIN_CACHE_DIR=cache)
-        for k in (1, 10, 50, 100):
+        for k in (1, 10, 20, 100):
             r = child(CHILD_CONTROL_EVERY, str(k), env=env)
             print(f"simulate --control-every {k}: build + run {r['total_s']:.1f} s "
                   f"(loop {r['loop_s']:.3f} s, {r['status']})")

@@ -120,7 +120,7 @@ def motion_npz(tmp_path):
     (["simulate", "--dt", "1e-9"], ["--dt", ">= 1e-06"]),
     (["simulate", "--t-final", "1e300"], ["--t-final", "<= 10000"]),
     (["simulate", "--duration", "1e300"], ["--duration", "<= 10000"]),
-    (["simulate", "--control-every", "1000000"], ["--control-every", "<= 100"]),
+    (["simulate", "--control-every", "1000000"], ["--control-every", "<= 20"]),
     (["simulate", "--dt", "1e-6", "--t-final", "9000"], ["would take", "ceiling"]),
     (["simulate", "--engine", "casadi", "--payload", "0.1"], ["engine 'pinocchio'"]),
     (["simulate", "--engine", "casadi", "--integrator", "adaptive"], ["engine 'pinocchio'"]),
@@ -177,7 +177,7 @@ def test_simconfig_wrong_types_raise_at_the_call():
         simulate("nonsense")
     with pytest.raises(InputTypeError, match="control_every must be an integer"):
         SimConfig(control_every=2.5)
-    with pytest.raises(InputError, match="control_every must be >= 1 and <= 100"):
+    with pytest.raises(InputError, match="control_every must be >= 1 and <= 20"):
         SimConfig(control_every=1_000_000)
 
 

@@ -39,9 +39,10 @@ STARTS = ("reference", "rest")
 MAX_TIME = 1e4
 #: finest and coarsest RK4 step, s (the coarsest also bounds the control period);
 MIN_DT, MAX_PERIOD = 1e-6, 0.05
-#: plant steps per control sample (the compiled loop unrolls them: its build time grows
-#: with this number);
-MAX_CONTROL_EVERY = 100
+#: plant steps per control sample (the compiled loop unrolls them: its build + run time
+#: grows with this number, 67 s at 10 and 398 s at 100 on a loaded 2-core machine with a
+#: cold cache, benchmarks/bench_input_ceilings.py);
+MAX_CONTROL_EVERY = 20
 #: plant steps of one run (7000 for the paper's scenario).
 MAX_PLANT_STEPS = 10_000_000
 #: bytes recorded per plant step, beyond the RECORD floats (results.npz arrays), for the
