@@ -54,12 +54,11 @@ def main() -> None:
     import os
 
     from qm_pin.sim import api
-    from qm_pin.sim.closed_loop import RECORD_SIZE
     from qm_pin.validate import BYTES_PER_SAMPLE
 
     short, long_ = child(CHILD_SIM, "2"), child(CHILD_SIM, "42")
     per_step = (long_["rss"] - short["rss"]) / (long_["steps"] - short["steps"])
-    estimate = 8.0 * (2 * RECORD_SIZE + api._ARRAY_FLOATS_PER_STEP)
+    estimate = api.BYTES_PER_STEP
     print(f"simulate: {per_step:.0f} B per plant step measured (peak RSS, {short['steps']} "
           f"vs {long_['steps']} steps); ceiling estimate {estimate:.0f} B")
     loop = long_["loop_s"] / long_["steps"]

@@ -17,6 +17,7 @@ import sys
 
 from .errors import QmPinError
 
+
 class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line (no usage block), exit status 2."""
 

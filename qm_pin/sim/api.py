@@ -22,12 +22,11 @@ import numpy as np
 from .. import checks as C
 from ..errors import QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
-from .closed_loop import RECORD, RECORD_SIZE, LoopSpec
+from .closed_loop import RECORD, LoopSpec
 from .controller import ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
 from .plant import PlantConfig
-from .reference import (N_REF, RATE_JUMP_WINDOW, add_rate_jumps, ref_index,
-                        sample_reference)
+from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
 
 SCENARIOS = ("paper",)
@@ -40,14 +39,15 @@ MAX_TIME = 1e4
 #: finest and coarsest RK4 step, s (the coarsest also bounds the control period);
 MIN_DT, MAX_PERIOD = 1e-6, 0.05
 #: plant steps per control sample (the compiled loop unrolls them: its build + run time
-#: grows with this number, 67 s at 10 and 398 s at 100 on a loaded 2-core machine with a
-#: cold cache, benchmarks/bench_input_ceilings.py);
+#: grows with this number: 42.5 s at 10 and 398 s at 100 with a cold cache on a loaded
+#: 2-core machine, benchmarks/bench_input_ceilings.py);
 MAX_CONTROL_EVERY = 20
 #: plant steps of one run (7000 for the paper's scenario).
 MAX_PLANT_STEPS = 10_000_000
-#: bytes recorded per plant step, beyond the RECORD floats (results.npz arrays), for the
-#: memory ceiling of :func:`simulate`.
-_ARRAY_FLOATS_PER_STEP = 48
+#: peak bytes per plant step (records, result arrays, reference samples), for the memory
+#: ceiling of :func:`simulate`: 3222 B measured (peak RSS, 2001 vs 42001 steps,
+#: benchmarks/bench_input_ceilings.py), with headroom.
+BYTES_PER_STEP = 4096
 
 
 @dataclass(frozen=True)
@@ -213,9 +213,8 @@ def check_memory(cfg: SimConfig) -> None:
     """Refuse a run whose records and result arrays exceed the memory ceiling
     (:data:`qm_pin.checks.MEMORY_FRACTION` of the memory available now)."""
     steps = cfg.t_final / cfg.dt + 1
-    floats = (steps * (2 * RECORD_SIZE + _ARRAY_FLOATS_PER_STEP)
-              + steps / cfg.control_every * N_REF)
-    C.check_memory(f"simulating {cfg.t_final:g} s at dt = {cfg.dt:g} s", 8.0 * floats)
+    C.check_memory(f"simulating {cfg.t_final:g} s at dt = {cfg.dt:g} s",
+                   steps * BYTES_PER_STEP)
 
 
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
