@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .checks import instance, output_file
 from .params import TABLE_II, Params
 
 #: Where the committed URDF lives (top level of the repository).
@@ -79,6 +80,7 @@ def _cylinder(length: float, center, rpy, color: str) -> str:
 
 def generate_urdf(p: Params = TABLE_II) -> str:
     """URDF text of the system for the parameter set ``p`` (deterministic)."""
+    instance("p", p, Params, "a qm_pin.params.Params")
     eps = p.rod_axial_inertia
     I0 = p.m0 * p.L0 ** 2 / 12.0
     I1 = p.m1 * p.L1 ** 2 / 12.0
@@ -145,7 +147,7 @@ def generate_urdf(p: Params = TABLE_II) -> str:
 
 def write_urdf(path: str | Path = URDF_PATH, p: Params = TABLE_II) -> Path:
     """Write the generated URDF to ``path`` and return it."""
-    path = Path(path)
+    path = output_file("path", path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(generate_urdf(p), encoding="utf-8")
     return path

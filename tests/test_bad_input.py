@@ -478,3 +478,15 @@ def test_newton_euler_property(n, fill, which):
         assert not good and str(exc).startswith(which)
         return
     assert good and np.all(np.isfinite(tau))
+
+
+def test_api_writers_check_their_paths(tmp_path):
+    from qm_pin.urdf import generate_urdf, write_urdf
+
+    with pytest.raises(InputError, match="path: .* is a folder"):
+        write_urdf(tmp_path)
+    with pytest.raises(InputTypeError, match="p must be a qm_pin.params.Params"):
+        generate_urdf({"m": 0.5})
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(InputError, match="not a folder"):
+        write_urdf(tmp_path / "file" / "x.urdf")

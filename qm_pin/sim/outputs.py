@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..checks import output_dir
 from ..errors import QmPinError
 from ..robot import Robot
 
@@ -80,7 +81,7 @@ def _write_html(npz: Path, html: Path, params) -> Path | None:
 
 def save_results(result, out_dir: str | Path, html: bool = True) -> dict[str, Path]:
     """Write results.npz, summary.json, fig7.png, fig7.svg (and results.html) to out_dir."""
-    out = Path(out_dir)
+    out = output_dir("out_dir", out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
