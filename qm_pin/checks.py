@@ -251,18 +251,6 @@ def output_file(name: str, path: Any) -> Path:
     return path
 
 
-def input_file(name: str, path: Any) -> Path:
-    """An existing, readable regular file."""
-    path = _path(name, path)
-    if not path.exists():
-        raise InputError(f"{name}: {path} not found")
-    if not path.is_file():
-        raise InputError(f"{name}: {path} is not a file")
-    if not os.access(path, os.R_OK):
-        raise InputError(f"{name}: cannot read {path} (permission denied)")
-    return path
-
-
 def read_text(path: Any, what: str, error: type[QmPinError] = InputError,
               max_bytes: int = 64 * 2 ** 20) -> str:
     """The UTF-8 text of a small text file; ``error`` (one line) for a missing, unreadable,

@@ -29,7 +29,7 @@ from qm_pin import newton_euler as NE
 from qm_pin.errors import InputError, InputTypeError, ParameterError, QmPinError
 from qm_pin.params import TABLE_II, Params
 
-SETTINGS = settings(derandomize=True, max_examples=40, deadline=None,
+SETTINGS = settings(derandomize=True, database=None, max_examples=40, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -490,3 +490,26 @@ def test_api_writers_check_their_paths(tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(InputError, match="not a folder"):
         write_urdf(tmp_path / "file" / "x.urdf")
+
+
+def test_checks_module_units():
+    import argparse
+
+    assert checks.arg_int()("1e9") == 10 ** 9 and checks.arg_int()("-3") == -3
+    for text in ("2.5", "1e400", "nan", "x"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            checks.arg_int()(text)
+    with pytest.raises(argparse.ArgumentTypeError, match=r"must be > 0 and < 1, got '1'"):
+        checks.arg_float(0, 1, lo_open=True, hi_open=True)("1")
+    assert checks.arg_float(0, 1)("1") == 1.0
+    with pytest.raises(InputTypeError, match="n must be an integer"):
+        checks.integer("n", True)
+    with pytest.raises(InputTypeError, match="x must be a number"):
+        checks.number("x", np.bool_(True))
+    assert checks.integer("n", np.int64(3), 1, 3) == 3
+    with pytest.raises(InputError, match="x must be >= 1 m, got 0.5"):
+        checks.number("x", 0.5, 1, unit="m")
+    assert checks.format_bytes(3 * 2 ** 30) == "3 GiB"
+    assert checks.available_memory() > 0
+    with pytest.raises(InputError, match="would take 2e\\+07 steps; the ceiling is 1e\\+07"):
+        checks.check_steps("a run", 2e7, 10_000_000)
