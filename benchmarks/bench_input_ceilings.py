@@ -4,8 +4,8 @@
   each in a fresh process) against ``qm_pin.sim.api``'s estimate used by its memory ceiling;
 * memory per random state of ``qm-pin validate`` against ``qm_pin.validate.BYTES_PER_SAMPLE``;
 * loop time per plant step (compiled CasADi engine), i.e. how long ``MAX_PLANT_STEPS`` takes;
-* build + run time of the compiled loop against ``--control-every`` (it unrolls that many
-  plant steps per control sample, which is why ``MAX_CONTROL_EVERY`` exists).
+* build time of the compiled loop against ``--control-every`` (it unrolls that many plant
+  steps per control sample, which is why ``MAX_CONTROL_EVERY`` exists).
 
 Run:  PYTHONPATH=. python benchmarks/bench_input_ceilings.py  (a few minutes; measure on a
 quiet machine for the timing figures).
@@ -36,11 +36,19 @@ print(json.dumps({"rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 10
 
 CHILD_CONTROL_EVERY = """
 import json, sys, time
-from qm_pin.sim import SimConfig, simulate
+from dataclasses import replace
+from qm_pin.params import TABLE_II
+from qm_pin.sim import SimConfig
+from qm_pin.sim.closed_loop import LoopSpec, rollout_function
+from qm_pin.sim.engines import balanced_chunk
+k, dt = int(sys.argv[1]), 5e-4
+cfg = SimConfig(dt=dt, t_final=0.5)  # the loop of --control-every k, built below SimConfig's
+ctrl = replace(cfg.controller_config(), period=dt * k)  # ceiling so that k > 20 is measured
+spec = LoopSpec(TABLE_II, ctrl, cfg.plant_config(), dt, k,
+                balanced_chunk(int(0.5 / (dt * k)) + 1, cfg.chunk))
 t0 = time.perf_counter()
-r = simulate(SimConfig(control_every=int(sys.argv[1]), dt=5e-4, t_final=0.5))
-print(json.dumps({"total_s": time.perf_counter() - t0, "loop_s": r.summary["wall_time_s"],
-                  "status": r.summary["status"]}))
+rollout_function(spec)
+print(json.dumps({"build_s": time.perf_counter() - t0}))
 """
 
 
@@ -74,8 +82,8 @@ def main() -> None:
         env = dict(os.environ, QM_PIN_CACHE_DIR=cache)
         for k in (1, 10, 20, 100):
             r = child(CHILD_CONTROL_EVERY, str(k), env=env)
-            print(f"simulate --control-every {k}: build + run {r['total_s']:.1f} s "
-                  f"(loop {r['loop_s']:.3f} s, {r['status']})")
+            print(f"simulate --control-every {k}: compiled loop built in {r['build_s']:.1f} s "
+                  "(cold cache)")
 
 
 if __name__ == "__main__":
