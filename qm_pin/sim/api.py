@@ -38,9 +38,9 @@ STARTS = ("reference", "rest")
 MAX_TIME = 1e4
 #: finest and coarsest RK4 step, s (the coarsest also bounds the control period);
 MIN_DT, MAX_PERIOD = 1e-6, 0.05
-#: plant steps per control sample (the compiled loop unrolls them: its build + run time
-#: grows with this number: 42.5 s at 10 and 398 s at 100 with a cold cache on a loaded
-#: 2-core machine, benchmarks/bench_input_ceilings.py);
+#: plant steps per control sample (the compiled loop unrolls them: with a cold cache its
+#: build took 1.6 s at 1, 21.5 s at 20 and 168 s at 100 on a loaded 2-core machine,
+#: benchmarks/bench_input_ceilings.py; 10^6 never finished);
 MAX_CONTROL_EVERY = 20
 #: plant steps of one run (7000 for the paper's scenario).
 MAX_PLANT_STEPS = 10_000_000
