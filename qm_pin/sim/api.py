@@ -40,7 +40,7 @@ MAX_TIME = 1e4
 MIN_DT, MAX_PERIOD = 1e-6, 0.05
 #: plant steps per control sample (the compiled loop unrolls them: with a cold cache its
 #: build took 1.6 s at 1, 21.5 s at 20 and 168 s at 100 on a loaded 2-core machine,
-#: benchmarks/bench_input_ceilings.py; 10^6 never finished);
+#: benchmarks/bench_input_ceilings.py: the build grows with it, so 10^6 hangs);
 MAX_CONTROL_EVERY = 20
 #: plant steps of one run (7000 for the paper's scenario).
 MAX_PLANT_STEPS = 10_000_000
