@@ -23,14 +23,13 @@ from .. import checks as C
 from ..errors import QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
 from .closed_loop import RECORD, LoopSpec
-from .controller import ControllerConfig, euler_from_R
+from .controller import MODELS, ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, progress_bar, run_casadi, run_pinocchio
 from .plant import PlantConfig
 from .reference import RATE_JUMP_WINDOW, add_rate_jumps, ref_index, sample_reference
 from .trajectory import Reference, paper_reference
 
 SCENARIOS = ("paper",)
-CONTROLLERS = ("paper", "exact")
 ENGINES = ("casadi", "pinocchio")
 INTEGRATORS = ("rk4", "adaptive")
 STARTS = ("reference", "rest")
@@ -104,7 +103,7 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         """Types, ranges and conflicts, refused at construction (docs/reliability.md)."""
-        for name, allowed in (("scenario", SCENARIOS), ("controller", CONTROLLERS),
+        for name, allowed in (("scenario", SCENARIOS), ("controller", MODELS),
                               ("engine", ENGINES), ("integrator", INTEGRATORS),
                               ("start", STARTS)):
             C.choice(name, getattr(self, name), allowed)
@@ -116,15 +115,7 @@ class SimConfig:
         C.number("dt * control_every (the control period)", self.dt * self.control_every,
                  hi=MAX_PERIOD, unit="s")
         C.number("adaptive_tol", self.adaptive_tol, 0.0, 1e-2, lo_open=True)
-        if self.xy_feedback is not None:
-            gains = C.vector("xy_feedback", self.xy_feedback, 2)
-            for g, what in zip(gains, ("Kp", "Kd")):
-                C.number(f"xy_feedback {what}", g, 0.0, 1e4)
-        for name in ("saturation", "rate_jumps", "hold_lead"):
-            C.flag(name, getattr(self, name))
-        if self.motor_lag is not None:
-            C.number("motor_lag", self.motor_lag, 0.0, 10.0, lo_open=True, unit="s")
-        C.number("payload", self.payload, 0.0, 100.0, unit="kg")
+        C.flag("rate_jumps", self.rate_jumps)
         C.number("rate_jump_window", self.rate_jump_window, 0.0, 1.0, lo_open=True, unit="s")
         C.number("settle", self.settle, 0.0, MAX_TIME, unit="s")
         C.number("tilt_min", self.tilt_min, 0.0, 1.0, lo_open=True, hi_open=True)
@@ -133,11 +124,11 @@ class SimConfig:
         C.instance("params", self.params, Params, "a qm_pin.params.Params")
         C.check_steps(f"t_final = {self.t_final:g} s at dt = {self.dt:g} s",
                       self.t_final / self.dt, MAX_PLANT_STEPS)
+        self.controller_config()  # xy_feedback, hold_lead, gains: ControllerConfig's checks
+        self.plant_config()  # saturation, motor_lag, payload: PlantConfig's checks
         if self.engine == "casadi" and (self.payload or self.integrator == "adaptive"):
             raise QmPinError("a payload and the adaptive integrator need engine 'pinocchio' "
                              "(the compiled 'casadi' loop has neither)")
-        self.controller_config()
-        self.plant_config()
 
     def controller_config(self) -> ControllerConfig:
         return ControllerConfig(model=self.controller, gains=self.gains,

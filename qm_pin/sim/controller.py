@@ -41,9 +41,9 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _math as M
+from .. import checks as C
 from .. import newton_euler as NE
 from ..actuation import GYRO_SIGNS, mixer_matrix
-from ..errors import QmPinError
 from ..kinematics import euler_rate_jacobian, euler_rate_jacobian_dot
 from ..params import TABLE_III, Gains, Params
 from .reference import asin, atan2, attitude_from_constraints, ref_index
@@ -86,14 +86,13 @@ class ControllerConfig:
         return 0.5 * self.period if self.hold_lead else 0.0
 
     def __post_init__(self) -> None:
-        if self.model not in MODELS:
-            raise QmPinError(f"unknown controller model '{self.model}' (choose paper or exact)")
-        if not self.period > 0.0:
-            raise QmPinError(f"controller period must be > 0 s, got {self.period!r}")
+        C.choice("model", self.model, MODELS)
+        C.instance("gains", self.gains, Gains, "a qm_pin.params.Gains")
+        C.number("period", self.period, 0.0, 1.0, lo_open=True, unit="s")
+        C.flag("hold_lead", self.hold_lead)
         if self.xy_feedback is not None:
-            kp, kd = self.xy_feedback
-            if not (kp >= 0.0 and kd >= 0.0):
-                raise QmPinError(f"xy feedback gains must be >= 0, got {self.xy_feedback!r}")
+            for g, what in zip(C.vector("xy_feedback", self.xy_feedback, 2), ("Kp", "Kd")):
+                C.number(f"xy_feedback {what}", g, 0.0, 1e4)
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -30,6 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _math as M
+from .. import checks as C
 from ..actuation import generalized_force
 from ..errors import QmPinError
 from ..params import Params
@@ -51,10 +52,10 @@ class PlantConfig:
     payload: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.motor_lag is not None and not self.motor_lag > 0.0:
-            raise QmPinError(f"motor lag must be > 0 s, got {self.motor_lag!r}")
-        if not (self.payload >= 0.0 and np.isfinite(self.payload)):
-            raise QmPinError(f"payload must be a mass >= 0 kg, got {self.payload!r}")
+        C.flag("saturation", self.saturation)
+        if self.motor_lag is not None:
+            C.number("motor_lag", self.motor_lag, 0.0, 10.0, lo_open=True, unit="s")
+        C.number("payload", self.payload, 0.0, 100.0, unit="kg")
 
     @property
     def n_motor(self) -> int:
