@@ -53,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
+    from ..viewer import MAX_ANGLE
     from ..viewer.results import MAX_FPS, MAX_SPEED, MIN_SPEED
 
     number("--speed", args.speed, MIN_SPEED, MAX_SPEED)
@@ -60,7 +61,8 @@ def _check(args: argparse.Namespace) -> None:
         number("--fps", args.fps, 0.0, MAX_FPS, lo_open=True, unit="frames/s")
     for name in ANGLES:
         if getattr(args, name) is not None:
-            number(f"--{name}", getattr(args, name), -720.0, 720.0, unit="degrees")
+            number(f"--{name}", getattr(args, name), -math.degrees(MAX_ANGLE),
+                   math.degrees(MAX_ANGLE), unit="degrees")
     if args.html:
         output_file("--html", args.html)
     given = [f"--{n}" for n in ANGLES if getattr(args, n) is not None]
