@@ -179,6 +179,21 @@ def check_steps(what: str, n: float, ceiling: int) -> int:
     return int(n)
 
 
+# ----------------------------------------------------------------------------- network
+def host(name: str, value: Any) -> str:
+    """A host name or address that resolves (``999.1.1.1`` made the viewer's server hang)."""
+    import socket
+
+    if not isinstance(value, str) or not value or len(value) > 253:
+        raise InputError(f"{name} must be a host name or IP address, got {value!r}")
+    try:
+        socket.getaddrinfo(value, None)
+    except (socket.gaierror, UnicodeError, ValueError) as exc:
+        raise InputError(f"{name}: '{value}' is not a valid host name or IP address "
+                         f"(it does not resolve)") from None
+    return value
+
+
 # ----------------------------------------------------------------------------- paths
 def _name_max(folder: Path) -> int:
     try:

@@ -131,6 +131,7 @@ def motion_npz(tmp_path):
     (["optimize", "--transcription", "collocation", "--solver", "gn"], ["gn", "collocation"]),
     (["view", "--th1", "nan", "--html", "x.html"], ["--th1", "finite"]),
     (["view", "--pitch", "inf", "--html", "x.html"], ["--pitch", "finite"]),
+    (["view", "--host", "999.1.1.1"], ["--host", "does not resolve"]),
 ])
 def test_issue_cases_are_refused_in_one_line(argv, words, stubs, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

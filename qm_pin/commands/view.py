@@ -16,7 +16,7 @@ import time
 import webbrowser
 from pathlib import Path
 
-from ..checks import arg_float, arg_int, number, output_file
+from ..checks import arg_float, arg_int, host, number, output_file
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
 
@@ -65,6 +65,8 @@ def _check(args: argparse.Namespace) -> None:
                    math.degrees(MAX_ANGLE), unit="degrees")
     if args.html:
         output_file("--html", args.html)
+    if args.host is not None:
+        host("--host", args.host)
     given = [f"--{n}" for n in ANGLES if getattr(args, n) is not None]
     if args.results and given:
         raise QmPinError(f"{', '.join(given)}: joint angles and attitude are for the "
