@@ -188,7 +188,7 @@ def host(name: str, value: Any) -> str:
         raise InputError(f"{name} must be a host name or IP address, got {value!r}")
     try:
         socket.getaddrinfo(value, None)
-    except (socket.gaierror, UnicodeError, ValueError) as exc:
+    except (socket.gaierror, UnicodeError, ValueError):
         raise InputError(f"{name}: '{value}' is not a valid host name or IP address "
                          f"(it does not resolve)") from None
     return value
