@@ -275,6 +275,8 @@ def read_text(path: Any, what: str, error: type[QmPinError] = InputError,
         size = path.stat().st_size
         if path.is_dir():
             raise error(f"cannot read {what} {path}: it is a folder")
+        if not path.is_file():  # /dev/zero, a FIFO: reading would never end
+            raise error(f"cannot read {what} {path}: not a regular file")
         if size > max_bytes:
             raise error(f"{what} {path} is {format_bytes(size)}; a text file of at most "
                         f"{format_bytes(max_bytes)} is expected")

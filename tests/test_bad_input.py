@@ -238,6 +238,10 @@ def test_binary_parameter_and_urdf_files(tmp_path):
         Params.from_toml(path)
     assert_clean_refusal(["urdf", "--params", str(path), "--out", str(tmp_path / "x.urdf")],
                          "not UTF-8")
+    assert_clean_refusal(["urdf", "--params", "/dev/zero", "--out", str(tmp_path / "x.urdf")],
+                         "not a regular file")
+    assert_clean_refusal(["urdf", "--params", str(tmp_path), "--out", str(tmp_path / "x.urdf")],
+                         "is a folder")
 
 
 @pytest.mark.parametrize("field", ["m", "Ix", "L2", "b", "g", "W_max"])
@@ -514,3 +518,24 @@ def test_checks_module_units():
     assert checks.available_memory() > 0
     with pytest.raises(InputError, match="would take 2e\\+07 steps; the ceiling is 1e\\+07"):
         checks.check_steps("a run", 2e7, 10_000_000)
+
+
+@SETTINGS
+@given(data=st.one_of(st.binary(max_size=200),
+                      st.text(max_size=200).map(lambda t: t.encode("utf-8")),
+                      st.sampled_from([b"m = 1e300\n", b"g = nan\n", b"[params]\nm = 'x'\n",
+                                       b"m = [1, 2]\n", b"params = 3\n", b"\xef\xbb\xbfm = 1\n"])))
+def test_file_readers_property(tmp_path_factory, data):
+    """Any bytes as a parameter, thruster or URDF file: a result or one clean error."""
+    from qm_pin.errors import ModelError
+    from qm_pin.pincasadi.thrusters import layout_from_toml
+    from qm_pin.robot import load_urdf_file
+
+    path = tmp_path_factory.mktemp("files") / "f"
+    path.write_bytes(data)
+    for read, error in ((Params.from_toml, ParameterError),
+                        (layout_from_toml, ParameterError), (load_urdf_file, ModelError)):
+        try:
+            read(path)
+        except error as exc:
+            assert "\n" not in str(exc).strip(), str(exc)
