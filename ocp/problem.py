@@ -29,12 +29,9 @@ from qm_pin.params import TABLE_II, Params
 from .model import NX, hover_state
 
 
-#: Ceilings of a problem (docs/reliability.md, "Bad input"): steps N, horizon T (s), and the
-#: magnitude of positions, heights (m), forces (N) and torques (N m) it may name.
-MAX_KNOTS = 1000
-MAX_HORIZON = 100.0
-MAX_LENGTH = 1e3
-MAX_FORCE = 1e3
+#: Ceilings of a problem (docs/reliability.md, "Bad input"), defined in qm_pin.checks.
+MAX_KNOTS, MAX_HORIZON, MAX_LENGTH, MAX_FORCE = (C.MAX_KNOTS, C.MAX_HORIZON, C.MAX_LENGTH,
+                                                 C.MAX_FORCE)
 STEPS = ("euler", "rk4")
 
 

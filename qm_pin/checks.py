@@ -28,6 +28,13 @@ from .errors import InputError, InputTypeError, QmPinError
 
 #: A run may allocate at most this fraction of the memory available when it starts.
 MEMORY_FRACTION = 0.5
+#: Ceilings of an optimal control problem (ocp.Problem and qm_pin.pincasadi's reach
+#: problem): steps N, horizon T (s), magnitude of positions and heights (m), of forces (N)
+#: and torques (N m) it may name.
+MAX_KNOTS = 1000
+MAX_HORIZON = 100.0
+MAX_LENGTH = 1e3
+MAX_FORCE = 1e3
 
 
 # ----------------------------------------------------------------------------- scalars
@@ -62,7 +69,8 @@ def number(name: str, value: Any, lo: float | None = None, hi: float | None = No
     if hi is not None:
         bad |= x >= hi if hi_open else x > hi
     if bad:
-        raise InputError(f"{name} must be {rng}, got {value!r}")
+        shown = value if type(value) in (int, float) else x  # not 'np.float64(...)'
+        raise InputError(f"{name} must be {rng}, got {shown!r}")
     return x
 
 

@@ -132,6 +132,8 @@ def motion_npz(tmp_path):
     (["view", "--th1", "nan", "--html", "x.html"], ["--th1", "finite"]),
     (["view", "--pitch", "inf", "--html", "x.html"], ["--pitch", "finite"]),
     (["view", "--host", "999.1.1.1"], ["--host", "does not resolve"]),
+    (["optimize", "--vehicle", "borinot", "--knots", "20000"], ["--knots", "<= 1000"]),
+    (["optimize", "--vehicle", "borinot", "--target", "1e300", "0", "0"], ["--target"]),
 ])
 def test_issue_cases_are_refused_in_one_line(argv, words, stubs, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -173,6 +173,12 @@ def run_other_vehicle(args: argparse.Namespace) -> int:
     if args.problem != "canonical" or args.solver not in ("auto", "ipopt") or given:
         raise QmPinError("with --urdf/--vehicle only --target, --horizon, --knots, --max-iter "
                          f"and --out apply (got {', '.join(given) or args.problem})")
+    try:
+        pb = ReachProblem(**{k: v for k, v in (("target", tuple(args.target or ())),
+                                              ("horizon", args.horizon), ("knots", args.knots))
+                             if v is not None and v != ()})
+    except InputError as exc:
+        raise as_option(exc) from None
     if args.vehicle:
         veh = borinot_vehicle()
     elif not (args.urdf and args.thrusters and args.ee):
@@ -181,9 +187,6 @@ def run_other_vehicle(args: argparse.Namespace) -> int:
         layout = layout_from_toml(args.thrusters)  # read first: the build below takes minutes
         funcs = pinocchio_functions(args.urdf, "free-flyer", (args.ee,))
         veh = urdf_vehicle(funcs, layout, args.ee)
-    pb = ReachProblem(**{k: v for k, v in (("target", tuple(args.target or ())),
-                                          ("horizon", args.horizon), ("knots", args.knots))
-                         if v})
     sol = solve_reach(veh, pb, max_iter=args.max_iter)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .. import checks as C
 from ..errors import QmPinError
 from .thrusters import ThrusterLayout, allocation_matrix
 
@@ -46,6 +47,15 @@ class ReachProblem:
     w_velocity: float = 0.01     #: w_v
     w_position: float = 1e4      #: w_p, 1/m^2
     w_final_velocity: float = 100.0  #: w_vN
+
+    def __post_init__(self) -> None:
+        target = C.vector("target", self.target, 3)
+        for x in target:
+            C.number("target", x, -C.MAX_LENGTH, C.MAX_LENGTH, unit="m")
+        C.number("horizon", self.horizon, 0.0, C.MAX_HORIZON, lo_open=True, unit="s")
+        C.integer("knots", self.knots, 2, C.MAX_KNOTS)
+        for name in ("w_thrust", "w_torque", "w_velocity", "w_position", "w_final_velocity"):
+            C.number(name, getattr(self, name), 0.0, 1e12)
 
     @property
     def dt(self) -> float:
