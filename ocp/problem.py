@@ -18,14 +18,21 @@ structure).  Bounds: F_min <= F_j <= F_max (from 0 <= W_j <= W_max: F_max = b W_
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from qm_pin.errors import QmPinError
+from qm_pin import checks as C
+from qm_pin.errors import InputTypeError, QmPinError
 from qm_pin.params import TABLE_II, Params
 
 from .model import NX, hover_state
+
+
+#: Ceilings of a problem (docs/reliability.md, "Bad input"), defined in qm_pin.checks.
+MAX_KNOTS, MAX_HORIZON, MAX_LENGTH, MAX_FORCE = (C.MAX_KNOTS, C.MAX_HORIZON, C.MAX_LENGTH,
+                                                 C.MAX_FORCE)
+STEPS = ("euler", "rk4")
 
 
 class OcpError(QmPinError):
@@ -115,6 +122,7 @@ class Problem:
 
 def validate(pb: Problem) -> None:
     """Clear one-line errors for a malformed problem (before any solver runs)."""
+    _validate_types(pb)
     if pb.knots < 2:
         raise OcpError(f"the number of knots must be >= 2, got {pb.knots}")
     if not (math.isfinite(pb.horizon) and pb.horizon > 0):
@@ -131,17 +139,63 @@ def validate(pb: Problem) -> None:
         _validate_target(t, pb)
 
 
+def _validate_types(pb: Problem) -> None:
+    """Types and ranges of every field (InputError / InputTypeError naming the field)."""
+    C.integer("knots", pb.knots, 2, MAX_KNOTS)
+    C.number("horizon", pb.horizon, 0.0, MAX_HORIZON, lo_open=True, unit="s")
+    C.instance("params", pb.params, Params, "a qm_pin.params.Params")
+    C.vector("x0", pb.x0, NX)
+    C.instance("weights", pb.weights, Weights)
+    C.instance("bounds", pb.bounds, Bounds)
+    C.choice("step", pb.step, STEPS)
+    C.flag("stationary_final", pb.stationary_final)
+    C.flag("free_time", pb.free_time)
+    lo, hi = C.vector("time_bounds", pb.time_bounds, 2)
+    C.number("time_bounds[0]", lo, 0.0, MAX_HORIZON, lo_open=True, unit="s")
+    C.number("time_bounds[1]", hi, lo, MAX_HORIZON, lo_open=True, unit="s")
+    if not isinstance(pb.targets, (tuple, list)):
+        raise InputTypeError(f"targets must be a tuple of EndEffectorTarget, got "
+                             f"{type(pb.targets).__name__}")
+    for t in pb.targets:
+        C.instance("targets[...]", t, EndEffectorTarget)
+        if t.time is not None:
+            C.number("target time", t.time, 0.0, MAX_HORIZON, unit="s")
+        C.number("weight_position", t.weight_position, 0.0, 1e12)
+        C.number("weight_orientation", t.weight_orientation, 0.0, 1e12)
+    for f in fields(Weights):
+        C.number(f"weights.{f.name}", getattr(pb.weights, f.name), 0.0, 1e12)
+    b = pb.bounds
+    C.number("bounds.thrust_min", b.thrust_min, -MAX_FORCE, MAX_FORCE, unit="N")
+    C.number("bounds.thrust_max", b.thrust_max, -MAX_FORCE, MAX_FORCE, unit="N")
+    C.number("bounds.torque_max", b.torque_max, 0.0, MAX_FORCE, lo_open=True, unit="N m")
+    if b.tilt_max is not None:
+        C.number("bounds.tilt_max", b.tilt_max, 0.0, math.pi, lo_open=True, unit="rad")
+    for name in ("body_floor", "ee_floor"):
+        if getattr(b, name) is not None:
+            C.number(f"bounds.{name}", getattr(b, name), -MAX_LENGTH, MAX_LENGTH, unit="m")
+    for name in ("joint_min", "joint_max"):
+        if getattr(b, name) is not None:
+            C.vector(f"bounds.{name}", getattr(b, name), 2)
+
+
 def _validate_target(t: EndEffectorTarget, pb: Problem) -> None:
-    p = np.asarray(t.position, dtype=float)
+    try:
+        p = np.asarray(t.position, dtype=float)
+        R = None if t.orientation is None else np.asarray(t.orientation, dtype=float)
+    except (TypeError, ValueError):
+        raise OcpError(f"end-effector target must be 3 numbers (m) and an optional 3x3 "
+                       f"rotation, got {t.position!r}, {t.orientation!r}") from None
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise OcpError(f"end-effector target must be 3 finite numbers (m), got {t.position}")
+    if np.max(np.abs(p)) > MAX_LENGTH:
+        raise OcpError(f"end-effector target must lie within {MAX_LENGTH:g} m of the origin "
+                       f"on each axis, got {t.position}")
     if t.time is not None and not (0 < t.time <= pb.horizon):
         raise OcpError(f"via-point time {t.time} s is outside the horizon (0, {pb.horizon}] s")
     if pb.bounds.ee_floor is not None and p[2] < pb.bounds.ee_floor - 1e-9:
         raise OcpError(f"end-effector target z = {p[2]:.3f} m is below the floor "
                        f"({pb.bounds.ee_floor:.3f} m): unreachable")
-    if t.orientation is not None:
-        R = np.asarray(t.orientation, dtype=float)
+    if R is not None:
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
             raise OcpError("end-effector orientation must be a 3x3 rotation matrix")
 

@@ -26,3 +26,14 @@ class SimulationError(QmPinError):
 class InfeasibleReferenceError(QmPinError):
     """A reference the controller cannot realise (e.g. eqs. 56-57 undefined where the
     specific force that the thrust must produce vanishes); raised before the run starts."""
+
+
+class InputError(QmPinError, ValueError):
+    """A value given to a command or a public function is out of its allowed range, or two
+    options conflict: the message names the field and the allowed range
+    (see :mod:`qm_pin.checks`)."""
+
+
+class InputTypeError(InputError, TypeError):
+    """A value given to a public function has the wrong type: the message names the field
+    and the type expected."""

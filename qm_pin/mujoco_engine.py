@@ -26,7 +26,7 @@ reconciled here (docs/conventions.md, section "MuJoCo"):
   link0 moves 0.5 mm below B: along z_B, so for the rotors' z_B forces the moment about it
   equals that about B), set at every RK4 stage through MuJoCo's control callback.
 
-Checks (pass criterion of :func:`qm_pin.checks.compare`): inverse dynamics
+Checks (pass criterion of :func:`qm_pin.comparison.compare`): inverse dynamics
 (``mj_inverse``), bias forces (``qfrc_bias``), mass matrix (``mj_fullM``) and forward
 dynamics (``mj_forward``'s ``qacc``), each against Pinocchio and the hand-derived model at
 the states of :func:`qm_pin.validate.draw_states`; a 1 s rollout under the same rotor speeds
@@ -46,7 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from .actuation import GYRO_SIGNS, ROTOR_POSITIONS_D, YAW_SIGNS, gyroscopic_moment
-from .checks import TOLERANCE, Check, columns, compare
+from .comparison import TOLERANCE, Check, columns, compare
 from .errors import QmPinError
 from .params import TABLE_II, Params
 from .urdf import generate_urdf

@@ -16,6 +16,7 @@ import time
 import webbrowser
 from pathlib import Path
 
+from ..checks import arg_float, arg_int, host, number, output_file
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
 
@@ -33,14 +34,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "rotor_speed or thrust); omit to show one configuration")
     p.add_argument("--html", metavar="FILE", help="write a standalone HTML file and exit")
     p.add_argument("--open", action="store_true", help="open the page in the web browser")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=arg_float(), default=1.0,
                    help="playback speed, 1 = real time (default: %(default)s)")
-    p.add_argument("--fps", type=float, default=None,
+    p.add_argument("--fps", type=arg_float(), default=None,
                    help="animation keyframes per second of playback (default: "
                         "qm_pin.viewer.DEFAULT_FPS)")
     p.add_argument("--host", default=None,
                    help="address the live server listens on (default: 127.0.0.1 only)")
-    p.add_argument("--port", type=int, default=None,
+    p.add_argument("--port", type=arg_int(), default=None,
                    help="web port of the live server (default: first free from 7000)")
     p.add_argument("--frames", action="store_true",
                    help="draw the body, joint and end-effector frames as triads")
@@ -49,16 +50,26 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "rides on the body and the robot fills the view")
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     for name in ANGLES:
-        p.add_argument(f"--{name}", type=float, default=None, metavar="DEG",
+        p.add_argument(f"--{name}", type=arg_float(), default=None, metavar="DEG",
                        help=f"{name} in degrees (configuration view only; default 0)")
     p.set_defaults(func=run)
 
 
 def _check(args: argparse.Namespace) -> None:
-    if args.speed <= 0 or not math.isfinite(args.speed):
-        raise QmPinError(f"--speed must be a positive number, got {args.speed}")
-    if args.fps is not None and (args.fps <= 0 or not math.isfinite(args.fps)):
-        raise QmPinError(f"--fps must be a positive number, got {args.fps}")
+    from ..viewer import MAX_ANGLE
+    from ..viewer.results import MAX_FPS, MAX_SPEED, MIN_SPEED
+
+    number("--speed", args.speed, MIN_SPEED, MAX_SPEED)
+    if args.fps is not None:
+        number("--fps", args.fps, 0.0, MAX_FPS, lo_open=True, unit="frames/s")
+    for name in ANGLES:
+        if getattr(args, name) is not None:
+            number(f"--{name}", getattr(args, name), -math.degrees(MAX_ANGLE),
+                   math.degrees(MAX_ANGLE), unit="degrees")
+    if args.html:
+        output_file("--html", args.html)
+    if args.host is not None:
+        host("--host", args.host)
     given = [f"--{n}" for n in ANGLES if getattr(args, n) is not None]
     if args.results and given:
         raise QmPinError(f"{', '.join(given)}: joint angles and attitude are for the "

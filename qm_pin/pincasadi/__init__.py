@@ -41,6 +41,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import cache
+from ..checks import read_text
 from ..errors import ModelError
 from ..params import TABLE_II, Params
 from .build import PinCasadiBuildError, PinCasadiUnavailable, generator, toolchain
@@ -87,11 +88,9 @@ def _read_urdf(urdf: str | Path) -> str:
     """URDF text of a path, or ``urdf`` itself when it is already XML text."""
     if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
         return urdf
-    path = Path(urdf)
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ModelError(f"cannot read URDF {path}: {exc.strerror}") from None
+    if not isinstance(urdf, (str, Path)):
+        raise ModelError(f"urdf must be a path or URDF text, got {type(urdf).__name__}")
+    return read_text(Path(urdf), "URDF", ModelError)
 
 
 def parse_model(xml: str, root: str = "free-flyer") -> pin.Model:

@@ -31,8 +31,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..params import TABLE_II, Params
-from ..checks import Check, compare, columns
-from ..validate import format_checks
+from ..comparison import Check, columns, compare
+from ..validate import check_sampling, format_checks
 from . import PinFunctions, paper_vehicle_functions, pinocchio_functions
 
 TOLERANCE = 1e-10
@@ -169,6 +169,7 @@ def run(samples: int = 200, seed: int = 0, params: Params = TABLE_II) -> dict[st
     """Checks of both vehicles as a JSON-ready dictionary (same layout as qm_pin.validate)."""
     from .vehicles import BORINOT_EE, borinot_urdf
 
+    samples, seed = check_sampling(samples, seed, params)
     t0 = time.perf_counter()
     paper = paper_vehicle_functions(params, ("ee",))
     borinot = pinocchio_functions(borinot_urdf(), "free-flyer", (BORINOT_EE,))

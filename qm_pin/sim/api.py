@@ -21,11 +21,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .. import checks as C
 from ..errors import InfeasibleReferenceError, QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
 from ..report import progress_bar
 from .closed_loop import RECORD, LoopSpec
-from .controller import ControllerConfig, euler_from_R
+from .controller import MODELS, ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, run_casadi, run_pinocchio
 from .layout import STATE
 from .plant import PlantConfig, plant_inputs
@@ -36,6 +37,20 @@ SCENARIOS = ("paper",)
 ENGINES = ("casadi", "pinocchio")
 INTEGRATORS = ("rk4", "adaptive")
 STARTS = ("reference", "rest")
+#: Ceilings (docs/reliability.md, "Bad input"): longest simulated time and quintic, s;
+MAX_TIME = 1e4
+#: finest and coarsest RK4 step, s (the coarsest also bounds the control period);
+MIN_DT, MAX_PERIOD = 1e-6, 0.05
+#: plant steps per control sample (the compiled loop unrolls them: with a cold cache its
+#: build took 1.6 s at 1, 21.5 s at 20 and 168 s at 100 on a loaded 2-core machine,
+#: benchmarks/bench_input_ceilings.py: the build grows with it, so 10^6 hangs);
+MAX_CONTROL_EVERY = 20
+#: plant steps of one run (7000 for the paper's scenario).
+MAX_PLANT_STEPS = 10_000_000
+#: peak bytes per plant step (records, result arrays, reference samples), for the memory
+#: ceiling of :func:`simulate`: 3222 B measured (peak RSS, 2001 vs 42001 steps,
+#: benchmarks/bench_input_ceilings.py), with headroom.
+BYTES_PER_STEP = 4096
 
 
 @dataclass(frozen=True)
@@ -94,33 +109,35 @@ class SimConfig:
     plant_params: Params | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        for name, allowed in (("scenario", SCENARIOS), ("engine", ENGINES),
-                              ("integrator", INTEGRATORS), ("start", STARTS)):
-            if getattr(self, name) not in allowed:
-                raise QmPinError(f"unknown {name} '{getattr(self, name)}' "
-                                 f"(choose {', '.join(allowed)})")
-        for name in ("dt", "duration", "t_final", "adaptive_tol", "rate_jump_window"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise QmPinError(f"{name} must be a number > 0, got {value!r}")
-        if not (math.isfinite(self.t_start) and self.t_start >= 0):
-            raise QmPinError(f"t_start must be >= 0 s, got {self.t_start!r}")
-        if self.dt > 0.05:
-            raise QmPinError(f"dt = {self.dt} s is too coarse for RK4 on this system "
-                             "(use <= 0.05 s)")
-        if not (isinstance(self.control_every, int) and self.control_every >= 1):
-            raise QmPinError(f"control_every must be an integer >= 1, got "
-                             f"{self.control_every!r}")
-        if not (isinstance(self.chunk, int) and self.chunk >= 1):
-            raise QmPinError(f"chunk must be an integer >= 1, got {self.chunk!r}")
-        if not 0 < self.tilt_min < 1:
-            raise QmPinError(f"tilt_min must be in (0, 1), got {self.tilt_min!r}")
+        """Types, ranges and conflicts, refused at construction (docs/reliability.md)."""
+        for name, allowed in (("scenario", SCENARIOS), ("controller", MODELS),
+                              ("engine", ENGINES), ("integrator", INTEGRATORS),
+                              ("start", STARTS)):
+            C.choice(name, getattr(self, name), allowed)
+        C.number("duration", self.duration, 0.0, MAX_TIME, lo_open=True, unit="s")
+        C.number("t_start", self.t_start, 0.0, MAX_TIME, unit="s")
+        C.number("t_final", self.t_final, 0.0, MAX_TIME, lo_open=True, unit="s")
+        C.number("dt", self.dt, MIN_DT, MAX_PERIOD, unit="s")
+        C.integer("control_every", self.control_every, 1, MAX_CONTROL_EVERY)
+        C.number("dt * control_every (the control period)", self.dt * self.control_every,
+                 hi=MAX_PERIOD, unit="s")
+        C.number("adaptive_tol", self.adaptive_tol, 0.0, 1e-2, lo_open=True)
+        C.flag("rate_jumps", self.rate_jumps)
+        C.number("rate_jump_window", self.rate_jump_window, 0.0, 1.0, lo_open=True, unit="s")
+        C.number("settle", self.settle, 0.0, MAX_TIME, unit="s")
+        C.number("tilt_min", self.tilt_min, 0.0, 1.0, lo_open=True, hi_open=True)
+        C.integer("chunk", self.chunk, 1, 100_000)
+        C.instance("gains", self.gains, Gains, "a qm_pin.params.Gains")
+        C.instance("params", self.params, Params, "a qm_pin.params.Params")
+        C.check_steps(f"t_final = {self.t_final:g} s at dt = {self.dt:g} s",
+                      self.t_final / self.dt, MAX_PLANT_STEPS)
+        self.controller_config()  # xy_feedback, hold_lead, gains: ControllerConfig's checks
+        self.plant_config()  # saturation, motor_lag, payload: PlantConfig's checks
         if self.engine == "casadi" and self.integrator == "adaptive":
-            raise QmPinError("the adaptive integrator needs engine 'pinocchio'")
-        if self.plant_params is not None and not isinstance(self.plant_params, Params):
-            raise QmPinError(f"plant_params must be a Params, got {type(self.plant_params)}")
-        self.controller_config()
-        self.plant_config()
+            raise QmPinError("the adaptive integrator needs engine 'pinocchio' (the compiled "
+                             "'casadi' loop is fixed-step RK4)")
+        if self.plant_params is not None:
+            C.instance("plant_params", self.plant_params, Params, "a qm_pin.params.Params")
 
     def controller_config(self) -> ControllerConfig:
         return ControllerConfig(model=self.controller, gains=self.gains,
@@ -208,8 +225,18 @@ def time_grid(cfg: SimConfig) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- run
+def check_memory(cfg: SimConfig) -> None:
+    """Refuse a run whose records and result arrays exceed the memory ceiling
+    (:data:`qm_pin.checks.MEMORY_FRACTION` of the memory available now)."""
+    steps = cfg.t_final / cfg.dt + 1
+    C.check_memory(f"simulating {cfg.t_final:g} s at dt = {cfg.dt:g} s",
+                   steps * BYTES_PER_STEP)
+
+
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
+    C.instance("cfg", cfg, SimConfig, "a qm_pin.sim.SimConfig")
+    check_memory(cfg)
     t_ctrl = time_grid(cfg)
     R = control_reference(cfg, t_ctrl)
     R0 = sample_reference(cfg.params, cfg.reference(), t_ctrl[:1], cfg.controller)
