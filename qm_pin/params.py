@@ -181,6 +181,8 @@ class PID:
     def __post_init__(self) -> None:
         for name in ("Kp", "Kd", "Ki"):  # any sign (a test destabilises on purpose)
             value = getattr(self, name)
+            if type(value).__module__.startswith("casadi"):
+                continue  # a symbolic gain: the compiled loop takes the gains as an input
             try:
                 ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
                       and abs(float(value)) <= MAX_GAIN)

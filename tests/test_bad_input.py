@@ -122,7 +122,6 @@ def motion_npz(tmp_path):
     (["simulate", "--duration", "1e300"], ["--duration", "<= 10000"]),
     (["simulate", "--control-every", "1000000"], ["--control-every", "<= 20"]),
     (["simulate", "--dt", "1e-6", "--t-final", "9000"], ["would take", "ceiling"]),
-    (["simulate", "--engine", "casadi", "--payload", "0.1"], ["engine 'pinocchio'"]),
     (["simulate", "--engine", "casadi", "--integrator", "adaptive"], ["engine 'pinocchio'"]),
     (["optimize", "--tilt-max", "-10"], ["--tilt-max", "> 0"]),
     (["optimize", "--knots", "20000"], ["--knots", "<= 1000"]),
@@ -203,12 +202,16 @@ def test_optimize_auto_solver_honours_collocation():
     assert choose_solver(pb, "auto", "collocation") == "ipopt"
 
 
-def test_simulate_routes_payload_and_adaptive_to_the_engine_that_honours_them(stubs,
-                                                                              tmp_path):
-    for extra in (["--payload", "0.2"], ["--integrator", "adaptive"]):
-        rc, err, cfg = run_cli(["simulate", "--out", str(tmp_path / "o"), *extra])
-        assert rc is None, err
-        assert cfg.engine == "pinocchio"
+def test_simulate_routes_adaptive_to_the_engine_that_honours_it(stubs, tmp_path):
+    """--integrator adaptive needs the Python loop; a payload is a plant input of the compiled
+    loop (qm_pin.sim.plant.plant_inputs), so it stays there."""
+    rc, err, cfg = run_cli(["simulate", "--out", str(tmp_path / "o"), "--integrator",
+                            "adaptive"])
+    assert rc is None, err
+    assert cfg.engine == "pinocchio"
+    rc, err, cfg = run_cli(["simulate", "--out", str(tmp_path / "o"), "--payload", "0.2"])
+    assert rc is None, err
+    assert cfg.engine == "casadi" and cfg.payload == 0.2
     rc, err, cfg = run_cli(["simulate", "--out", str(tmp_path / "o")])
     assert cfg.engine == "casadi" and cfg.payload == 0.0
 

@@ -140,7 +140,7 @@ def test_batch_diverged_run_is_a_row():
 @pytest.mark.parametrize("sample, match", [({"mass": 1.0}, "unknown sample key"),
                                            ({"m": -1.0}, "'m' must be > 0"),
                                            ({"payload": -0.1}, "payload"),
-                                           ({"motor_lag": 0.0}, "motor lag"),
+                                           ({"motor_lag": 0.0}, "motor_lag"),
                                            ({"dq0": [0, 1]}, "dq0 must be 8"),
                                            ({"z_Kp": "a"}, "z_Kp must be a finite")])
 def test_bad_samples_are_refused_before_any_run(sample, match):
