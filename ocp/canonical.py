@@ -1,7 +1,8 @@
 """The two benchmark problems of the README (canonical reach, demining reach).
 
 Canonical: start at hover at the origin (level, arm at home, at rest); T = 2 s, N = 50
-(dt = 0.04 s); 0 <= F_j <= 3.7 N, |tau_i| <= 0.5 N m;
+(dt = 0.04 s); the actuation's limits (for the paper's rotors 0 <= F_j <= b W_max^2 = 3.6996
+N, |tau_i| <= 0.5 N m);
 J = sum_k dt (||F_k - F_h||^2 + 10 ||tau_k||^2 + 0.01 ||v_k||^2)
     + 1e4 ||p_ee(x_N) - p*||^2 + 100 ||v_N||^2,  p* = (0.6, -0.3, 0.4) m,
 semi-implicit Euler steps (Crocoddyl's IntegratedActionModelEuler).  Its optimum touches

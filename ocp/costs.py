@@ -19,53 +19,57 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from qm_pin.kinematics import ee_pose_I_from_q
-
-from .model import NQ, NU, NX, acceleration_function, hover_controls
+from .model import acceleration, hover
 from .problem import Problem, Weights
 
-NP = 14  #: length of a knot's target parameters P_k
+#: A knot's target parameters P_k: p* (3), sP, R* (3 x 3, row-major), sR.
+_P_POS, _P_SP, _P_ROT, _P_SR = slice(0, 3), 3, slice(4, 13), 13
+NP = _P_SR + 1  #: length of a knot's target parameters P_k
 
 
 def knot_parameters(pb: Problem) -> np.ndarray:
     """(N+1, 14) target parameters P_k of every knot (see module docstring)."""
     P = np.zeros((pb.knots + 1, NP))
-    P[:, 4:13] = np.eye(3).ravel()
+    P[:, _P_ROT] = np.eye(3).ravel()
     for t in pb.targets:
         k = t.knot(pb.horizon, pb.knots)
-        P[k, 0:3] = t.position
-        P[k, 3] = np.sqrt(t.weight_position)
+        P[k, _P_POS] = t.position
+        P[k, _P_SP] = np.sqrt(t.weight_position)
         if t.orientation is not None:
-            P[k, 4:13] = np.asarray(t.orientation, dtype=float).ravel()
-            P[k, 13] = np.sqrt(t.weight_orientation)
+            P[k, _P_ROT] = np.asarray(t.orientation, dtype=float).ravel()
+            P[k, _P_SR] = np.sqrt(t.weight_orientation)
     return P
 
 
 def ee_residual(pb: Problem, q, P):
     """r_ee(q, P): weighted end-effector position and orientation errors (12)."""
-    R_I_ee, p_ee_I = ee_pose_I_from_q(pb.params, q)
-    R_star = ca.reshape(P[4:13], 3, 3).T
-    dR = ca.reshape((R_I_ee - R_star).T, 9, 1)
-    return ca.vertcat(P[3] * (p_ee_I - P[0:3]), P[13] * dR)
+    R_I_ee, p_ee_I = pb.vehicle.ee_pose(q)
+    R_star = ca.reshape(P[_P_ROT], 3, 3).T
+    dR = ca.vec((R_I_ee - R_star).T)
+    return ca.vertcat(P[_P_SP] * (p_ee_I - P[_P_POS]), P[_P_SR] * dR)
 
 
 def _running(pb: Problem, x, u, dt, P):
     w: Weights = pb.weights
-    u_h = ca.DM(hover_controls(pb.params))
-    parts = [ca.sqrt(w.thrust * dt) * (u[0:4] - u_h[0:4]),
-             ca.sqrt(w.torque * dt) * (u[4:6] - u_h[4:6]),
-             ca.sqrt(w.velocity * dt) * x[NQ:]]
+    veh, act = pb.vehicle, pb.actuation
+    u_h = ca.DM(hover(veh, act))
+    f, tau = act.thrust, act.torque
+    nq = veh.nq
+    parts = [ca.sqrt(w.thrust * dt) * (u[f] - u_h[f]),
+             ca.sqrt(w.torque * dt) * (u[tau] - u_h[tau]),
+             ca.sqrt(w.velocity * dt) * x[nq:]]
     if w.acceleration > 0:
-        acc = acceleration_function(pb.params)(x[:NQ], x[NQ:], u)
+        acc = acceleration(veh, act)(x[:nq], x[nq:], u)
         parts.append(ca.sqrt(w.acceleration * dt) * acc)
-    parts.append(ee_residual(pb, x[:NQ], P))
+    parts.append(ee_residual(pb, x[:nq], P))
     return ca.vertcat(*parts)
 
 
 @lru_cache(maxsize=32)
 def running_residual(pb: Problem) -> ca.Function:
     """r_run(x, u, dt, P) as an SX Function."""
-    x, u, dt, P = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("dt"), ca.SX.sym("P", NP)
+    x, u = ca.SX.sym("x", pb.vehicle.nx), ca.SX.sym("u", pb.actuation.nu)
+    dt, P = ca.SX.sym("dt"), ca.SX.sym("P", NP)
     return ca.Function("r_run", [x, u, dt, P], [_running(pb, x, u, dt, P)],
                        ["x", "u", "dt", "P"], ["r"])
 
@@ -73,6 +77,7 @@ def running_residual(pb: Problem) -> ca.Function:
 @lru_cache(maxsize=32)
 def terminal_residual(pb: Problem) -> ca.Function:
     """r_term(x, P) as an SX Function."""
-    x, P = ca.SX.sym("x", NX), ca.SX.sym("P", NP)
-    r = ca.vertcat(np.sqrt(pb.weights.final_velocity) * x[NQ:], ee_residual(pb, x[:NQ], P))
+    nq = pb.vehicle.nq
+    x, P = ca.SX.sym("x", pb.vehicle.nx), ca.SX.sym("P", NP)
+    r = ca.vertcat(np.sqrt(pb.weights.final_velocity) * x[nq:], ee_residual(pb, x[:nq], P))
     return ca.Function("r_term", [x, P], [r], ["x", "P"], ["r"])

@@ -1,8 +1,8 @@
 """The fast solver: Gauss-Newton multiple-shooting SQP with a Riccati recursion (compiled).
 
-Unknowns: states x_k (17, on the free-flyer manifold) and controls u_k (6).  Each iteration
-linearises, in the tangent space (16) of the manifold (retraction ``x (+) dx`` of
-:mod:`ocp.lie`),
+Unknowns: states x_k (nx, on the free-flyer + joints manifold of ``pb.vehicle``) and controls
+u_k (nu of ``pb.actuation``).  Each iteration linearises, in the tangent space (ndx) of the
+manifold (retraction ``x (+) dx`` of :mod:`ocp.lie`),
 
     dx_{k+1} = A_k dx_k + B_k du_k + f_k,      f_k = T(x_{k+1}) (F(x_k, u_k) - x_{k+1})
 
@@ -31,18 +31,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from . import costs, lie
 from qm_pin.compile import compiled
-from .model import NDX, NQ, NU, NX, hover_controls, step_function
+
+from . import costs
+from .model import discrete_step, hover
 from .problem import OcpError, Problem
 from .results import Solution
 from .riccati import RiccatiSolver, stage_length
-from .transcription import _u_bounds
 
 #: Merit weight nu on the l1 norm of the gaps.
 _GAP_WEIGHT = 1e3
@@ -50,24 +49,21 @@ _GAP_WEIGHT = 1e3
 _MIN_ALPHA = 1e-4
 
 
-def _retract(x, dx):
-    """x (+) dx on the 17-vector state (SE(3) base, Euclidean joints and velocities)."""
-    return ca.vertcat(lie.integrate(x[:NQ], dx[:8]), x[NQ:] + dx[8:])
-
-
 def _stage_lin(pb: Problem) -> ca.Function:
     """(x, u, x_next, dt, P) -> A, B, f, Q, S, R, qx, qu, cost of one stage (GN model)."""
+    veh = pb.vehicle
+    NX, NU, NDX = veh.nx, pb.actuation.nu, veh.ndx
     x, u, xn, dt, P = (ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("xn", NX),
                        ca.SX.sym("dt"), ca.SX.sym("P", costs.NP))
     dx, du = ca.SX.sym("dx", NDX), ca.SX.sym("du", NU)
-    F = step_function(pb.params, pb.step)
-    x_pert = _retract(x, dx)
+    F = discrete_step(veh, pb.actuation, pb.step)
+    x_pert = veh.retract(x, dx)
     F_pert = F(x_pert, u + du, dt)
     F0 = F(x, u, dt)
-    T_F = lie.tangent_map(F0)
+    T_F = veh.tangent_map(F0)
     A = ca.mtimes(T_F, ca.substitute(ca.jacobian(F_pert, dx), ca.vertcat(dx, du), 0))
     B = ca.mtimes(T_F, ca.substitute(ca.jacobian(F_pert, du), ca.vertcat(dx, du), 0))
-    f = ca.mtimes(lie.tangent_map(xn), F0 - xn)
+    f = ca.mtimes(veh.tangent_map(xn), F0 - xn)
     r_pert = costs.running_residual(pb)(x_pert, u + du, dt, P)
     r = ca.substitute(r_pert, ca.vertcat(dx, du), 0)
     Jx = ca.substitute(ca.jacobian(r_pert, dx), ca.vertcat(dx, du), 0)
@@ -81,8 +77,9 @@ def _stage_lin(pb: Problem) -> ca.Function:
 
 def _terminal_lin(pb: Problem) -> ca.Function:
     """(x, P) -> P_N, p_N, cost of the terminal residual (GN model)."""
-    x, P, dx = ca.SX.sym("x", NX), ca.SX.sym("P", costs.NP), ca.SX.sym("dx", NDX)
-    r_pert = costs.terminal_residual(pb)(_retract(x, dx), P)
+    veh = pb.vehicle
+    x, P, dx = ca.SX.sym("x", veh.nx), ca.SX.sym("P", costs.NP), ca.SX.sym("dx", veh.ndx)
+    r_pert = costs.terminal_residual(pb)(veh.retract(x, dx), P)
     r = ca.substitute(r_pert, dx, 0)
     J = ca.substitute(ca.jacobian(r_pert, dx), dx, 0)
     return ca.Function("gn_terminal", [x, P],
@@ -103,13 +100,14 @@ def _step(pb: Problem) -> ca.Function:
     The trial point ``X (+) alpha dX``, ``clip(U + alpha dU, lb, ub)``, its cost J and gaps
     (l1), and the Gauss-Newton LQ data there (for riccati.c): one call per trial.
     """
-    N = pb.knots
+    N, veh = pb.knots, pb.vehicle
+    NX, NU, NDX = veh.nx, pb.actuation.nu, veh.ndx
     X, U = ca.MX.sym("X", NX, N + 1), ca.MX.sym("U", NU, N)
     dX, dU = ca.MX.sym("dX", NDX, N + 1), ca.MX.sym("dU", NU, N)
     alpha, dt, P = ca.MX.sym("alpha"), ca.MX.sym("dt"), ca.MX.sym("P", costs.NP, N + 1)
     lb, ub = ca.MX.sym("lb", NU), ca.MX.sym("ub", NU)
     xs, dxs = ca.SX.sym("x", NX), ca.SX.sym("dx", NDX)
-    retract = ca.Function("retract", [xs, dxs], [_retract(xs, dxs)]).map(N + 1)
+    retract = ca.Function("retract", [xs, dxs], [veh.retract(xs, dxs)]).map(N + 1)
     Xn = retract(X, alpha * dX)
     Un = ca.fmin(ca.fmax(U + alpha * dU, ca.repmat(lb, 1, N)), ca.repmat(ub, 1, N))
     stage = _stage_block(pb).map(N)(Xn[:, :N], Un, Xn[:, 1:], dt, P[:, :N])
@@ -126,8 +124,9 @@ def _step(pb: Problem) -> ca.Function:
 
 
 def _rollout(pb: Problem) -> ca.Function:
+    NX, NU = pb.vehicle.nx, pb.actuation.nu
     x0, U, dt = ca.MX.sym("x0", NX), ca.MX.sym("U", NU, pb.knots), ca.MX.sym("dt")
-    F = step_function(pb.params, pb.step)
+    F = discrete_step(pb.vehicle, pb.actuation, pb.step)
     xs, us, dts = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("dt")
     Facc = ca.Function("Fa", [xs, us, dts], [F(xs, us, dts)]).mapaccum("roll", pb.knots)
     Xn = Facc(x0, U, dt)
@@ -136,22 +135,32 @@ def _rollout(pb: Problem) -> ca.Function:
 
 @dataclass
 class GnFunctions:
-    """The compiled functions of one problem structure (params, weights, step, N)."""
+    """The compiled functions of one problem structure (vehicle, actuation, weights, step, N)."""
 
     step: ca.Function
     rollout: ca.Function
 
 
 def _structure_key(pb: Problem) -> str:
-    return repr((pb.params, pb.weights, pb.step, pb.knots, len(pb.targets)))
+    """Content of everything the compiled code depends on (the on-disk cache key)."""
+    return repr((pb.vehicle.key, pb.actuation, pb.weights, pb.step, pb.knots,
+                 len(pb.targets)))
 
 
-@lru_cache(maxsize=16)
+_FUNCTIONS: dict[str, GnFunctions] = {}
+
+
 def _functions_cached(key: str, pb: Problem, compile_c: bool) -> GnFunctions:
+    """One GnFunctions per structure key (in memory; the C libraries are cached on disk)."""
+    if (key, compile_c) in _FUNCTIONS:
+        return _FUNCTIONS[(key, compile_c)]
     fs = [_step(pb), _rollout(pb)]
     if compile_c:
         fs = [compiled(f, key, ("-O2",)) for f in fs]
-    return GnFunctions(*fs)
+    if len(_FUNCTIONS) >= 16:
+        _FUNCTIONS.pop(next(iter(_FUNCTIONS)))
+    _FUNCTIONS[(key, compile_c)] = GnFunctions(*fs)
+    return _FUNCTIONS[(key, compile_c)]
 
 
 def gn_functions(pb: Problem, compile_c: bool = True) -> GnFunctions:
@@ -201,7 +210,8 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
     if warm is not None and warm.problem.knots == pb.knots:
         X, U = warm.X, warm.U
     else:
-        U = np.tile(np.clip(hover_controls(pb.params), *it_state.bounds), (pb.knots, 1))
+        U = np.tile(np.clip(hover(pb.vehicle, pb.actuation), *it_state.bounds),
+                    (pb.knots, 1))
         X = np.array(fns.rollout(np.asarray(pb.x0), U.T, pb.dt)).T
     it_state.start(X, U)
     history: list[float] = []
@@ -229,10 +239,11 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
 class _Buffers:
     """Zero-copy evaluation of the compiled step (CasADi Function.buffer on numpy arrays).
 
-    Arrays are stage-major C arrays: (N+1, 17) in memory is CasADi's 17 x (N+1) column-major.
+    Arrays are stage-major C arrays: (N+1, nx) in memory is CasADi's nx x (N+1) column-major.
     """
 
-    def __init__(self, f: ca.Function, N: int) -> None:
+    def __init__(self, f: ca.Function, pb: Problem) -> None:
+        N, NX, NU, NDX = pb.knots, pb.vehicle.nx, pb.actuation.nu, pb.vehicle.ndx
         self.X, self.U = np.zeros((N + 1, NX)), np.zeros((N, NU))
         self.dX, self.dU = np.zeros((N + 1, NDX)), np.zeros((N, NU))
         self.alpha, self.dt = np.zeros(1), np.zeros(1)
@@ -260,13 +271,13 @@ class _Iterate:
     def __init__(self, pb: Problem, fns: GnFunctions, mu: float) -> None:
         N = pb.knots
         self.mu = mu
-        self.bounds = _u_bounds(pb)
-        self.buf = _Buffers(fns.step, N)
+        self.bounds = pb.control_bounds()
+        self.buf = _Buffers(fns.step, pb)
         self.buf.dt[0] = pb.dt
         self.buf.P[:] = costs.knot_parameters(pb)
         self.buf.lb[:], self.buf.ub[:] = self.bounds
-        self.riccati = RiccatiSolver(N, NDX, NU)
-        self.X, self.U = np.zeros((N + 1, NX)), np.zeros((N, NU))
+        self.riccati = RiccatiSolver(N, pb.vehicle.ndx, pb.actuation.nu)
+        self.X, self.U = np.zeros((N + 1, pb.vehicle.nx)), np.zeros((N, pb.actuation.nu))
         self.J = self.gap = 0.0
 
     def _evaluate(self, alpha: float) -> tuple[float, float]:

@@ -8,8 +8,8 @@ composes the pose with the SE(3) exponential of the body twist:
     V(w) = I + (1 - cos t)/t^2 [w]x + (t - sin t)/t^3 [w]x^2,   t = |w|.
 
 The functions here run on CasADi SX/MX; near t = 0 they switch to Taylor series (CasADi
-``if_else``), so every derivative is finite at zero rotation.  The two joints of the arm are
-Euclidean (q+ = q + dth).
+``if_else``), so every derivative is finite at zero rotation.  The joints after the base are
+Euclidean one-dof joints (q+ = q + dth): revolute or prismatic, any number of them.
 """
 
 from __future__ import annotations
@@ -77,27 +77,52 @@ def se3_integrate(q, nu):
     return ca.vertcat(p_I, quat_multiply(q[3:7], quat_exp(w_B)))
 
 
+#: The free flyer's share of q = [p_I (3), quat (4), joints] and v = [v_B, w_B, joint rates].
+BASE_NQ, BASE_NV = 7, 6
+
+
 def integrate(q, dq):
-    """Full configuration q (9) (+) tangent dq (8): SE(3) base, Euclidean joints."""
-    return ca.vertcat(se3_integrate(q[0:7], dq[0:6]), q[7:9] + dq[6:8])
+    """Configuration q (+) tangent dq: SE(3) free-flyer base, Euclidean joints after it.
+
+    The sizes come from ``q`` (7 + n_j) and ``dq`` (6 + n_j).
+    """
+    return ca.vertcat(se3_integrate(q[0:BASE_NQ], dq[0:BASE_NV]), q[BASE_NQ:] + dq[BASE_NV:])
 
 
-def tangent_map(q):
-    """16 x 17 matrix T(x) mapping an ambient state change d(q, v) to the tangent at x.
+def configuration_rate(q, v):
+    """dq/dt on the ambient configuration vector (p_I' = R_IB v_B, quat' = quat (0, w_B) / 2)."""
+    R_IB = quat_to_R(q[3:BASE_NQ])
+    quat_dot = 0.5 * quat_multiply(q[3:BASE_NQ], ca.vertcat(v[3:BASE_NV], 0))
+    return ca.vertcat(ca.mtimes(R_IB, v[0:3]), quat_dot, v[BASE_NV:])
 
-    First order of ``x (-) x_ref``: position ``dv_B = R_IB^T dp_I``; rotation
+
+def normalize(q):
+    """q with its base quaternion renormalised (after an ambient RK4 step)."""
+    quat = q[3:BASE_NQ]
+    return ca.vertcat(q[0:3], quat / ca.norm_2(quat), q[BASE_NQ:])
+
+
+def tangent_map(q, nv: int | None = None):
+    """ndx x nx matrix T(x) mapping an ambient state change d(q, v) to the tangent at x.
+
+    ``nv`` (the velocity size) defaults to ``nq - 1`` (free flyer + one-dof joints).  First
+    order of ``x (-) x_ref``: position ``dv_B = R_IB^T dp_I``; rotation
     ``dw_B = 2 vec(quat^* * dquat)`` (unit quaternion); joints and velocities unchanged.
     """
-    R_IB = quat_to_R(q[3:7])
+    nq = q.shape[0]
+    nv = nq - 1 if nv is None else nv
+    nj = nq - BASE_NQ
+    R_IB = quat_to_R(q[3:BASE_NQ])
     x, y, z, w = q[3], q[4], q[5], q[6]
     # 2 vec(conj(quat) * dquat) as a linear map of dquat = (dx, dy, dz, dw)
     Q = 2 * ca.vertcat(ca.horzcat(w, z, -y, -x),
                        ca.horzcat(-z, w, x, -y),
                        ca.horzcat(y, -x, w, -z))
     kind = _kind(q)
-    T = kind.zeros(16, 17)
+    T = kind.zeros(2 * nv, nq + nv)
     T[0:3, 0:3] = R_IB.T
-    T[3:6, 3:7] = Q
-    T[6:8, 7:9] = kind.eye(2)
-    T[8:16, 9:17] = kind.eye(8)
+    T[3:BASE_NV, 3:BASE_NQ] = Q
+    if nj:
+        T[BASE_NV:nv, BASE_NQ:nq] = kind.eye(nj)
+    T[nv:, nq:] = kind.eye(nv)
     return T

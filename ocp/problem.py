@@ -1,31 +1,38 @@
 """What the user asks for: end-effector tasks, costs and bounds of the whole-system OCP.
 
-State x = (q, v) (Pinocchio free flyer, geometry.md), controls u = (F1..F4 [N], tau1, tau2
-[N m]).  The objective over N steps of dt = T / N is
+One :class:`Problem` for every aerial manipulator: a vehicle (:mod:`ocp.vehicle`, default the
+paper's hand-derived model of ``params``) and its thruster actuation (:mod:`ocp.actuation`,
+default the paper's "+" rotors).  State x = (q, v) (Pinocchio free flyer,
+docs/conventions.md), controls u = (F_1..F_n [N], tau_1..tau_nj [N m]).  The objective over N
+steps of dt = T / N is
 
     J = sum_k dt ( w_F ||F_k - F_h||^2 + w_tau ||tau_k - tau_h||^2 + w_v ||v_k||^2
                    + w_a ||a_k||^2 )                                 (effort, smoothness)
         + sum_targets ( w_p ||p_ee(x_k) - p*||^2 + w_R ||R_ee(x_k) - R*||_F^2 )
         + w_vN ||v_N||^2  (+ w_T T for a free final time)
 
-with F_h, tau_h the static hover equilibrium (:func:`ocp.model.hover_controls`) and a_k the
+with F_h, tau_h the static hover equilibrium (:func:`ocp.model.hover`) and a_k the
 generalised acceleration (the smoothness term: stage-wise, so every solver keeps the stage
-structure).  Bounds: F_min <= F_j <= F_max (from 0 <= W_j <= W_max: F_max = b W_max^2),
-|tau_i| <= tau_max, joint angles, tilt (angle between z_B and Z), body height above a floor
+structure).  Bounds: F_min <= F_j <= F_max per thruster (default: the layout's, for the
+paper 0 <= W_j <= W_max: F_max = b W_max^2), |tau_i| <= tau_max (default: the vehicle's
+joint limits), joint angles, tilt (angle between z_B and Z), body height above a floor
 (the end effector may go lower, down to ``ee_floor``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from qm_pin.errors import QmPinError
 from qm_pin.params import TABLE_II, Params
 
-from .model import NX, hover_state
+from qm_pin.thrusters import paper_layout
+
+from .actuation import ThrusterActuation
+from .vehicle import Vehicle
 
 
 class OcpError(QmPinError):
@@ -66,13 +73,15 @@ class Weights:
 
 @dataclass(frozen=True)
 class Bounds:
-    """Box and path bounds; None switches one off."""
+    """Box and path bounds; None switches a path bound off.  Thrust and torque limits left
+    None are the actuation's (per thruster from the layout, per joint from the vehicle):
+    :class:`Problem` fills them in, so ``problem.bounds`` always holds the limits in use."""
 
-    thrust_min: float = 0.0                   #: N per rotor (0 <= W_j)
-    thrust_max: float = 3.7                   #: N per rotor (W_j <= W_max)
-    torque_max: float = 0.5                   #: N m per joint
-    joint_min: tuple[float, float] | None = None  #: rad (th1, th2)
-    joint_max: tuple[float, float] | None = None  #: rad
+    thrust_min: float | tuple[float, ...] | None = None  #: N, all rotors or one per rotor
+    thrust_max: float | tuple[float, ...] | None = None  #: N
+    torque_max: float | tuple[float, ...] | None = None  #: N m, all joints or one per joint
+    joint_min: tuple[float, ...] | None = None  #: rad, one per joint
+    joint_max: tuple[float, ...] | None = None  #: rad
     tilt_max: float | None = None             #: rad, angle between z_B and Z
     body_floor: float | None = None           #: m, lowest height of B's origin
     ee_floor: float | None = None             #: m, lowest height of the end effector
@@ -92,7 +101,7 @@ class Problem:
     horizon: float = 2.0                      #: T, s (initial guess if free_time)
     knots: int = 50                           #: N
     params: Params = TABLE_II
-    x0: tuple[float, ...] = field(default_factory=lambda: tuple(hover_state()))
+    x0: tuple[float, ...] | None = None       #: default: the vehicle at rest at its q0
     weights: Weights = Weights()
     bounds: Bounds = Bounds()
     step: str = "euler"                       #: 'euler' (semi-implicit) or 'rk4'
@@ -100,13 +109,46 @@ class Problem:
     free_time: bool = False                   #: optimise T within time_bounds
     time_bounds: tuple[float, float] = (0.2, 10.0)
     name: str = "custom"
+    vehicle: Vehicle | None = None            #: default: Vehicle.from_params(params)
+    actuation: ThrusterActuation | None = None  #: default: the paper's rotors and arm
 
     def __post_init__(self) -> None:
+        paper = Vehicle.from_params(self.params)
+        if self.vehicle is None or (self.vehicle.params is not None
+                                    and self.vehicle.params != self.params):
+            # the paper's vehicle (re-derived when params change), with the paper's rotors
+            old = self.actuation
+            object.__setattr__(self, "vehicle", paper)
+            if old is None or old.layout.name == paper_layout(self.params).name:
+                tmax = paper.torque_max if old is None else old.torque_max
+                object.__setattr__(self, "actuation",
+                                   ThrusterActuation(paper_layout(self.params), tmax))
+        if self.actuation is None:
+            raise OcpError(f"vehicle '{self.vehicle.name}' needs its thruster actuation "
+                           f"(Problem(actuation=...))")
+        object.__setattr__(self, "bounds", _resolved(self.bounds, self.actuation))
+        if self.x0 is None:
+            object.__setattr__(self, "x0", tuple(self.vehicle.neutral_state()))
+        else:
+            object.__setattr__(self, "x0", tuple(float(v) for v in np.ravel(self.x0)))
         validate(self)
 
     @property
     def dt(self) -> float:
         return self.horizon / self.knots
+
+    @property
+    def nx(self) -> int:
+        return self.vehicle.nx
+
+    @property
+    def nu(self) -> int:
+        return self.actuation.nu
+
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lb, ub) on u: the bounds' overrides, else the actuation's limits."""
+        b = self.bounds
+        return self.actuation.bounds(b.thrust_min, b.thrust_max, b.torque_max)
 
     def with_(self, **changes) -> "Problem":
         """A copy with some fields changed (validated again)."""
@@ -119,14 +161,29 @@ def validate(pb: Problem) -> None:
         raise OcpError(f"the number of knots must be >= 2, got {pb.knots}")
     if not (math.isfinite(pb.horizon) and pb.horizon > 0):
         raise OcpError(f"the horizon must be a positive number of seconds, got {pb.horizon}")
-    if len(pb.x0) != NX or not np.all(np.isfinite(pb.x0)):
-        raise OcpError(f"the initial state must be {NX} finite numbers (q, v)")
+    veh, act = pb.vehicle, pb.actuation
+    if act.nv != veh.nv:
+        raise OcpError(f"the actuation drives {act.n_joints} joints but vehicle '{veh.name}' "
+                       f"has {veh.n_joints}")
+    if len(pb.x0) != veh.nx or not np.all(np.isfinite(pb.x0)):
+        raise OcpError(f"the initial state must be {veh.nx} finite numbers (q, v)")
     if not pb.targets:
         raise OcpError("the problem has no end-effector target")
     b = pb.bounds
-    if b.thrust_max <= b.thrust_min or b.thrust_min < 0:
+    try:
+        lb, ub = pb.control_bounds()
+    except ValueError:
+        raise OcpError(f"thrust bounds need one value or {act.n_thrusters} (one per "
+                       f"thruster), torque bounds one or {act.n_joints}") from None
+    f_lo, f_hi = lb[act.thrust], ub[act.thrust]
+    if np.any(f_hi <= f_lo) or np.any(f_lo < 0) or not np.all(np.isfinite(np.r_[lb, ub])):
         raise OcpError(f"thrust bounds must satisfy 0 <= min < max, got "
-                       f"[{b.thrust_min}, {b.thrust_max}] N")
+                       f"[{_fmt(f_lo)}, {_fmt(f_hi)}] N")
+    if np.any(ub[act.torque] <= 0):
+        raise OcpError(f"joint torque bounds must be positive, got {_fmt(ub[act.torque])} N m")
+    for name, lim in (("joint_min", b.joint_min), ("joint_max", b.joint_max)):
+        if lim is not None and len(lim) != veh.n_joints:
+            raise OcpError(f"{name} needs {veh.n_joints} angles (one per joint), got {len(lim)}")
     for t in pb.targets:
         _validate_target(t, pb)
 
@@ -144,6 +201,30 @@ def _validate_target(t: EndEffectorTarget, pb: Problem) -> None:
         R = np.asarray(t.orientation, dtype=float)
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
             raise OcpError("end-effector orientation must be a 3x3 rotation matrix")
+
+
+def _resolved(b: Bounds, act: ThrusterActuation) -> Bounds:
+    """``b`` with thrust and torque limits left None filled from the actuation (a number when
+    every thruster or joint has the same limit, else one per thruster or joint)."""
+    lb, ub = act.bounds()
+
+    def value(a: np.ndarray):
+        return float(a[0]) if np.all(a == a[0]) else tuple(float(v) for v in a)
+
+    changes = {}
+    if b.thrust_min is None:
+        changes["thrust_min"] = value(lb[act.thrust])
+    if b.thrust_max is None:
+        changes["thrust_max"] = value(ub[act.thrust])
+    if b.torque_max is None:
+        changes["torque_max"] = value(ub[act.torque])
+    return replace(b, **changes) if changes else b
+
+
+def _fmt(a: np.ndarray) -> str:
+    """One number when all entries agree, else the list."""
+    a = np.atleast_1d(a)
+    return f"{a[0]:g}" if np.all(a == a[0]) else str([float(f"{v:.4g}") for v in a])
 
 
 def rotation_from_rpy_deg(roll: float, pitch: float, yaw: float) -> np.ndarray:

@@ -16,10 +16,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from qm_pin.kinematics import ee_pose_I_from_q
-
 from . import costs
-from .model import NQ, step_function
+from .model import discrete_step
 from .problem import Problem
 from .transcription import path_constraints
 
@@ -32,8 +30,8 @@ class Solution:
     """Optimal (or best-found) motion and the solver's honest report."""
 
     problem: Problem
-    X: np.ndarray              #: (N+1, 17) states (q, v)
-    U: np.ndarray              #: (N, 6) controls (F1..F4 N, tau1 tau2 N m)
+    X: np.ndarray              #: (N+1, nx) states (q, v)
+    U: np.ndarray              #: (N, nu) controls (thrusts N, joint torques N m)
     horizon: float             #: T, s
     solver: str
     status: str                #: the solver's own status word
@@ -48,11 +46,21 @@ class Solution:
 
     @property
     def q(self) -> np.ndarray:
-        return self.X[:, :NQ]
+        return self.X[:, :self.problem.vehicle.nq]
 
     @property
     def v(self) -> np.ndarray:
-        return self.X[:, NQ:]
+        return self.X[:, self.problem.vehicle.nq:]
+
+    @property
+    def thrust(self) -> np.ndarray:
+        """(N, n_thrusters) thruster forces, N."""
+        return self.U[:, self.problem.actuation.thrust]
+
+    @property
+    def joint_torque(self) -> np.ndarray:
+        """(N, n_joints) joint torques, N m."""
+        return self.U[:, self.problem.actuation.torque]
 
     def ee_position(self) -> np.ndarray:
         """(N+1, 3) end-effector positions p_ee_I, m."""
@@ -87,14 +95,14 @@ class Solution:
             "max_dynamics_defect": float(self.max_defect()),
             "max_bound_violation": float(viol), "active_bounds": active,
             "horizon_s": float(self.horizon), "knots": int(self.problem.knots),
-            "step": self.problem.step, **self.extra,
+            "step": self.problem.step, "vehicle": self.problem.vehicle.name,
+            "n_thrusters": int(self.problem.actuation.n_thrusters), **self.extra,
         }
 
 
 def _ee_function(pb: Problem) -> ca.Function:
-    q = ca.SX.sym("q", NQ)
-    _, p_ee_I = ee_pose_I_from_q(pb.params, q)
-    return ca.Function("p_ee", [q], [p_ee_I]).map(pb.knots + 1)
+    q = ca.SX.sym("q", pb.vehicle.nq)
+    return ca.Function("p_ee", [q], [pb.vehicle.ee_position(q)]).map(pb.knots + 1)
 
 
 def evaluate_cost(pb: Problem, X: np.ndarray, U: np.ndarray, horizon: float) -> float:
@@ -111,14 +119,16 @@ def evaluate_cost(pb: Problem, X: np.ndarray, U: np.ndarray, horizon: float) -> 
 
 def max_dynamics_defect(pb: Problem, X: np.ndarray, U: np.ndarray, horizon: float) -> float:
     """max_k |x_{k+1} - F(x_k, u_k, dt)|_inf with the problem's step (collocation included)."""
-    F = step_function(pb.params, pb.step).map(pb.knots)
+    F = discrete_step(pb.vehicle, pb.actuation, pb.step).map(pb.knots)
     Xn = np.array(F(X[:-1].T, U.T, horizon / pb.knots)).T
     return float(np.abs(Xn - X[1:]).max())
 
 
 def bound_report(pb: Problem, X: np.ndarray, U: np.ndarray) -> tuple[float, list[str]]:
     """(largest bound violation, names of active bounds) measured on the solution."""
-    b = pb.bounds
+    b, act, joints = pb.bounds, pb.actuation, pb.vehicle.joint_q
+    lb, ub = pb.control_bounds()
+    f_max = float(np.max(ub[act.thrust]))
     viol, active = 0.0, []
 
     def check(name: str, slack: np.ndarray, scale: float) -> None:
@@ -127,13 +137,14 @@ def bound_report(pb: Problem, X: np.ndarray, U: np.ndarray) -> tuple[float, list
         if np.any(slack <= ACTIVE_TOL * max(scale, 1.0)):
             active.append(name)
 
-    check("thrust_min", U[:, :4] - b.thrust_min, b.thrust_max)
-    check("thrust_max", b.thrust_max - U[:, :4], b.thrust_max)
-    check("torque_max", b.torque_max - np.abs(U[:, 4:6]), b.torque_max)
+    check("thrust_min", U[:, act.thrust] - lb[act.thrust], f_max)
+    check("thrust_max", ub[act.thrust] - U[:, act.thrust], f_max)
+    check("torque_max", ub[act.torque] - np.abs(U[:, act.torque]),
+          float(np.max(ub[act.torque])))
     if b.joint_min is not None:
-        check("joint_min", X[:, 7:9] - np.asarray(b.joint_min), math.pi)
+        check("joint_min", X[:, joints] - np.asarray(b.joint_min), math.pi)
     if b.joint_max is not None:
-        check("joint_max", np.asarray(b.joint_max) - X[:, 7:9], math.pi)
+        check("joint_max", np.asarray(b.joint_max) - X[:, joints], math.pi)
     names = [n for n, on in (("tilt_max", b.tilt_max), ("body_floor", b.body_floor),
                              ("ee_floor", b.ee_floor)) if on is not None]
     if names:
@@ -150,8 +161,10 @@ def save(sol: Solution, out_dir: str | Path) -> dict[str, Path]:
     paths = {"npz": out / "trajectory.npz", "summary": out / "summary.json",
              "figure": out / "trajectory.png"}
     targets = np.array([tg.position for tg in sol.problem.targets], dtype=float)
-    np.savez(paths["npz"], t=sol.t, q=sol.q, v=sol.v, thrust=sol.U[:, :4],
-             joint_torque=sol.U[:, 4:6], ee_position=sol.ee_position(), targets=targets)
+    veh = sol.problem.vehicle
+    np.savez(paths["npz"], t=sol.t, q=sol.q, v=sol.v, thrust=sol.thrust,
+             joint_torque=sol.joint_torque, ee_position=sol.ee_position(), targets=targets,
+             vehicle=np.array(veh.name), urdf_sha256=np.array(veh.urdf_sha256))
     paths["summary"].write_text(json.dumps(sol.summary(), indent=2) + "\n", encoding="utf-8")
     from .plots import plot_solution
 

@@ -100,6 +100,11 @@ def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
 
     from qm_pin.sim import SimConfig, save_results, simulate
 
+    if sol.problem.vehicle.params is None:
+        from .problem import OcpError
+
+        raise OcpError(f"--track needs the paper's vehicle (its controller and plant); "
+                       f"'{sol.problem.vehicle.name}' has none")
     reference = OptimalReference(sol)
 
     class _Config(SimConfig):
@@ -107,7 +112,7 @@ def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
             return reference
 
     cfg = _Config(duration=sol.horizon, t_final=sol.horizon, dt=dt, settle=0.0,
-                  xy_feedback=xy_feedback, params=sol.problem.params)
+                  xy_feedback=xy_feedback, params=sol.problem.vehicle.params)
     result = simulate(cfg)
     report = _compare(sol, result.arrays, result.summary["status"])
     if out_dir is not None:

@@ -2,7 +2,8 @@
 
 Decision vector, in stage order (what fatrop's structure detection expects):
 ``w = [x_0, u_0, x_1, u_1, ..., u_{N-1}, x_N]`` (+ collocation states, + T if free), with
-x = (q, v) the 17-vector of the free flyer (unit quaternion kept by the steps).
+x = (q, v) the state of the vehicle's free flyer and joints (unit quaternion kept by the
+steps); every size comes from ``pb.vehicle`` and ``pb.actuation``.
 
 * ``multiple shooting``: ``x_{k+1} = F(x_k, u_k, dt)`` with F the semi-implicit Euler or RK4
   step of :mod:`ocp.model`;
@@ -23,10 +24,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from qm_pin.kinematics import ee_pose_I_from_q
-
 from . import costs
-from .model import NQ, NU, NX, hover_controls, ode_function, step_function
+from .lie import BASE_NQ
+from .model import discrete_step, hover, ode
 from .problem import OcpError, Problem
 
 TRANSCRIPTIONS = ("shooting", "collocation")
@@ -43,13 +43,13 @@ class Nlp:
     lbg: np.ndarray
     ubg: np.ndarray
     equality: list[bool]
-    x_index: np.ndarray            #: (N+1, 17) positions of x_k in w
-    u_index: np.ndarray            #: (N, 6) positions of u_k in w
+    x_index: np.ndarray            #: (N+1, nx) positions of x_k in w
+    u_index: np.ndarray            #: (N, nu) positions of u_k in w
     time_index: int | None = None  #: position of T in w (free final time)
     extra: dict = field(default_factory=dict)
 
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float | None]:
-        """(X (N+1, 17), U (N, 6), T or None) from a decision vector."""
+        """(X (N+1, nx), U (N, nu), T or None) from a decision vector."""
         w = np.asarray(w, dtype=float).ravel()
         T = None if self.time_index is None else float(w[self.time_index])
         return w[self.x_index], w[self.u_index], T
@@ -100,19 +100,13 @@ class _Builder:
         self.ubg.append(np.full(expr.shape[0], np.inf))
 
 
-def _u_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
-    b = pb.bounds
-    lb = np.r_[[b.thrust_min] * 4, [-b.torque_max] * 2]
-    ub = np.r_[[b.thrust_max] * 4, [b.torque_max] * 2]
-    return lb, ub
-
-
 def _x_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
-    lb, ub = np.full(NX, -np.inf), np.full(NX, np.inf)
+    nx, joints = pb.vehicle.nx, pb.vehicle.joint_q
+    lb, ub = np.full(nx, -np.inf), np.full(nx, np.inf)
     if pb.bounds.joint_min is not None:
-        lb[7:9] = pb.bounds.joint_min
+        lb[joints] = pb.bounds.joint_min
     if pb.bounds.joint_max is not None:
-        ub[7:9] = pb.bounds.joint_max
+        ub[joints] = pb.bounds.joint_max
     return lb, ub
 
 
@@ -121,12 +115,12 @@ def path_constraints(pb: Problem, x) -> list:
     b = pb.bounds
     out = []
     if b.tilt_max is not None:
-        quat = x[3:7]
+        quat = x[3:BASE_NQ]         # R_IB[2, 2] = 1 - 2 (qx^2 + qy^2)
         out.append(1 - 2 * (quat[0] ** 2 + quat[1] ** 2) - math.cos(b.tilt_max))
     if b.body_floor is not None:
         out.append(x[2] - b.body_floor)
     if b.ee_floor is not None:
-        _, p_ee_I = ee_pose_I_from_q(pb.params, x[:NQ])
+        p_ee_I = pb.vehicle.ee_position(x[:pb.vehicle.nq])
         out.append(p_ee_I[2] - b.ee_floor)
     return out
 
@@ -147,7 +141,9 @@ def transcribe(pb: Problem, method: str = "shooting") -> Nlp:
     N = pb.knots
     P = costs.knot_parameters(pb)
     r_run, r_term = costs.running_residual(pb), costs.terminal_residual(pb)
-    u_lb, u_ub = _u_bounds(pb)
+    u_lb, u_ub = pb.control_bounds()
+    NX, NU = pb.vehicle.nx, pb.actuation.nu
+    F = discrete_step(pb.vehicle, pb.actuation, pb.step)
     x_lb, x_ub = _x_bounds(pb)
     T = ca.MX(pb.horizon)
     xs, us, x_idx, u_idx, coll_idx = [], [], [], [], []
@@ -164,7 +160,7 @@ def transcribe(pb: Problem, method: str = "shooting") -> Nlp:
         u_idx.append(idx)
         J += ca.sumsqr(r_run(xs[k], u, dt, P[k]))
         if method == "shooting":
-            x_end = step_function(pb.params, pb.step)(xs[k], u, dt)
+            x_end = F(xs[k], u, dt)
         else:
             x_end = _collocation_interval(B, pb, xs[k], u, dt, k, coll_idx)
         x, idx = B.var(f"x{k + 1}", NX, x_lb, x_ub)
@@ -178,7 +174,7 @@ def transcribe(pb: Problem, method: str = "shooting") -> Nlp:
         B.geq0(g)
     J += ca.sumsqr(r_term(xs[N], P[N]))
     if pb.stationary_final:
-        B.eq(xs[N][NQ:])
+        B.eq(xs[N][pb.vehicle.nq:])
     time_index = None
     if pb.free_time:
         B.w.append(time_sym)
@@ -209,10 +205,10 @@ def _collocation_interval(B: _Builder, pb: Problem, x_start, u, dt, k: int, coll
         dbasis = np.polyder(basis)
         for r in range(d + 1):
             C[j, r] = dbasis(tau[r])
-    f = ode_function(pb.params)
+    f = ode(pb.vehicle, pb.actuation)
     xc = []
     for j in range(d):
-        v, idx = B.var(f"xc{k}_{j}", NX)
+        v, idx = B.var(f"xc{k}_{j}", pb.vehicle.nx)
         xc.append(v)
         coll_idx.append((idx, k))
     x_end = D[0] * x_start
@@ -230,5 +226,5 @@ def initial_guess(pb: Problem, nlp: Nlp, X: np.ndarray | None = None,
     if X is None:
         X = np.tile(np.asarray(pb.x0), (N + 1, 1))
     if U is None:
-        U = np.tile(np.clip(hover_controls(pb.params), *_u_bounds(pb)), (N, 1))
+        U = np.tile(np.clip(hover(pb.vehicle, pb.actuation), *pb.control_bounds()), (N, 1))
     return nlp.pack(X, U, pb.horizon if pb.free_time else None)

@@ -46,16 +46,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--xy-feedback", nargs=2, type=float, metavar=("KP", "KD"),
                    help="with --track: outer X/Y position loop gains (paper: none)")
     other = p.add_argument_group(
-        "another vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; the reach "
-        "problem with the canonical weights, IPOPT; builds the generator on first use)")
+        "the vehicle (default: the paper's quadrotor on its hand-derived model); every option "
+        "above applies to every vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; "
+        "builds the generator on first use)")
     other.add_argument("--urdf", metavar="FILE", help="URDF of the vehicle (free-flyer root)")
     other.add_argument("--thrusters", metavar="TOML",
-                       help="its thruster layout (see qm_pin.pincasadi.thrusters."
-                            "layout_from_toml)")
+                       help="its thruster layout (see qm_pin.thrusters.layout_from_toml)")
     other.add_argument("--ee", metavar="FRAME", help="end-effector frame of the URDF")
     other.add_argument("--vehicle", choices=("borinot",),
                        help="a vehicle of example-robot-data with a known layout")
     p.set_defaults(func=run)
+
+
+def build_vehicle(args: argparse.Namespace, params: Params):
+    """(vehicle, actuation) chosen by --vehicle or --urdf/--thrusters/--ee, else None."""
+    from ocp.vehicles import from_files, vehicle_named
+
+    if args.vehicle and (args.urdf or args.thrusters or args.ee):
+        raise QmPinError("give either --vehicle or --urdf/--thrusters/--ee, not both")
+    if args.vehicle or args.urdf or args.thrusters or args.ee:
+        if args.params:
+            raise QmPinError("--params sets the paper's vehicle; with --urdf/--vehicle the URDF "
+                             "and the thruster layout define the vehicle")
+        if args.track:
+            raise QmPinError("--track needs the paper's vehicle (its controller and plant); "
+                             "drop --urdf/--vehicle or --track")
+    if args.vehicle:
+        return vehicle_named(args.vehicle, params)
+    if args.urdf or args.thrusters or args.ee:
+        if not (args.urdf and args.thrusters and args.ee):
+            raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
+        return from_files(args.urdf, args.thrusters, args.ee)
+    return None
 
 
 def build_problem(args: argparse.Namespace):
@@ -66,12 +88,14 @@ def build_problem(args: argparse.Namespace):
     from ocp.problem import rotation_from_rpy_deg
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
+    chosen = build_vehicle(args, params)
+    model = {} if chosen is None else {"vehicle": chosen[0], "actuation": chosen[1]}
     if args.knots is not None and args.knots < 2:
         raise OcpError(f"--knots must be >= 2, got {args.knots}")
     if args.horizon is not None and not (math.isfinite(args.horizon) and args.horizon > 0):
         raise OcpError(f"--horizon must be a positive number of seconds, got {args.horizon}")
     pb = PROBLEMS[args.problem](knots=args.knots or 50, horizon=args.horizon or 2.0,
-                                step=args.step, params=params)
+                                step=args.step, params=params, **model)
     final = pb.targets[-1]
     if args.target is not None:
         final = replace(final, position=tuple(args.target))
@@ -95,13 +119,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.max_iter < 1:
         raise QmPinError(f"--max-iter must be >= 1, got {args.max_iter}")
-    if args.urdf or args.thrusters or args.ee or args.vehicle:
-        return run_other_vehicle(args)
     pb = build_problem(args)
     outcome = optimize(pb, args.solver, args.out, method=args.transcription,
                        max_iter=args.max_iter, html=not args.no_html)
     s = outcome.solution.summary()
-    print(f"{pb.name}: solver {s['solver']} status {s['status']}, {s['iterations']} "
+    label = pb.name if pb.vehicle.params is not None else f"{pb.name} ({pb.vehicle.name})"
+    print(f"{label}: solver {s['solver']} status {s['status']}, {s['iterations']} "
           f"iterations, {s['solve_time_s']:.3f} s; cost {s['cost']:.6g}; end-effector error "
           f"{s['ee_final_error_m']:.3g} m; max constraint violation "
           f"{s['max_constraint_violation']:.2g}; active bounds: "
@@ -120,54 +143,4 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {path}")
         if not report.status.startswith("ok"):
             raise QmPinError(f"closed-loop tracking stopped: {report.status}")
-    return 0
-
-
-_PAPER_ONLY = ("orientation", "via", "free_time", "stationary", "thrust_max", "tilt_max",
-               "floor", "track", "params")
-
-
-def run_other_vehicle(args: argparse.Namespace) -> int:
-    """The reach problem on a URDF + thruster layout (or --vehicle), qm_pin.pincasadi."""
-    import json
-    from pathlib import Path
-
-    import numpy as np
-
-    from ..pincasadi import pinocchio_functions
-    from ..pincasadi.reach import ReachProblem, solve_reach
-    from ..pincasadi.thrusters import layout_from_toml
-    from ..pincasadi.vehicles import borinot_vehicle, urdf_vehicle
-
-    given = [f"--{n.replace('_', '-')}" for n in _PAPER_ONLY if getattr(args, n)]
-    if args.problem != "canonical" or args.solver not in ("auto", "ipopt") or given:
-        raise QmPinError("with --urdf/--vehicle only --target, --horizon, --knots, --max-iter "
-                         f"and --out apply (got {', '.join(given) or args.problem})")
-    if args.vehicle:
-        veh = borinot_vehicle()
-    elif not (args.urdf and args.thrusters and args.ee):
-        raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
-    else:
-        funcs = pinocchio_functions(args.urdf, "free-flyer", (args.ee,))
-        veh = urdf_vehicle(funcs, layout_from_toml(args.thrusters), args.ee)
-    pb = ReachProblem(**{k: v for k, v in (("target", tuple(args.target or ())),
-                                          ("horizon", args.horizon), ("knots", args.knots))
-                         if v})
-    sol = solve_reach(veh, pb, max_iter=args.max_iter)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    ee = np.array([np.array(veh.ee(q)).ravel() for q in sol.Q])
-    err = float(np.linalg.norm(sol.ee_final - sol.target))
-    n = veh.n_thrusters
-    np.savez(out / "trajectory.npz", t=sol.t, q=sol.Q, v=sol.V, thruster_force=sol.U[:, :n],
-             joint_torque=sol.U[:, n:], ee_position=ee, targets=sol.target[None])
-    summary = {"vehicle": sol.vehicle, "status": sol.status, "success": sol.success,
-               "iterations": sol.iterations, "solve_time_s": sol.solve_time_s,
-               "cost": sol.cost, "ee_final_error_m": err}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    print(sol.summary())
-    print(f"wrote {out / 'trajectory.npz'}\nwrote {out / 'summary.json'}")
-    if not sol.success:
-        raise QmPinError(f"the reach problem was not solved: IPOPT {sol.status}, end-effector "
-                         f"error {err:.3g} m (results written to {out})")
     return 0

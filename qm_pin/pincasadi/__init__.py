@@ -79,7 +79,7 @@ class PinFunctions:
         return self.frames[name](q)[0]
 
 
-def _read_urdf(urdf: str | Path) -> str:
+def read_urdf(urdf: str | Path) -> str:
     """URDF text of a path, or ``urdf`` itself when it is already XML text."""
     if isinstance(urdf, str) and urdf.lstrip().startswith("<"):
         return urdf
@@ -112,7 +112,7 @@ def pinocchio_functions(urdf: str | Path, root: str = "free-flyer",
     Raises :class:`PinCasadiUnavailable` (what is missing) when no compiler or header is found,
     :class:`~qm_pin.errors.ModelError` for a bad URDF or an unknown frame.
     """
-    xml = _read_urdf(urdf)
+    xml = read_urdf(urdf)
     model = parse_model(xml, root)
     frames = tuple(frames)
     for name in frames:

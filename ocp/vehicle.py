@@ -1,0 +1,196 @@
+"""The vehicle model of the OCP: dimensions, forward dynamics, configuration manifold, frames.
+
+A :class:`Vehicle` is what every transcription and solver reads about the multibody system,
+as Crocoddyl's ``StateMultibody`` + ``DifferentialActionModelFreeFwdDynamics`` (its
+actuation is separate: :mod:`ocp.actuation`).  Coordinates are Pinocchio's free flyer
+(docs/conventions.md): ``q = [p_I (3), quat_IB (x, y, z, w), joints (n_j)]``,
+``v = [v_B, w_B, joint rates]``, so ``nq = 7 + n_j`` and ``nv = 6 + n_j`` (one-dof joints
+only: revolute or prismatic), and the state x = (q, v) has ``nx = nq + nv`` entries and a
+tangent space of ``ndx = 2 nv``.
+
+Two constructors:
+
+* :meth:`Vehicle.from_params` (the default of :class:`ocp.problem.Problem`): the paper's
+  hand-derived, validated model (:func:`qm_pin.dynamics.exact_functions`, end effector by
+  the DH chain of :func:`qm_pin.kinematics.ee_pose_I_from_q`);
+* :meth:`Vehicle.from_urdf`: any URDF through :mod:`qm_pin.pincasadi` (Pinocchio's ABA and
+  frame kinematics as CasADi Functions; builds the generator on first use).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from qm_pin.errors import ModelError
+from qm_pin.params import TABLE_II, Params
+
+from . import lie
+
+
+@dataclass(frozen=True, eq=False)
+class Vehicle:
+    """A free-flying multibody system with one end-effector frame (see module docstring).
+
+    ``fd(q, v, tau) -> a`` forward dynamics, ``nle(q, v) -> b`` (M a + b = tau),
+    ``ee_pose(q) -> (R_I_ee, p_ee_I)``; ``q0`` the start configuration (level, at the
+    origin, joints at their neutral value); ``torque_max`` the joints' effort limits (N m).
+    ``key`` identifies the model's content (used by the on-disk caches of compiled code).
+    """
+
+    name: str
+    nq: int
+    nv: int
+    fd: ca.Function
+    nle: ca.Function
+    ee_pose: ca.Function
+    ee_frame: str
+    q0: tuple[float, ...]
+    torque_max: tuple[float, ...]
+    key: str
+    urdf_xml: str = ""
+    params: Params | None = None   #: set for the paper's hand-derived model
+
+    def __post_init__(self) -> None:
+        if self.nv < lie.BASE_NV or self.nq != self.nv + 1:
+            raise ModelError(f"vehicle '{self.name}': the OCP needs a free-flyer root and "
+                             f"one-dof joints (nq = nv + 1), got nq = {self.nq}, "
+                             f"nv = {self.nv}")
+
+    # ------------------------------------------------------------------ dimensions
+    @property
+    def nx(self) -> int:
+        return self.nq + self.nv
+
+    @property
+    def ndx(self) -> int:
+        return 2 * self.nv
+
+    @property
+    def n_joints(self) -> int:
+        return self.nv - lie.BASE_NV
+
+    @property
+    def joint_q(self) -> slice:
+        """Slice of the joint angles in q (and in x)."""
+        return slice(lie.BASE_NQ, self.nq)
+
+    @property
+    def urdf_sha256(self) -> str:
+        return hashlib.sha256(self.urdf_xml.encode()).hexdigest() if self.urdf_xml else ""
+
+    # ------------------------------------------------------------------ manifold
+    def integrate(self, q, dq):
+        """q (+) dq (SE(3) base, Euclidean joints): :func:`ocp.lie.integrate`."""
+        return lie.integrate(q, dq)
+
+    def retract(self, x, dx):
+        """x (+) dx on the state (q, v) with dx in the tangent space (ndx)."""
+        return ca.vertcat(lie.integrate(x[:self.nq], dx[:self.nv]), x[self.nq:] + dx[self.nv:])
+
+    def tangent_map(self, x):
+        """ndx x nx first-order map of an ambient state change to the tangent at x."""
+        return lie.tangent_map(x[:self.nq], self.nv)
+
+    def configuration_rate(self, q, v):
+        """dq/dt of the ambient configuration vector (for RK4 and collocation)."""
+        return lie.configuration_rate(q, v)
+
+    def neutral_state(self) -> np.ndarray:
+        """x = (q0, 0): at rest at the start configuration (nx)."""
+        return np.r_[np.asarray(self.q0, dtype=float), np.zeros(self.nv)]
+
+    # ------------------------------------------------------------------ frames
+    def ee_position(self, q):
+        """p_ee_I(q), m."""
+        return self.ee_pose(q)[1]
+
+    def ee_jacobian(self, q):
+        """d p_ee_I / d dq (3 x nv) in the tangent space at q (world-aligned, m per unit)."""
+        kind = ca.SX if isinstance(q, ca.SX) else ca.MX
+        dq = kind.sym("dq", self.nv)
+        p = self.ee_pose(self.integrate(q, dq))[1]
+        return ca.substitute(ca.jacobian(p, dq), dq, kind.zeros(self.nv))
+
+    def gravity(self, q) -> np.ndarray:
+        """Generalised gravity g(q) = nle(q, 0) (nv), N and N m."""
+        return np.array(self.nle(q, np.zeros(self.nv))).ravel()
+
+    # ------------------------------------------------------------------ constructors
+    @staticmethod
+    def from_params(p: Params = TABLE_II) -> "Vehicle":
+        """The paper's vehicle on the hand-derived model (cached per Params)."""
+        return _paper_vehicle(p)
+
+    @staticmethod
+    def from_urdf(urdf: str | Path, ee_frame: str, name: str = "",
+                  torque_max=None) -> "Vehicle":
+        """Any URDF on a free-flyer root, through :mod:`qm_pin.pincasadi`.
+
+        ``torque_max`` (N m, scalar or per joint) defaults to the URDF's effort limits.
+        Raises :class:`~qm_pin.errors.ModelError` naming the file and the frame or joint.
+        """
+        return _urdf_vehicle(str(urdf), ee_frame, name,
+                             None if torque_max is None else tuple(np.ravel(torque_max)))
+
+
+#: Joint torque limit of the paper's arm (N m), the OCP's default |tau_i| bound.
+PAPER_TORQUE_MAX = 0.5
+
+
+@lru_cache(maxsize=8)
+def _paper_vehicle(p: Params) -> Vehicle:
+    from qm_pin.dynamics import exact_functions
+    from qm_pin.kinematics import ee_pose_I_from_q
+    from qm_pin.robot import load_robot
+
+    f = exact_functions(p)
+    nq, nv = f["fd"].size1_in(0), f["fd"].size1_in(1)
+    q = ca.SX.sym("q", nq)
+    R_I_ee, p_ee_I = ee_pose_I_from_q(p, q)
+    ee = ca.Function("ee_pose", [q], [R_I_ee, p_ee_I], ["q"], ["R_I_ee", "p_ee_I"])
+    q0 = np.zeros(nq)
+    q0[lie.BASE_NQ - 1] = 1.0      # identity quaternion (x, y, z, w)
+    return Vehicle(name="paper quadrotor", nq=nq, nv=nv, fd=f["fd"], nle=f["b"], ee_pose=ee,
+                   ee_frame="ee", q0=tuple(q0),
+                   torque_max=(PAPER_TORQUE_MAX,) * (nv - lie.BASE_NV),
+                   key=f"params:{p!r}", urdf_xml=load_robot(p).urdf_xml, params=p)
+
+
+@lru_cache(maxsize=8)
+def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
+    import pinocchio as pin
+
+    from qm_pin.pincasadi import parse_model, pinocchio_functions, read_urdf
+
+    xml = read_urdf(urdf)
+    label = "URDF text" if urdf.lstrip().startswith("<") else urdf
+    try:
+        model = parse_model(xml, "free-flyer")
+    except ModelError as exc:
+        raise ModelError(f"{label}: {exc}") from None
+    if not model.existFrame(ee_frame):
+        raise ModelError(f"{label}: no frame named '{ee_frame}' (the --ee frame)")
+    for j in range(2, model.njoints):
+        if model.joints[j].nq != 1 or model.joints[j].nv != 1:
+            raise ModelError(f"{label}: joint '{model.names[j]}' is not a one-dof revolute "
+                             f"or prismatic joint (the OCP's joints are Euclidean)")
+    funcs = pinocchio_functions(xml, "free-flyer", (ee_frame,))
+    q = ca.SX.sym("q", funcs.nq)
+    p_W, R_WF = funcs.frames[ee_frame](q)[0:2]
+    ee = ca.Function("ee_pose", [q], [R_WF, p_W], ["q"], ["R_I_ee", "p_ee_I"])
+    n_j = funcs.nv - lie.BASE_NV
+    tmax = (np.asarray(model.effortLimit[lie.BASE_NV:], dtype=float) if torque_max is None
+            else np.broadcast_to(np.asarray(torque_max, dtype=float), (n_j,)))
+    if np.any(~np.isfinite(tmax)) or np.any(tmax <= 0):
+        raise ModelError(f"{label}: joint effort limits must be positive and finite, got "
+                         f"{tmax.tolist()} N m (pass torque_max)")
+    return Vehicle(name=name or model.name or Path(urdf).stem, nq=funcs.nq, nv=funcs.nv,
+                   fd=funcs.aba, nle=funcs.nle, ee_pose=ee, ee_frame=ee_frame,
+                   q0=tuple(pin.neutral(model)), torque_max=tuple(float(t) for t in tmax),
+                   key=f"urdf:{funcs.urdf_sha256}:{ee_frame}", urdf_xml=xml)

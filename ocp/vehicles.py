@@ -1,0 +1,53 @@
+"""Ready-made (vehicle, actuation) pairs: the paper's quadrotor, Borinot, or any URDF + layout.
+
+* ``paper``: the hand-derived model of ``Params`` and the paper's "+" rotors (the default);
+* ``borinot``: example-robot-data's Borinot hexarotor flying arm (URDF through
+  :mod:`qm_pin.pincasadi`; rotors :func:`qm_pin.thrusters.borinot_layout`; URDF effort limits);
+* :func:`from_files`: a URDF, a thruster TOML (:func:`qm_pin.thrusters.layout_from_toml`)
+  and an end-effector frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from qm_pin.params import TABLE_II, Params
+from qm_pin.thrusters import borinot_layout, layout_from_toml
+
+from .actuation import ThrusterActuation, actuation_for, paper_actuation
+from .vehicle import Vehicle
+
+VEHICLES = ("paper", "borinot")
+BORINOT_URDF = "robots/borinot_description/urdf/borinot_flying_arm_2.urdf"
+BORINOT_EE = "flying_arm_2__ee"
+
+
+def borinot_urdf() -> Path:
+    """Path of example-robot-data's Borinot flying arm URDF."""
+    from qm_pin.errors import ModelError
+    from qm_pin.robot import package_dirs
+
+    for share in package_dirs():
+        path = Path(share) / "example-robot-data" / BORINOT_URDF
+        if path.is_file():
+            return path
+    raise ModelError("example-robot-data's Borinot URDF is not installed "
+                     "(pip install example-robot-data)")
+
+
+def vehicle_named(name: str, p: Params = TABLE_II) -> tuple[Vehicle, ThrusterActuation]:
+    """(vehicle, actuation) of one of :data:`VEHICLES`."""
+    if name == "paper":
+        return Vehicle.from_params(p), paper_actuation(p)
+    if name == "borinot":
+        veh = Vehicle.from_urdf(borinot_urdf(), BORINOT_EE, "Borinot")
+        return veh, actuation_for(borinot_layout(), veh)
+    raise ValueError(f"unknown vehicle '{name}' (choose {', '.join(VEHICLES)})")
+
+
+def from_files(urdf: str | Path, thrusters: str | Path, ee_frame: str,
+               name: str = "") -> tuple[Vehicle, ThrusterActuation]:
+    """(vehicle, actuation) of a URDF, its thruster layout file and end-effector frame."""
+    layout = layout_from_toml(thrusters)
+    veh = Vehicle.from_urdf(urdf, ee_frame, name or Path(str(urdf)).stem)
+    return veh, actuation_for(layout, veh)
