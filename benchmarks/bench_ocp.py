@@ -41,8 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ocp import canonical, demining  # noqa: E402
-from ocp.model import NQ, acceleration_function, hover_controls  # noqa: E402
-from qm_pin.actuation import ROTOR_POSITIONS_D, YAW_SIGNS  # noqa: E402
+from ocp.model import acceleration, hover  # noqa: E402
 
 from machine import machine  # noqa: E402  (benchmarks/machine.py)
 
@@ -56,16 +55,47 @@ DEFAULT_CROC = os.environ.get("QM_PIN_CROC_PYTHON", "/tmp/qm-pin-croc/bin/python
 
 def croc_config(pb) -> dict:
     """The problem as crocoddyl_problem.py reads it."""
-    p, b, w = pb.params, pb.bounds, pb.weights
+    w, act = pb.weights, pb.actuation
     tg = pb.targets[-1]
+    lb, ub = pb.control_bounds()
     return {"knots": pb.knots, "horizon": pb.horizon, "x0": list(pb.x0),
-            "u_hover": hover_controls(p).tolist(), "target": list(tg.position),
+            "u_hover": hover(pb.vehicle, act).tolist(), "target": list(tg.position),
             "weight_position": tg.weight_position,
             "weights": {"thrust": w.thrust, "torque": w.torque, "velocity": w.velocity,
                         "final_velocity": w.final_velocity},
-            "thrust_min": b.thrust_min, "thrust_max": b.thrust_max, "torque_max": b.torque_max,
-            "rotor_positions": (np.asarray(ROTOR_POSITIONS_D) * p.d).tolist(),
-            "yaw_signs": list(YAW_SIGNS), "ctorque": p.Kd / p.b, "threads": CROC_THREADS[0]}
+            "thrust_min": lb[act.thrust].tolist(), "thrust_max": ub[act.thrust].tolist(),
+            "torque_max": ub[act.torque].tolist(), **urdf_config(pb.vehicle),
+            **rotor_config(pb.actuation.layout), "threads": CROC_THREADS[0]}
+
+
+def urdf_config(vehicle) -> dict:
+    """The URDF Crocoddyl loads (the committed one for the paper's hand model; else the
+    vehicle's own text, written once under the temp folder by its hash) and the EE frame."""
+    if vehicle.params is not None:
+        return {"ee_frame": vehicle.ee_frame}
+    import tempfile
+
+    path = Path(tempfile.gettempdir()) / f"qm_pin_bench_{vehicle.urdf_sha256[:16]}.urdf"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(vehicle.urdf_xml, encoding="utf-8")
+        os.replace(tmp, path)
+    return {"urdf": str(path), "ee_frame": vehicle.ee_frame}
+
+
+def rotor_config(layout) -> dict:
+    """Rotor positions (m, in B), yaw signs (-spin) and c_m / c_f of a thruster layout (all
+    thrust axes +z_B: what crocoddyl_problem.py's Thrusters take)."""
+    for t in layout.thrusters:
+        if tuple(t.axis_B) != (0.0, 0.0, 1.0):
+            raise SystemExit(f"bench_ocp: Crocoddyl's thrusters here push along +z_B; "
+                             f"'{layout.name}' has a tilted rotor")
+    ratios = {t.c_m / t.c_f for t in layout.thrusters}
+    if len(ratios) != 1:
+        raise SystemExit(f"bench_ocp: '{layout.name}' has rotors with different c_m / c_f")
+    return {"rotor_positions": [list(t.position_B) for t in layout.thrusters],
+            "yaw_signs": [-float(t.spin) for t in layout.thrusters],
+            "ctorque": ratios.pop()}
 
 
 class Croc:
@@ -100,18 +130,20 @@ class Croc:
 def check_models(croc: Croc, pb, seed: int = 0) -> float:
     """Largest |a_croc - a_ours| over hover and seeded random states; stops if > 1e-8."""
     rng = np.random.default_rng(seed)
-    xs, us = [np.asarray(pb.x0)], [hover_controls(pb.params)]
+    veh, act = pb.vehicle, pb.actuation
+    lb, ub = pb.control_bounds()
+    xs, us = [np.asarray(pb.x0)], [hover(veh, act)]
     for _ in range(5):
         quat = rng.normal(size=4)
         quat /= np.linalg.norm(quat)
-        x = np.r_[rng.uniform(-1, 1, 3), quat, rng.uniform(-np.pi, np.pi, 2),
-                  rng.uniform(-2, 2, 8)]
+        x = np.r_[rng.uniform(-1, 1, 3), quat, rng.uniform(-np.pi, np.pi, veh.n_joints),
+                  rng.uniform(-2, 2, veh.nv)]
         xs.append(x)
-        us.append(np.r_[rng.uniform(0, 3.7, 4), rng.uniform(-0.5, 0.5, 2)])
+        us.append(rng.uniform(lb, ub))
     out = croc.ask({"cmd": "check", "problem": croc_config(pb), "x": [x.tolist() for x in xs],
                     "u": [u.tolist() for u in us]})
-    acc = acceleration_function(pb.params)
-    ours = [np.array(acc(x[:NQ], x[NQ:], u)).ravel() for x, u in zip(xs, us, strict=True)]
+    acc, nq = acceleration(veh, act), veh.nq
+    ours = [np.array(acc(x[:nq], x[nq:], u)).ravel() for x, u in zip(xs, us, strict=True)]
     err = max(float(np.abs(np.asarray(a) - o).max()) for a, o in zip(out["a"], ours,
                                                                     strict=True))
     hover_acc = float(np.abs(ours[0]).max())
@@ -180,7 +212,7 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
     rec = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": 300, "repeats": 0,
                     "warmup": 0, "record": True})
     if ours == "gn":
-        costs_ours, _ = ours_record(pb)
+        costs_ours, _ = ours_record(pb, max_iter=1000)
     else:
         _, ref = time_ipopt(pb, 1, 0)
         costs_ours = [ref.cost()]
@@ -265,6 +297,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--croc-threads", type=int, default=1,
                     help="OMP_NUM_THREADS of the Crocoddyl process (ours is single-threaded)")
     ap.add_argument("--skip-box", action="store_true", help="skip the active-bounds problem")
+    ap.add_argument("--skip-canonical", action="store_true", help="skip the canonical problem")
+    ap.add_argument("--borinot", nargs="*", type=int, metavar="N",
+                    help="also the canonical reach on Borinot (six rotors) at these N "
+                         "(default 50; builds the Pinocchio-CasADi generator on first use)")
     ap.add_argument("--json", help="also write every figure as JSON")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
@@ -274,15 +310,23 @@ def main(argv: list[str] | None = None) -> int:
     CROC_THREADS[0] = args.croc_threads
     croc = Croc(args.croc_python, args.croc_threads)
     try:
-        check_models(croc, canonical())
-        results = {"machine": machine(), "canonical": [], "box": []}
+        results = {"machine": machine(), "canonical": [], "box": [], "borinot": []}
+        if args.borinot is not None:
+            bench_borinot(croc, args, results)
+        if args.skip_canonical:
+            args.knots = []
+        else:
+            check_models(croc, canonical())
         for N in args.knots:
             results["canonical"].append(bench_problem(croc, canonical(knots=N), args.repeats,
                                                       args.warmup, args.blocks))
-        print(format_rows("canonical problem (README): median wall time of a solve at the "
-                          "same accuracy (cost within 1e-6 of the best)", results["canonical"]))
+        if args.knots:
+            print(format_rows("canonical problem (README): median wall time of a solve at the "
+                              "same accuracy (cost within 1e-6 of the best)",
+                              results["canonical"]))
         rows = results["canonical"]
-        print(f"time growth exponent in N (1 = linear): ours gn {growth(rows, 't_ours')}, "
+        if rows:
+            print(f"time growth exponent in N (1 = linear): ours gn {growth(rows, 't_ours')}, "
               f"Crocoddyl {growth(rows, 't_croc')}")
         if not args.skip_box:
             pb = box_reach(knots=50)
@@ -297,6 +341,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float) + "\n")
     return 0
+
+
+def bench_borinot(croc: Croc, args, results: dict) -> None:
+    """gn against BoxFDDP on Borinot's canonical reach (same Problem as the paper's)."""
+    from ocp.vehicles import vehicle_named
+
+    vehicle, actuation = vehicle_named("borinot")
+    check_models(croc, canonical(vehicle=vehicle, actuation=actuation))
+    for N in args.borinot or [50]:
+        pb = canonical(knots=N, vehicle=vehicle, actuation=actuation)
+        results["borinot"].append(bench_problem(croc, pb, args.repeats, args.warmup,
+                                                args.blocks))
+    print(format_rows("Borinot canonical reach (six rotors, 2-joint arm): median wall time at "
+                      "the same accuracy", results["borinot"]))
 
 
 def box_reach(knots: int = 50):

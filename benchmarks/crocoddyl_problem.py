@@ -10,9 +10,10 @@ environment and talks to it by JSON lines on stdin/stdout:
     {"cmd": "quit"}
 
 The model is built from the committed urdf/qm_pin.urdf on a free-flyer root.  Actuation:
-ActuationModelFloatingBaseThrusters with four Thrusters ("+" layout of geometry.md: rotor j
-at d * ROTOR_POSITIONS_D[j], drag torque coefficient Kd / b, spin direction from the yaw
-sign), which also passes the two joint torques through.  Costs (Crocoddyl's quadratic
+ActuationModelFloatingBaseThrusters with the problem's thrusters (bench_ocp.rotor_config of
+the problem's layout: for the paper qm_pin.thrusters.paper_layout, the "+" rotors; drag
+torque coefficient c_m / c_f = Kd / b, spin direction from the yaw sign), which also passes
+the joint torques through.  Costs (Crocoddyl's quadratic
 activation is 0.5 ||r||^2_W, so every weight is doubled to give the README's J):
 
     running:  dt (||F - F_h||^2 + 10 ||tau - tau_h||^2 + 0.01 ||v||^2)
@@ -36,20 +37,30 @@ import pinocchio as pin
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "qm_pin.urdf"
 
 
-def build_model() -> pin.Model:
-    return pin.buildModelFromUrdf(str(URDF), pin.JointModelFreeFlyer())
+_MODELS: dict[str, pin.Model] = {}
+
+
+def build_model(cfg: dict | None = None) -> pin.Model:
+    """The problem's URDF (cfg["urdf"], default the committed urdf/qm_pin.urdf), free flyer."""
+    path = str((cfg or {}).get("urdf") or URDF)
+    if path not in _MODELS:
+        _MODELS[path] = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
+    return _MODELS[path]
 
 
 def actuation(state, cfg: dict):
     """Four thrusters (+ layout) and the two joint torques, as in ocp.model.thrust_map."""
     thrusters = []
-    for pos, yaw_sign in zip(cfg["rotor_positions"], cfg["yaw_signs"], strict=True):
+    n = len(cfg["rotor_positions"])
+    f_lo = np.broadcast_to(np.asarray(cfg["thrust_min"], dtype=float), (n,))
+    f_hi = np.broadcast_to(np.asarray(cfg["thrust_max"], dtype=float), (n,))
+    for pos, yaw_sign, lo, hi in zip(cfg["rotor_positions"], cfg["yaw_signs"], f_lo, f_hi,
+                                     strict=True):
         M = pin.SE3(np.eye(3), np.asarray(pos, dtype=float))
         # Crocoddyl 3.2.1: a CW thruster gives +ctorque * F about z_B, a CCW one -ctorque * F
         # (checked by bench_ocp.check_models against ocp.model.thrust_map).
         kind = crocoddyl.ThrusterType.CW if yaw_sign > 0 else crocoddyl.ThrusterType.CCW
-        thrusters.append(crocoddyl.Thruster(M, cfg["ctorque"], kind,
-                                            cfg["thrust_min"], cfg["thrust_max"]))
+        thrusters.append(crocoddyl.Thruster(M, cfg["ctorque"], kind, float(lo), float(hi)))
     return crocoddyl.ActuationModelFloatingBaseThrusters(state, thrusters)
 
 
@@ -61,9 +72,10 @@ def differential_models(model: pin.Model, cfg: dict):
     x_ref = np.asarray(cfg["x0"], dtype=float)
     u_ref = np.asarray(cfg["u_hover"], dtype=float)
     w = cfg["weights"]
-    ee = model.getFrameId("ee")
+    ee = model.getFrameId(cfg.get("ee_frame", "ee"))
     run, term = crocoddyl.CostModelSum(state, nu), crocoddyl.CostModelSum(state, nu)
-    wu = 2.0 * np.r_[[w["thrust"]] * 4, [w["torque"]] * 2]
+    n_f, n_j = len(cfg["rotor_positions"]), nu - len(cfg["rotor_positions"])
+    wu = 2.0 * np.r_[[w["thrust"]] * n_f, [w["torque"]] * n_j]
     run.addCost("u", crocoddyl.CostModelResidual(
         state, crocoddyl.ActivationModelWeightedQuad(wu),
         crocoddyl.ResidualModelControl(state, u_ref)), 1.0)
@@ -81,8 +93,11 @@ def differential_models(model: pin.Model, cfg: dict):
     dams = []
     for costs in (run, term):
         dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs)
-        lb = np.r_[[cfg["thrust_min"]] * 4, [-cfg["torque_max"]] * 2]
-        ub = np.r_[[cfg["thrust_max"]] * 4, [cfg["torque_max"]] * 2]
+        def per(key: str, n: int) -> np.ndarray:
+            return np.broadcast_to(np.asarray(cfg[key], dtype=float), (n,))
+
+        lb = np.r_[per("thrust_min", n_f), -per("torque_max", n_j)]
+        ub = np.r_[per("thrust_max", n_f), per("torque_max", n_j)]
         dam.u_lb, dam.u_ub = lb, ub
         dams.append(dam)
     return dams
@@ -148,7 +163,7 @@ def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
     data = model.createData()
     xN = np.array(solver.xs[-1])
     pin.framesForwardKinematics(model, data, xN[:model.nq])
-    p_ee = data.oMf[model.getFrameId("ee")].translation
+    p_ee = data.oMf[model.getFrameId(cfg.get("ee_frame", "ee"))].translation
     return {"times_s": times, "iterations": int(solver.iter), "cost": float(solver.cost),
             "costs": rec.costs if rec else [],
             "ee_final_error_m": float(np.linalg.norm(p_ee - np.asarray(cfg["target"]))),
@@ -156,11 +171,11 @@ def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
 
 
 def main() -> int:
-    model = build_model()
     for line in sys.stdin:
         msg = json.loads(line)
         if msg["cmd"] == "quit":
             break
+        model = build_model(msg["problem"])
         if msg["cmd"] == "check":
             out = check(model, msg["problem"], msg["x"], msg["u"])
         else:

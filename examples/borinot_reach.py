@@ -1,15 +1,12 @@
-"""End-effector reach on Borinot (example-robot-data's hexarotor flying arm) with Pinocchio's
-own algorithms as CasADi Functions (qm_pin.pincasadi), and the same problem on the paper's
-vehicle, once on those Functions and once on the hand-derived model.
+"""End-effector reach on Borinot (example-robot-data's hexarotor flying arm) and on the paper's
+vehicle, through the one OCP layer of ``ocp`` (Pinocchio's algorithms in CasADi for the URDFs).
 
-    python examples/borinot_reach.py [--out DIR] [--target X Y Z] [--skip-paper]
+    python examples/borinot_reach.py [--out DIR] [--target X Y Z] [--solver gn|ipopt] [--skip-paper]
 
-The first run builds the C++ generator (a few minutes, once per environment; needs g++ and
-``pip install cmeel-urdfdom-headers``).  Writes DIR/borinot_reach.npz (t, q (K, 9),
-ee_position, ee_desired, targets, thruster_force (K-1, 6) N, joint_torque (K-1, 2) N m) and,
-for the paper's vehicle, DIR/paper_reach.npz in the viewer's results contract plus its HTML
-animation when qm_pin.viewer is available (the viewer draws the paper's vehicle only, so
-Borinot's results get no HTML).
+Builds the Pinocchio-CasADi generator on first use (a few minutes).  Writes DIR/borinot/ and,
+unless --skip-paper, DIR/paper_urdf/ and DIR/paper_hand/ (trajectory.npz, summary.json,
+trajectory.png) and prints the costs: on the paper's vehicle the URDF model and the
+hand-derived model give the same optimum.
 """
 
 from __future__ import annotations
@@ -18,36 +15,24 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
+from ocp import canonical, solve
+from ocp.results import save
+from ocp.vehicles import from_files, vehicle_named
 from qm_pin.errors import QmPinError
-from qm_pin.pincasadi.reach import ReachProblem, ReachSolution, Vehicle, solve_reach
-from qm_pin.pincasadi.vehicles import borinot_vehicle, hand_model_vehicle, paper_vehicle
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def ee_track(veh: Vehicle, sol: ReachSolution) -> np.ndarray:
-    """End-effector position p_ee_W (K, 3) along the solution, m."""
-    return np.array([np.array(veh.ee(q)).ravel() for q in sol.Q])
-
-
-def save(path: Path, veh: Vehicle, sol: ReachSolution, paper: bool) -> None:
-    """Results npz; the paper's vehicle in the viewer's contract (thrust (K-1, 4))."""
-    n = veh.n_thrusters
-    data = {"t": sol.t, "q": sol.Q, "ee_position": ee_track(veh, sol),
-            "ee_desired": np.tile(sol.target, (len(sol.t), 1)), "targets": sol.target[None],
-            "joint_torque": sol.U[:, n:]}
-    data["thrust" if paper else "thruster_force"] = sol.U[:, :n]
-    np.savez(path, **data)
-    print(f"wrote {path}")
-
-
-def export(npz: Path) -> None:
-    try:
-        from qm_pin.viewer import export_html
-    except ImportError as exc:
-        print(f"note: no HTML animation (qm_pin.viewer unavailable: {exc})")
-        return
-    print(f"wrote {export_html(npz, npz.with_suffix('.html'))}")
+def run(name: str, model: tuple, target, solver: str, out: Path) -> float:
+    vehicle, actuation = model
+    pb = canonical(target=target, vehicle=vehicle, actuation=actuation)
+    sol = solve(pb, solver)
+    s = sol.summary()
+    print(f"{name}: {s['solver']} {s['status']}, {s['iterations']} iterations, "
+          f"J = {s['cost']:.9g}, end-effector error {s['ee_final_error_m']:.2e} m")
+    for path in save(sol, out / name).values():
+        print(f"wrote {path}")
+    return s["cost"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,29 +40,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results", help="output folder (default results/)")
     ap.add_argument("--target", type=float, nargs=3, default=(0.6, -0.3, 0.4),
                     metavar=("X", "Y", "Z"), help="end-effector target in the world, m")
+    ap.add_argument("--solver", choices=("gn", "ipopt"), default="gn")
     ap.add_argument("--skip-paper", action="store_true", help="only Borinot")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    pb = ReachProblem(target=tuple(args.target))
     try:
-        veh = borinot_vehicle()
-        sol = solve_reach(veh, pb)
-        print(sol.summary())
-        save(out / "borinot_reach.npz", veh, sol, paper=False)
+        run("borinot", vehicle_named("borinot"), args.target, args.solver, out)
         if not args.skip_paper:
-            pin_veh, hand_veh = paper_vehicle(), hand_model_vehicle()
-            pin_sol, hand_sol = solve_reach(pin_veh, pb), solve_reach(hand_veh, pb)
-            print(pin_sol.summary())
-            print(hand_sol.summary())
-            gap = abs(pin_sol.cost - hand_sol.cost)
-            print(f"paper vehicle: |J_pinocchio - J_hand| = {gap:.2e}")
-            save(out / "paper_reach.npz", pin_veh, pin_sol, paper=True)
-            export(out / "paper_reach.npz")
+            urdf = from_files(ROOT / "urdf" / "qm_pin.urdf",
+                              ROOT / "examples" / "paper_thrusters.toml", "ee")
+            J_urdf = run("paper_urdf", urdf, args.target, args.solver, out)
+            J_hand = run("paper_hand", vehicle_named("paper"), args.target, args.solver, out)
+            print(f"paper vehicle: |J_urdf - J_hand| = {abs(J_urdf - J_hand):.2e}")
     except QmPinError as exc:
         print(f"borinot_reach: error: {exc}", file=sys.stderr)
         return 2
-    return 0 if sol.success else 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -7,17 +7,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from qm_pin.lie import euler_zyx_deg
+
 if TYPE_CHECKING:  # pragma: no cover
     from .results import Solution
 
 
 def _euler_deg(q: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles (phi, theta, psi), degrees, of the base quaternions (x, y, z, w)."""
-    x, y, z, w = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-    phi = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.degrees(np.c_[phi, theta, psi])
+    """ZYX Euler angles, degrees, of the base quaternions (:func:`qm_pin.lie.euler_zyx_deg`)."""
+    return euler_zyx_deg(q)
 
 
 def plot_solution(sol: "Solution", path: str | Path) -> Path:

@@ -32,6 +32,7 @@ from qm_pin.params import TABLE_II, Params
 from qm_pin.thrusters import paper_layout
 
 from .actuation import ThrusterActuation
+from .model import hover
 from .vehicle import Vehicle
 
 
@@ -169,6 +170,7 @@ def validate(pb: Problem) -> None:
         raise OcpError(f"the initial state must be {veh.nx} finite numbers (q, v)")
     if not pb.targets:
         raise OcpError("the problem has no end-effector target")
+    hover(veh, act)          # ActuationError when the thrusters cannot hold the vehicle
     b = pb.bounds
     try:
         lb, ub = pb.control_bounds()

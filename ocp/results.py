@@ -161,10 +161,15 @@ def save(sol: Solution, out_dir: str | Path) -> dict[str, Path]:
     paths = {"npz": out / "trajectory.npz", "summary": out / "summary.json",
              "figure": out / "trajectory.png"}
     targets = np.array([tg.position for tg in sol.problem.targets], dtype=float)
-    veh = sol.problem.vehicle
-    np.savez(paths["npz"], t=sol.t, q=sol.q, v=sol.v, thrust=sol.thrust,
-             joint_torque=sol.joint_torque, ee_position=sol.ee_position(), targets=targets,
-             vehicle=np.array(veh.name), urdf_sha256=np.array(veh.urdf_sha256))
+    veh, layout = sol.problem.vehicle, sol.problem.actuation.layout
+    arrays = dict(t=sol.t, q=sol.q, v=sol.v, thrust=sol.thrust, joint_torque=sol.joint_torque,
+                  ee_position=sol.ee_position(), targets=targets, vehicle=np.array(veh.name),
+                  urdf_sha256=np.array(veh.urdf_sha256))
+    if veh.params is None:          # another vehicle: what the viewer needs to draw it
+        arrays.update(urdf_xml=np.array(veh.urdf_xml),
+                      thruster_position_B=np.array([t.position_B for t in layout.thrusters]),
+                      thruster_axis_B=np.array([t.axis_B for t in layout.thrusters]))
+    np.savez(paths["npz"], **arrays)
     paths["summary"].write_text(json.dumps(sol.summary(), indent=2) + "\n", encoding="utf-8")
     from .plots import plot_solution
 

@@ -65,13 +65,13 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
 
 
 def _export_viewer(npz: Path, pb: Problem) -> str:
-    if pb.vehicle.params is None:
-        return (f"viewer page not yet drawn for vehicle '{pb.vehicle.name}' (only the paper's "
-                f"vehicle so far): no HTML written")
     try:
         from qm_pin.viewer import export_html
     except ImportError:
         return "qm_pin.viewer not available: no HTML written"
     html = npz.with_name("trajectory.html")
-    export_html(npz, html, params=pb.vehicle.params)
+    if pb.vehicle.params is None:   # the URDF and thrusters travel in the npz
+        export_html(npz, html)
+    else:
+        export_html(npz, html, params=pb.vehicle.params)
     return f"wrote {html}"

@@ -12,27 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from qm_pin.params import TABLE_II, Params
+from qm_pin.pincasadi.vehicles import BORINOT_EE, borinot_urdf
 from qm_pin.thrusters import borinot_layout, layout_from_toml
 
 from .actuation import ThrusterActuation, actuation_for, paper_actuation
 from .vehicle import Vehicle
 
 VEHICLES = ("paper", "borinot")
-BORINOT_URDF = "robots/borinot_description/urdf/borinot_flying_arm_2.urdf"
-BORINOT_EE = "flying_arm_2__ee"
-
-
-def borinot_urdf() -> Path:
-    """Path of example-robot-data's Borinot flying arm URDF."""
-    from qm_pin.errors import ModelError
-    from qm_pin.robot import package_dirs
-
-    for share in package_dirs():
-        path = Path(share) / "example-robot-data" / BORINOT_URDF
-        if path.is_file():
-            return path
-    raise ModelError("example-robot-data's Borinot URDF is not installed "
-                     "(pip install example-robot-data)")
 
 
 def vehicle_named(name: str, p: Params = TABLE_II) -> tuple[Vehicle, ThrusterActuation]:

@@ -14,29 +14,42 @@ and the rotors' gyroscopic moment ``(-Ir q W, +Ir p W, 0)`` with ``W = W1 - W2 +
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from . import _math as M
 from .params import Params
+from .thrusters import ROTOR_POSITIONS_D, YAW_SIGNS, paper_layout
 
-#: Rotor positions in B, in units of d, and the sign of each rotor in the yaw torque.
-ROTOR_POSITIONS_D = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-YAW_SIGNS = (-1.0, 1.0, -1.0, 1.0)
-#: Signs of W_j in the gyroscopic speed W (eq. 53).
-GYRO_SIGNS = (1.0, -1.0, 1.0, -1.0)
+#: Signs of W_j in the gyroscopic speed W (eq. 53): each rotor's spin (+1 counter-clockwise
+#: about z_B), the opposite of its drag moment's sign.
+GYRO_SIGNS = tuple(-s for s in YAW_SIGNS)
+
+__all__ = ["ROTOR_POSITIONS_D", "YAW_SIGNS", "GYRO_SIGNS", "mixer_matrix",
+           "wrench_from_speeds_squared", "gyroscopic_moment", "gyro_speed",
+           "generalized_force", "speeds_squared_from_wrench"]
 
 
 def mixer_matrix(p: Params) -> np.ndarray:
     """G of eq. (55), corrected: [T, Ta1, Ta2, Ta3] = G [W1^2, W2^2, W3^2, W4^2].
 
     The paper prints rows 2-3 garbled ("0 -d b 0 d b"); from eqs. 48-52 they are
-    d b (0, -1, 0, 1) and d b (-1, 0, 1, 0).
+    d b (0, -1, 0, 1) and d b (-1, 0, 1, 0).  Derived from the rotor layout
+    (:func:`qm_pin.thrusters.paper_layout`): column j is ``c_f [a_z, (r x a)_x, (r x a)_y]``
+    and ``-spin c_m a_z`` for rotor j (exactly b, +-d b, +-Kd for the "+" layout).
     """
-    b, d, k = p.b, p.d, p.Kd
-    return np.array([[b, b, b, b],
-                     [0.0, -d * b, 0.0, d * b],
-                     [-d * b, 0.0, d * b, 0.0],
-                     [-k, k, -k, k]])
+    return _mixer(p).copy()
+
+
+@lru_cache(maxsize=16)
+def _mixer(p: Params) -> np.ndarray:
+    cols = []
+    for t in paper_layout(p).thrusters:
+        r, a = np.asarray(t.position_B, dtype=float), np.asarray(t.axis_B, dtype=float)
+        m = np.cross(r, a)
+        cols.append([t.c_f * a[2], t.c_f * m[0], t.c_f * m[1], -t.spin * t.c_m * a[2]])
+    return np.array(cols, dtype=float).T
 
 
 def wrench_from_speeds_squared(p: Params, W2) -> tuple:

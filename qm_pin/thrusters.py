@@ -18,11 +18,16 @@ neglected (as in :func:`qm_pin.dynamics.exact_functions`'s ``fd_u``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-from .actuation import ROTOR_POSITIONS_D, YAW_SIGNS
 from .params import Params
+
+#: The paper's "+" layout (docs/conventions.md, eqs. 48-52), the one home of this fact: rotor
+#: j's position in B in units of d, and the sign of its drag moment about +z_B (eq. 52).
+ROTOR_POSITIONS_D = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+YAW_SIGNS = (-1.0, 1.0, -1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,7 @@ def rotor_speeds(layout: ThrusterLayout, f: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(np.asarray(f, float), 0.0, None) / c_f)
 
 
+@lru_cache(maxsize=16)
 def paper_layout(p: Params) -> ThrusterLayout:
     """The paper's "+" quadrotor (geometry.md; eqs. 48-52): rotor j at d ROTOR_POSITIONS_D[j].
 
@@ -174,3 +180,40 @@ def layout_from_toml(path) -> ThrusterLayout:
         except (TypeError, ValueError) as exc:
             raise ParameterError(f"{path}: thruster {j}: {exc}") from None
     return ThrusterLayout(str(data.get("name", path.stem)), tuple(thrusters))
+
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def layout_to_toml(layout: ThrusterLayout, header: str = "") -> str:
+    """TOML text of a layout that :func:`layout_from_toml` reads back to the same layout.
+
+    ``header`` lines are written first as comments.
+    """
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines.append(f'name = "{layout.name}"')
+    for t in layout.thrusters:
+        lines += ["", "[[thruster]]",
+                  f"position = [{', '.join(_num(c) for c in t.position_B)}]",
+                  f"axis = [{', '.join(_num(c) for c in t.axis_B)}]",
+                  f"spin = {t.spin}", f"c_f = {_num(t.c_f)}", f"c_m = {_num(t.c_m)}",
+                  f"f_min = {_num(t.f_min)}", f"f_max = {_num(t.f_max)}"]
+    return "\n".join(lines) + "\n"
+
+
+#: Header of examples/paper_thrusters.toml (``python -m qm_pin.thrusters > FILE`` writes it).
+PAPER_TOML_HEADER = ("The paper's \"+\" quadrotor (docs/conventions.md) as a thruster layout for "
+                     "qm-pin optimize --urdf.\nGenerated from Table II by qm_pin.thrusters."
+                     "paper_layout (python -m qm_pin.thrusters); f_max = b W_max^2.")
+
+
+def paper_toml(p: Params | None = None) -> str:
+    """The text of examples/paper_thrusters.toml: :func:`paper_layout` of Table II."""
+    from .params import TABLE_II
+
+    return layout_to_toml(paper_layout(TABLE_II if p is None else p), PAPER_TOML_HEADER)
+
+
+if __name__ == "__main__":
+    print(paper_toml(), end="")

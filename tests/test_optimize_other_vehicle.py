@@ -1,5 +1,5 @@
-"""`qm-pin optimize --urdf --thrusters --ee`: the reach problem on any URDF + thruster layout
-(qm_pin.pincasadi); on the paper's own URDF it finds the canonical optimum of `ocp`."""
+"""`qm-pin optimize --urdf --thrusters --ee`: the OCP of `ocp` on any URDF + thruster layout
+(qm_pin.pincasadi); on the paper's own URDF it finds the canonical optimum of the hand model."""
 
 from __future__ import annotations
 
@@ -56,4 +56,4 @@ def test_missing_pieces_are_named(capsys):
     assert main(["optimize", "--urdf", str(URDF)]) == 2
     assert "--urdf FILE, --thrusters TOML and --ee FRAME" in capsys.readouterr().err
     assert main(["optimize", "--vehicle", "borinot", "--track"]) == 2
-    assert "only --target, --horizon" in capsys.readouterr().err
+    assert "--track needs the paper's vehicle" in capsys.readouterr().err

@@ -30,6 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _math as M
+from .. import lie
 from ..actuation import generalized_force
 from ..errors import QmPinError
 from ..params import Params
@@ -128,36 +129,8 @@ class PinocchioPlant:
 
 
 # ----------------------------------------------------------------------------- CasADi
-def _series(theta2, c0: float, c1: float, c2: float, exact):
-    """``exact`` where theta^2 >= 1e-4, else its Taylor series c0 + c1 th^2 + c2 th^4."""
-    taylor = c0 + theta2 * (c1 + theta2 * c2)
-    return ca.if_else(theta2 < 1e-4, taylor, exact)
-
-
-def integrate_casadi(q, dq):
-    """pin.integrate of the free-flyer + 2 revolute joints, in CasADi.
-
-    ``q+ = q (+) dq``: base pose ``M0 exp6(dq[:6])`` (dq in the body frame, like v), the
-    quaternion as ``quat0 * exp(w/2)`` with Pinocchio's first-order renormalisation; joints
-    added.
-    """
-    v_lin, w = dq[0:3], dq[3:6]
-    th2 = ca.dot(w, w)
-    th = ca.sqrt(th2)
-    A = _series(th2, 0.5, -1.0 / 48.0, 1.0 / 3840.0, ca.sin(th / 2) / th)
-    B = _series(th2, 0.5, -1.0 / 24.0, 1.0 / 720.0, (1 - ca.cos(th)) / th2)
-    C = _series(th2, 1.0 / 6.0, -1.0 / 120.0, 1.0 / 5040.0, (th - ca.sin(th)) / (th2 * th))
-    cw = ca.cross(w, v_lin)
-    t_B = v_lin + B * cw + C * ca.cross(w, cw)  # V(w) v_lin, SE(3) left Jacobian
-    R0 = M.quat_to_R(q[3], q[4], q[5], q[6])
-    p_next = q[0:3] + ca.mtimes(R0, t_B)
-    e_xyz, e_w = A * w, ca.cos(th / 2)
-    q_xyz, q_w = q[3:6], q[6]
-    quat_xyz = q_w * e_xyz + e_w * q_xyz + ca.cross(q_xyz, e_xyz)
-    quat_w = q_w * e_w - ca.dot(q_xyz, e_xyz)
-    quat = ca.vertcat(quat_xyz, quat_w)
-    quat = quat * (3.0 - ca.dot(quat, quat)) / 2.0  # pinocchio firstOrderNormalize
-    return ca.vertcat(p_next, quat, q[7] + dq[6], q[8] + dq[7])
+#: pin.integrate of the free flyer + joints in CasADi: one home, :mod:`qm_pin.lie`.
+integrate_casadi = lie.integrate_pinocchio
 
 
 def casadi_step(p: Params, cfg: PlantConfig, fd: ca.Function, q, v, W_m, W_cmd, tau_joint,

@@ -67,7 +67,13 @@ def show_motion(vis: meshcat.Visualizer, results: ResultsSource, speed: float = 
                 play: bool = True) -> Motion:
     """Draw a results file (path or arrays) on ``vis`` and load it as an animation."""
     motion = results if isinstance(results, Motion) else load_motion(results, params)
-    scene = build_scene(vis, params, frames=frames)
+    if motion.urdf_xml is None:
+        scene = build_scene(vis, params, frames=frames)
+    else:                           # another vehicle: its own URDF meshes and thrusters
+        from .scene import Rotors, urdf_robot
+
+        scene = build_scene(vis, params, frames=frames, robot=urdf_robot(motion.urdf_xml),
+                            rotors=Rotors(motion.rotor_positions, motion.rotor_axes))
     play_motion(scene, motion, fps=fps, speed=speed, play=play)
     return motion
 

@@ -32,7 +32,10 @@ def draw_motion(scene: Scene, motion: Motion) -> None:
         if markers is not None and len(markers):
             draw_markers(vis, name, markers, COLORS[name])
             pts.append(markers)
-    pts.append(robot_points(scene.robot, motion.q[0], scene.robot.params))
+    if scene.rotors is None:
+        pts.append(robot_points(scene.robot, motion.q[0], scene.robot.params))
+    else:
+        pts.append(robot_points(scene.robot, motion.q[0], rotors=scene.rotors))
     frame_camera(vis, np.vstack(pts))
 
 

@@ -13,6 +13,12 @@ frame I (Z up):
   time rows: the last row is held), or ``rotor_speed`` (K, 4) rad/s with thrust
   ``Params.b * W**2``.  ``thrust`` wins when both are present.
 
+Another vehicle (any URDF with thrusters: what ``qm-pin optimize --urdf/--vehicle`` writes)
+adds ``urdf_xml`` (the URDF text, drawn with its own meshes), ``thruster_position_B`` and
+``thruster_axis_B`` (n, 3) (rotor centres and thrust axes in the base frame B, m); then ``q``
+is (K, nq) of that URDF on a free-flyer root, ``thrust`` (K or K-1, n) and ``ee_position``
+is required.
+
 Other arrays (``v``, ``joint_torque``, ``desired``, ...) are ignored.
 """
 
@@ -45,7 +51,10 @@ class Motion:
     ee_desired: np.ndarray | None = None  #: (K, 3) desired end-effector path in I, m
     targets: np.ndarray | None = None  #: (M, 3) target markers in I, m
     via_points: np.ndarray | None = None  #: (M, 3) via-point markers in I, m
-    thrust: np.ndarray | None = None  #: (K, 4) rotor thrusts, N
+    thrust: np.ndarray | None = None  #: (K, n) rotor thrusts, N
+    urdf_xml: str | None = None  #: another vehicle's URDF (None: the paper's, from Params)
+    rotor_positions: np.ndarray | None = None  #: (n, 3) rotor centres in B, m (other vehicle)
+    rotor_axes: np.ndarray | None = None  #: (n, 3) thrust axes in B (other vehicle)
 
     @property
     def duration(self) -> float:
@@ -62,6 +71,8 @@ def load_motion(source: ResultsSource, params: Params = TABLE_II) -> Motion:
     arrays = dict(source) if isinstance(source, Mapping) else _read_npz(Path(source))
     t = _time(arrays, name)
     k = len(t)
+    if "urdf_xml" in arrays:
+        return _other_vehicle(arrays, name, t)
     q = _configurations(arrays, name, k)
     ee = _optional(arrays, "ee_position", name, (k, 3), "m, end-effector path in I")
     if ee is None:
@@ -73,6 +84,30 @@ def load_motion(source: ResultsSource, params: Params = TABLE_II) -> Motion:
         via_points=_markers(arrays, "via_points", name),
         thrust=_thrust(arrays, name, k, params),
     )
+
+
+def _other_vehicle(arrays: Mapping[str, Any], name: str, t: np.ndarray) -> Motion:
+    """A motion of a URDF vehicle with its own thrusters (see the module docstring)."""
+    from ..robot import build_model_from_xml
+
+    k = len(t)
+    xml = str(np.asarray(arrays["urdf_xml"]))
+    nq = build_model_from_xml(xml, f"{name}: 'urdf_xml'").nq
+    positions = _markers(arrays, "thruster_position_B", name)
+    axes = _markers(arrays, "thruster_axis_B", name)
+    if positions is None or axes is None or positions.shape != axes.shape:
+        raise ResultsError(f"{name}: a URDF vehicle needs 'thruster_position_B' and "
+                           "'thruster_axis_B' of the same shape (n, 3)")
+    q = _configurations(arrays, name, k, nq)
+    ee = _optional(arrays, "ee_position", name, (k, 3), "m, end-effector path in I")
+    if ee is None:
+        raise ResultsError(f"{name}: a URDF vehicle needs 'ee_position' (K, 3), m in I")
+    return Motion(t=t, q=q, ee_position=ee,
+                  ee_desired=_optional(arrays, "ee_desired", name, (k, 3), "m, desired path"),
+                  targets=_markers(arrays, "targets", name),
+                  via_points=_markers(arrays, "via_points", name),
+                  thrust=_thrust(arrays, name, k, None, len(positions)),
+                  urdf_xml=xml, rotor_positions=positions, rotor_axes=axes)
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
@@ -125,11 +160,12 @@ def _time(arrays: Mapping[str, Any], name: str) -> np.ndarray:
     return t
 
 
-def _configurations(arrays: Mapping[str, Any], name: str, k: int) -> np.ndarray:
+def _configurations(arrays: Mapping[str, Any], name: str, k: int, nq: int = NQ) -> np.ndarray:
     q = _array(arrays, "q", name)
-    if q.shape != (k, NQ):
-        raise ResultsError(f"{name}: 'q' must have shape ({k}, {NQ}) "
-                           f"[x y z qx qy qz qw th1 th2] to match t, got {q.shape}")
+    if q.shape != (k, nq):
+        layout = "[x y z qx qy qz qw th1 th2]" if nq == NQ else "[x y z qx qy qz qw joints]"
+        raise ResultsError(f"{name}: 'q' must have shape ({k}, {nq}) "
+                           f"{layout} to match t, got {q.shape}")
     _check_finite(q, "q", name)
     norms = np.linalg.norm(q[:, 3:7], axis=1)
     if (norms < 1e-6).any():
@@ -166,16 +202,18 @@ def _markers(arrays: Mapping[str, Any], key: str, name: str) -> np.ndarray | Non
     return a
 
 
-def _thrust(arrays: Mapping[str, Any], name: str, k: int, params: Params
-            ) -> np.ndarray | None:
-    """(K, 4) thrusts in N from 'thrust' (K or K-1 rows) or 'rotor_speed' (K rows, rad/s)."""
+def _thrust(arrays: Mapping[str, Any], name: str, k: int, params: Params | None,
+            n: int = 4) -> np.ndarray | None:
+    """(K, n) thrusts in N from 'thrust' (K or K-1 rows) or 'rotor_speed' (K rows, rad/s)."""
     if "thrust" in arrays:
         f = _array(arrays, "thrust", name)
-        if f.ndim != 2 or f.shape[1] != 4 or len(f) not in (k, k - 1) or len(f) == 0:
-            raise ResultsError(f"{name}: 'thrust' (N) must have shape ({k}, 4) or "
-                               f"({k - 1}, 4), got {f.shape}")
+        if f.ndim != 2 or f.shape[1] != n or len(f) not in (k, k - 1) or len(f) == 0:
+            raise ResultsError(f"{name}: 'thrust' (N) must have shape ({k}, {n}) or "
+                               f"({k - 1}, {n}), got {f.shape}")
         _check_finite(f, "thrust", name)
         return np.vstack([f, f[-1:]]) if len(f) == k - 1 else f
+    if params is None:
+        return None
     w = _optional(arrays, "rotor_speed", name, (k, 4), "rad/s")
     return None if w is None else params.b * w ** 2
 

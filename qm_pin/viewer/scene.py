@@ -48,9 +48,10 @@ ROOT = "qm_pin"
 
 
 def rotor_positions(params: Params = TABLE_II) -> np.ndarray:
-    """(4, 3) rotor centres in B, m, rotors 1..4 of geometry.md."""
-    d = params.d
-    return np.array([[d, 0, 0], [0, -d, 0], [-d, 0, 0], [0, d, 0]], dtype=float)
+    """(n, 3) rotor centres in B, m: the paper's layout (:func:`qm_pin.thrusters.paper_layout`)."""
+    from ..thrusters import paper_layout
+
+    return np.array([t.position_B for t in paper_layout(params).thrusters], dtype=float)
 
 
 class _Placed(mg.Geometry):
@@ -75,6 +76,26 @@ def _along_z(inner: mg.Geometry, length: float) -> _Placed:
         np.pi / 2, [1, 0, 0]))
 
 
+@dataclass(frozen=True)
+class Rotors:
+    """Where the thrust arrows sit: rotor centres (n, 3, m) and unit thrust axes in B."""
+
+    positions_B: np.ndarray
+    axes_B: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.positions_B)
+
+
+def paper_rotors(params: Params = TABLE_II) -> Rotors:
+    """The paper's four rotors (:func:`qm_pin.thrusters.paper_layout`), thrust along +z_B."""
+    from ..thrusters import paper_layout
+
+    axes = np.array([t.axis_B for t in paper_layout(params).thrusters], dtype=float)
+    return Rotors(rotor_positions(params), axes)
+
+
 @dataclass
 class Scene:
     """A drawn system on one meshcat ``Visualizer`` (live server or recording window)."""
@@ -83,34 +104,54 @@ class Scene:
     robot: Robot
     viz: MeshcatVisualizer
     frames: bool = False
+    rotors: Rotors | None = None
 
     def display(self, q: np.ndarray, thrust: np.ndarray | None = None, target=None) -> None:
-        """Place the robot at ``q`` and the thrust arrows (N, 4 values or None: hidden)."""
+        """Place the robot at ``q`` and the thrust arrows (N, n values or None: hidden)."""
         target = self.vis if target is None else target
         saved, self.viz.viewer = self.viz.viewer, target
         try:
             self.viz.display(q)
         finally:
             self.viz.viewer = saved
-        _place_rotors(target, q, thrust)
+        _place_rotors(target, q, thrust, 4 if self.rotors is None else self.rotors.n)
+
+
+def urdf_robot(xml: str) -> Robot:
+    """A Robot (model and visual meshes, package:// paths through package_dirs) of a URDF text
+    on a free-flyer root, for drawing another vehicle (``params`` None)."""
+    from ..robot import build_model_from_xml, build_visual_model
+
+    model = build_model_from_xml(xml, "the vehicle's URDF")
+    return Robot(model=model, params=None, urdf_xml=xml,
+                 visual_model=build_visual_model(model, xml))
 
 
 def build_scene(vis: meshcat.Visualizer, params: Params = TABLE_II,
-                frames: bool = False) -> Scene:
-    """Robot, inertial frame, ground grid and rotor arrows on ``vis``."""
-    robot = load_robot(params, with_visuals=True)
+                frames: bool = False, robot: Robot | None = None,
+                rotors: Rotors | None = None) -> Scene:
+    """Robot, inertial frame, ground grid and rotor arrows on ``vis``.
+
+    Default: the paper's vehicle of ``params``; another vehicle gives its ``robot``
+    (:func:`urdf_robot`) and ``rotors``.
+    """
+    robot = load_robot(params, with_visuals=True) if robot is None else robot
     viz = MeshcatVisualizer(robot.model, visual_model=robot.visual_model)
     viz.initViewer(viewer=vis)
     viz.loadViewerModel(rootNodeName="pinocchio")
     if frames:
-        ids = [robot.frame_id(name) for name in TRIAD_FRAMES]
+        names = [n for n in TRIAD_FRAMES if robot.model.existFrame(n)]
+        ids = [robot.frame_id(name) for name in names]
         viz.displayFrames(True, frame_ids=ids, axis_length=FRAME_AXIS, axis_width=3)
     vis["/Grid"].set_property("visible", False)  # meshcat's grid: ours is under /meshcat
     vis["/Axes"].set_property("visible", False)
     vis[f"{ROOT}/inertial_frame"].set_object(mg.triad(0.3))
     _draw_ground(vis)
-    _draw_rotors(vis, params)
-    return Scene(vis=vis, robot=robot, viz=viz, frames=frames)
+    if rotors is None:
+        _draw_rotors(vis, params)
+    else:
+        _draw_rotors(vis, params, rotors)
+    return Scene(vis=vis, robot=robot, viz=viz, frames=frames, rotors=rotors)
 
 
 def _draw_ground(vis: meshcat.Visualizer) -> None:
@@ -123,28 +164,44 @@ def _draw_ground(vis: meshcat.Visualizer) -> None:
         mg.PointsGeometry(pts), mg.LineBasicMaterial(color=COLORS["ground"])))
 
 
-def _draw_rotors(vis: meshcat.Visualizer, params: Params) -> None:
+def _z_onto(axis: np.ndarray) -> np.ndarray:
+    """4x4 rotation taking +z onto the unit vector ``axis`` (identity for +z)."""
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    c = float(a[2])
+    k = np.cross([0.0, 0.0, 1.0], a)
+    s_ = float(np.linalg.norm(k))
+    if s_ < 1e-12:
+        return np.eye(4) if c > 0 else tf.rotation_matrix(np.pi, [1, 0, 0])
+    return tf.rotation_matrix(float(np.arctan2(s_, c)), k / s_)
+
+
+def _draw_rotors(vis: meshcat.Visualizer, params: Params, rotors: Rotors | None = None) -> None:
     material = mg.MeshLambertMaterial(color=COLORS["thrust"])
-    for j, p in enumerate(rotor_positions(params), start=1):
+    if rotors is None:
+        placements = [tf.translation_matrix(p) for p in rotor_positions(params)]
+    else:
+        placements = [tf.translation_matrix(p) @ _z_onto(a)
+                      for p, a in zip(rotors.positions_B, rotors.axes_B, strict=True)]
+    for j, M in enumerate(placements, start=1):
         node = vis[f"{ROOT}/rotors/rotor{j}"]
-        node.set_transform(tf.translation_matrix(p))
+        node.set_transform(M)
         node["shaft"].set_object(_along_z(mg.Cylinder(1.0, SHAFT_RADIUS), 1.0), material)
         node["head"].set_object(
             _along_z(mg.Cylinder(HEAD_LENGTH, radiusTop=0.0, radiusBottom=HEAD_RADIUS),
                      HEAD_LENGTH), material)
 
 
-def arrow_lengths(thrust: np.ndarray | None) -> np.ndarray:
-    """Arrow lengths, m, for 4 thrusts in N (negative thrusts drawn as a stub)."""
+def arrow_lengths(thrust: np.ndarray | None, n: int = 4) -> np.ndarray:
+    """Arrow lengths, m, for n thrusts in N (negative thrusts drawn as a stub)."""
     if thrust is None:
-        return np.full(4, 1e-4)
+        return np.full(n, 1e-4)
     return np.maximum(THRUST_SCALE * np.asarray(thrust, dtype=float), 1e-4)
 
 
-def _place_rotors(target, q: np.ndarray, thrust: np.ndarray | None) -> None:
+def _place_rotors(target, q: np.ndarray, thrust: np.ndarray | None, n: int = 4) -> None:
     """Rotor group on B's pose; shafts scaled and heads moved to the thrust lengths."""
     target[f"{ROOT}/rotors"].set_transform(pin.XYZQUATToSE3(q[:7]).homogeneous)
-    for j, length in enumerate(arrow_lengths(thrust), start=1):
+    for j, length in enumerate(arrow_lengths(thrust, n), start=1):
         node = target[f"{ROOT}/rotors/rotor{j}"]
         if isinstance(target, meshcat.Visualizer):
             node["shaft"].set_transform(np.diag([1.0, 1.0, length, 1.0]))
@@ -192,10 +249,15 @@ def frame_camera(vis: meshcat.Visualizer, points: np.ndarray,
     vis["/Cameras/default/rotated/<object>"].set_property("position", [X, Z, -Y])
 
 
-def robot_points(robot: Robot, q: np.ndarray, params: Params = TABLE_II) -> np.ndarray:
+def robot_points(robot: Robot, q: np.ndarray, params: Params = TABLE_II,
+                 rotors: Rotors | None = None) -> np.ndarray:
     """Points that bound the robot at ``q`` (rotor tips and frames), in I, m."""
     data = robot.data()
     pin.framesForwardKinematics(robot.model, data, q)
+    if rotors is not None:           # another vehicle: its rotors and every frame
+        base = data.oMi[1]
+        tips = [base.act(p) for p in np.asarray(rotors.positions_B) * 1.3]
+        return np.array(tips + [f.translation for f in data.oMf])
     base = data.oMf[robot.frame_id("base")]
     tips = [base.act(p) for p in rotor_positions(params) * 1.3]
     frames = [data.oMf[robot.frame_id(n)].translation for n in TRIAD_FRAMES]

@@ -1,0 +1,186 @@
+"""One OCP layer for every vehicle: the paper's (hand model and URDF), Borinot, a generated one.
+
+The canonical problem has one optimum whichever way the paper's vehicle is built (hand-derived
+model, or its URDF + examples/paper_thrusters.toml through Pinocchio-CasADi) and whichever
+solver runs it.  A vehicle unlike the paper's (tests/generated_vehicle.py: six tilted rotors,
+a 3-joint arm) goes through the same Problem and solvers.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ocp import Bounds, EndEffectorTarget, OcpError, Problem, canonical, solve
+from ocp.actuation import ActuationError, ThrusterActuation, actuation_for
+from ocp.vehicle import Vehicle
+from ocp.vehicles import from_files, vehicle_named
+from qm_pin.cli import main
+from qm_pin.errors import ModelError
+from qm_pin.thrusters import Thruster, ThrusterLayout
+
+import generated_vehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+URDF = ROOT / "urdf" / "qm_pin.urdf"
+LAYOUT = ROOT / "examples" / "paper_thrusters.toml"
+#: README figure of the canonical optimum (qm-pin optimize, 6 significant digits).
+CANONICAL_COST = 0.0514705
+
+
+@pytest.fixture(scope="module")
+def generator():
+    from test_pincasadi import _require_generator
+
+    _require_generator()
+
+
+@pytest.fixture(scope="module")
+def hand_optimum():
+    return solve(canonical(), "ipopt", tol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def urdf_model(generator):
+    return from_files(URDF, LAYOUT, "ee")
+
+
+@pytest.mark.parametrize("solver", ["gn", "ipopt", "fatrop"])
+def test_canonical_optimum_is_the_same_through_the_paper_urdf(urdf_model, hand_optimum, solver):
+    vehicle, actuation = urdf_model
+    assert vehicle.params is None and actuation.n_thrusters == 4
+    sol = solve(canonical(vehicle=vehicle, actuation=actuation), solver)
+    assert sol.success, sol.status
+    J_ref = hand_optimum.cost()
+    assert J_ref == pytest.approx(CANONICAL_COST, rel=1e-6)
+    assert sol.cost() == pytest.approx(J_ref, rel=1e-6)
+    np.testing.assert_allclose(sol.U, hand_optimum.U, atol=1e-4)
+
+
+def test_paper_hand_model_and_urdf_share_sizes_and_hover(urdf_model):
+    from ocp.model import hover
+
+    hand = vehicle_named("paper")
+    for (veh, act) in (hand, urdf_model):
+        assert (veh.nq, veh.nv, veh.nx, veh.ndx, act.nu) == (9, 8, 17, 16, 6)
+    np.testing.assert_allclose(hover(*urdf_model), hover(*hand), atol=1e-9)
+    np.testing.assert_allclose(urdf_model[1].matrix, hand[1].matrix, atol=1e-15)
+
+
+# --------------------------------------------------------------------- a generated vehicle
+@pytest.fixture(scope="module")
+def tilthex(generator):
+    veh = Vehicle.from_urdf(generated_vehicle.urdf(), "tool", "tilthex")
+    return veh, actuation_for(generated_vehicle.layout(), veh)
+
+
+def _reach(model, f_max: float, step: str = "euler") -> Problem:
+    veh, act = model
+    return Problem(targets=(EndEffectorTarget((0.2, 0.1, -0.3), time=0.8),
+                            EndEffectorTarget((0.4, -0.1, 0.0))),
+                   horizon=1.6, knots=16, step=step, vehicle=veh, actuation=act,
+                   bounds=Bounds(thrust_max=f_max))
+
+
+def test_generated_vehicle_dimensions_come_from_its_urdf(tilthex):
+    veh, act = tilthex
+    assert (veh.nq, veh.nv, veh.n_joints, act.n_thrusters, act.nu) == (10, 9, 3, 6, 9)
+    assert veh.torque_max == (2.0, 2.0, 2.0)            # the URDF's effort limits
+    A = act.allocation
+    assert np.linalg.matrix_rank(A) == 6                # tilted rotors: full wrench
+    assert abs(A[0]).max() > 0.1                        # they push sideways too
+
+
+@pytest.mark.parametrize("step", ["euler", "rk4"])
+def test_generated_vehicle_reach_with_active_thrust_bounds(tilthex, step):
+    """IPOPT from hover, then fatrop from IPOPT's point: the same optimum (the problem is not
+    convex: from hover the two may pick different local optima), the thrust cap active."""
+    pb = _reach(tilthex, 3.7, step)   # hover needs up to 3.44 N
+    ipopt = solve(pb, "ipopt")
+    fatrop = solve(pb, "fatrop", warm=ipopt)
+    for sol in (ipopt, fatrop):
+        s = sol.summary()
+        assert sol.success, sol.status
+        assert "thrust_max" in s["active_bounds"]
+        assert s["max_constraint_violation"] < 1e-6 and max(s["ee_target_errors_m"]) < 2e-3
+        assert sol.thrust.shape == (16, 6) and sol.joint_torque.shape == (16, 3)
+    assert fatrop.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
+
+
+@pytest.mark.parametrize("step", [
+    pytest.param("euler", marks=pytest.mark.xfail(
+        strict=True, reason="measured: gn with semi-implicit Euler on this vehicle creeps "
+                            "(cost 0.35677 after 3000 iterations, IPOPT from there 0.35168)")),
+    "rk4"])
+def test_generated_vehicle_reach_with_gn(tilthex, step):
+    """gn (no active bound): converges to a point that IPOPT, started there, keeps.
+
+    CasADi's virtual machine instead of compiled C (compiling this vehicle's RK4 step takes
+    minutes of gcc; the solver is the same code); about 30 s on a loaded 2-core machine."""
+    pb = _reach(tilthex, 6.0, step)
+    sol = solve(pb, "gn", compile_c=False, max_iter=300)
+    assert sol.success, sol.status
+    assert sol.summary()["active_bounds"] == []
+    check = solve(pb, "ipopt", warm=sol)
+    assert check.success and check.cost() == pytest.approx(sol.cost(), rel=1e-6)
+
+
+def test_gn_with_active_thrust_bounds_is_not_reported_as_success(tilthex):
+    sol = solve(_reach(tilthex, 3.7), "gn", compile_c=False)
+    assert not sol.success and sol.status == "control_bound_active"
+
+
+# --------------------------------------------------------------------- bad vehicles
+def _thruster(axis=(0.0, 0.0, 1.0), pos=(0.2, 0.0, 0.0), spin=1):
+    return Thruster(pos, axis, spin, 3e-5, 4e-7, 0.0, 10.0)
+
+
+def test_too_few_thrusters_to_hover_are_named():
+    veh = vehicle_named("paper")[0]
+    act = ThrusterActuation(ThrusterLayout("two", (_thruster(), _thruster(pos=(-0.2, 0, 0)))),
+                            veh.torque_max)
+    with pytest.raises(ActuationError, match="2 thrusters of 'two' cannot hold the vehicle"):
+        Problem(targets=(EndEffectorTarget((0.6, -0.3, 0.4)),), vehicle=veh, actuation=act)
+
+
+def test_zero_axis_thruster_file_is_named(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text("[[thruster]]\nposition = [0, 0, 0]\naxis = [0, 0, 0]\nspin = 1\n"
+                    "c_f = 1.0\nc_m = 0.0\nf_min = 0.0\nf_max = 1.0\n")
+    assert main(["optimize", "--urdf", str(URDF), "--thrusters", str(path), "--ee", "ee"]) == 2
+
+
+def test_missing_frame_and_bad_joint_are_named(generator, tmp_path):
+    with pytest.raises(ModelError, match="no frame named 'hand_tip'"):
+        Vehicle.from_urdf(URDF, "hand_tip")
+    text = generated_vehicle.urdf().replace('type="revolute"', 'type="floating"', 1)
+    with pytest.raises(ModelError, match="joint 'shoulder' is not a one-dof"):
+        Vehicle.from_urdf(text, "tool")
+
+
+def test_actuation_and_vehicle_must_agree():
+    veh = vehicle_named("paper")[0]
+    act = ThrusterActuation(generated_vehicle.layout(), (1.0, 1.0, 1.0))
+    with pytest.raises(OcpError, match="drives 3 joints but vehicle 'paper quadrotor' has 2"):
+        Problem(targets=(EndEffectorTarget((0.6, -0.3, 0.4)),), vehicle=veh, actuation=act)
+
+
+# --------------------------------------------------------------------- the command line
+def test_cli_urdf_vehicle_writes_the_common_outputs(generator, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["optimize", "--urdf", str(URDF), "--thrusters", str(LAYOUT), "--ee", "ee",
+                 "--via", "1", "0.3", "0", "0.2", "--knots", "20", "--out", str(out),
+                 "--no-html"]) == 0
+    data = np.load(out / "trajectory.npz")
+    assert data["thrust"].shape == (20, 4) and data["joint_torque"].shape == (20, 2)
+    assert str(data["vehicle"]) == "qm_pin" and len(str(data["urdf_sha256"])) == 64
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["n_thrusters"] == 4
+
+
+def test_cli_track_needs_the_paper_vehicle(capsys):
+    assert main(["optimize", "--vehicle", "borinot", "--track"]) == 2
+    assert "--track needs the paper's vehicle" in capsys.readouterr().err
