@@ -19,7 +19,11 @@ Two constructors:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import os
+import sys
+import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -162,6 +166,24 @@ def _paper_vehicle(p: Params) -> Vehicle:
                    key=f"params:{p!r}", urdf_xml=load_robot(p).urdf_xml, params=p)
 
 
+@contextlib.contextmanager
+def _captured_stderr():
+    """Route the process's fd 2 (C++ libraries' messages) to a temp file; yields a function
+    returning the captured lines."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(tmp.read().decode(errors="replace").splitlines())
+
+
 @lru_cache(maxsize=8)
 def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
     import pinocchio as pin
@@ -170,10 +192,17 @@ def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
 
     xml = read_urdf(urdf)
     label = "URDF text" if urdf.lstrip().startswith("<") else urdf
-    try:
-        model = parse_model(xml, "free-flyer")
-    except ModelError as exc:
-        raise ModelError(f"{label}: {exc}") from None
+    with _captured_stderr() as said:        # urdfdom prints its reason to fd 2
+        try:
+            model = parse_model(xml, "free-flyer")
+        except ModelError as exc:
+            error = exc
+        else:
+            error = None
+    if error is not None:
+        reason = next((line.split("Error:", 1)[1].strip() for line in said()
+                       if "Error:" in line), "")
+        raise ModelError(f"{label}: {error}" + (f": {reason}" if reason else "")) from None
     if not model.existFrame(ee_frame):
         raise ModelError(f"{label}: no frame named '{ee_frame}' (the --ee frame)")
     for j in range(2, model.njoints):

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from qm_pin.params import TABLE_II, Params
 from qm_pin.pincasadi.vehicles import BORINOT_EE, borinot_urdf
 from qm_pin.thrusters import borinot_layout, layout_from_toml
 
-from .actuation import ThrusterActuation, actuation_for, paper_actuation
+from .actuation import ActuationError, ThrusterActuation, actuation_for, paper_actuation
 from .vehicle import Vehicle
 
 VEHICLES = ("paper", "borinot")
@@ -36,4 +38,9 @@ def from_files(urdf: str | Path, thrusters: str | Path, ee_frame: str,
     """(vehicle, actuation) of a URDF, its thruster layout file and end-effector frame."""
     layout = layout_from_toml(thrusters)
     veh = Vehicle.from_urdf(urdf, ee_frame, name or Path(str(urdf)).stem)
-    return veh, actuation_for(layout, veh)
+    act = actuation_for(layout, veh)
+    try:
+        act.hover(veh.gravity(np.asarray(veh.q0)))
+    except ActuationError as exc:
+        raise ActuationError(f"{thrusters}: {exc}") from None
+    return veh, act

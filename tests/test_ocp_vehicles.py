@@ -146,11 +146,36 @@ def test_too_few_thrusters_to_hover_are_named():
         Problem(targets=(EndEffectorTarget((0.6, -0.3, 0.4)),), vehicle=veh, actuation=act)
 
 
-def test_zero_axis_thruster_file_is_named(tmp_path):
-    path = tmp_path / "t.toml"
-    path.write_text("[[thruster]]\nposition = [0, 0, 0]\naxis = [0, 0, 0]\nspin = 1\n"
-                    "c_f = 1.0\nc_m = 0.0\nf_min = 0.0\nf_max = 1.0\n")
-    assert main(["optimize", "--urdf", str(URDF), "--thrusters", str(path), "--ee", "ee"]) == 2
+_ROTOR = ("[[thruster]]\nposition = [{x}, 0, 0]\naxis = [0, 0, {az}]\nspin = {s}\n"
+          "c_f = 3e-5\nc_m = 4e-7\nf_min = 0.0\nf_max = 5.0\n")
+
+
+@pytest.mark.parametrize("case", ["zero_axis", "two_rotors", "no_frame", "two_roots"])
+def test_cli_bad_vehicle_files_get_one_line_naming_them(generator, tmp_path, capsys, case):
+    urdf, thrusters, ee = URDF, LAYOUT, "ee"
+    if case == "zero_axis":
+        thrusters = tmp_path / "zero.toml"
+        thrusters.write_text(_ROTOR.format(x=0.2, az=0, s=1))
+        words = ["zero.toml", "thruster 1", "axis_B must be a unit vector"]
+    elif case == "two_rotors":
+        thrusters = tmp_path / "two.toml"
+        thrusters.write_text(_ROTOR.format(x=0.2, az=1, s=1) + _ROTOR.format(x=-0.2, az=1, s=-1))
+        words = ["two.toml", "2 thrusters", "cannot hold the vehicle at hover"]
+    elif case == "no_frame":
+        ee = "tip"
+        words = [str(URDF), "no frame named 'tip'"]
+    else:
+        urdf = tmp_path / "roots.urdf"
+        urdf.write_text('<robot name="x"><link name="a"/><link name="b"/></robot>')
+        words = ["roots.urdf", "not a usable URDF", "Two root links"]
+    out = tmp_path / "out"
+    assert main(["optimize", "--urdf", str(urdf), "--thrusters", str(thrusters), "--ee", ee,
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+    assert not out.exists()            # refused before anything is computed
 
 
 def test_missing_frame_and_bad_joint_are_named(generator, tmp_path):
