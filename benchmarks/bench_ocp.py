@@ -201,15 +201,18 @@ def time_ipopt(pb, repeats: int, warmup: int) -> tuple[list[float], object]:
 
 
 def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
-                  ours: str = "gn") -> dict:
+                  ours: str = "gn", own_optima: bool = False) -> dict:
     """Both solvers on one problem, same accuracy, interleaved timing blocks.
+
+    ``own_optima``: when the two end in different local optima, time each to within
+    ACCURACY of its own final cost (the row says so) instead of giving up.
 
     ``ours = 'gn'``: iterations to the common accuracy from per-iteration costs;
     ``ours = 'ipopt'``: IPOPT solved to tol 1e-10 (its iterates are not monotone), and its
     cost checked against the common accuracy.
     """
     cfg = croc_config(pb)
-    rec = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": 300, "repeats": 0,
+    rec = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": 1000, "repeats": 0,
                     "warmup": 0, "record": True})
     if ours == "gn":
         costs_ours, _ = ours_record(pb, max_iter=1000)
@@ -221,10 +224,17 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
     k_croc = iterations_to_accuracy(rec["costs"], J_star)
     row = {"N": pb.knots, "solver": ours, "J_star": J_star, "iters_ours": k_ours,
            "iters_croc": k_croc, "times_ours": [], "times_croc": []}
-    if k_ours is None or k_croc is None:
+    if (k_ours is None or k_croc is None) and not own_optima:
         row["note"] = (f"no common accuracy: best costs ours {min(costs_ours):.7g}, "
                        f"Crocoddyl {min(rec['costs']):.7g}")
         return row
+    if k_ours is None or k_croc is None:    # two local optima: each timed to its own
+        best_ours, best_croc = min(costs_ours), min(rec["costs"])
+        k_ours = iterations_to_accuracy(costs_ours, best_ours)
+        k_croc = iterations_to_accuracy(rec["costs"], best_croc)
+        row.update(iters_ours=k_ours, iters_croc=k_croc,
+                   note=f"different local optima (ours {best_ours:.7g}, Crocoddyl "
+                        f"{best_croc:.7g}): each timed to within {ACCURACY:g} of its own")
     per_block = max(1, repeats // blocks)
     croc_out = sol = None
     for _ in range(blocks):
@@ -249,12 +259,14 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
 
 
 def _active_croc(pb, U: np.ndarray) -> list[str]:
-    b, names = pb.bounds, []
-    if np.any(U[:, :4] <= b.thrust_min + 1e-4):
+    act, names = pb.actuation, []
+    lb, ub = pb.control_bounds()
+    f, tau = U[:, act.thrust], U[:, act.torque]
+    if np.any(f <= lb[act.thrust] + 1e-4):
         names.append("thrust_min")
-    if np.any(U[:, :4] >= b.thrust_max - 1e-4):
+    if np.any(f >= ub[act.thrust] - 1e-4):
         names.append("thrust_max")
-    if np.any(np.abs(U[:, 4:]) >= b.torque_max - 1e-4):
+    if np.any(np.abs(tau) >= ub[act.torque] - 1e-4):
         names.append("torque_max")
     return names
 
@@ -270,6 +282,8 @@ def format_rows(title: str, rows: list[dict]) -> str:
         if "t_ours" not in r:
             lines.append(f"| {r['N']:3d} | {r.get('note', 'n/a')} |")
             continue
+        if "note" in r:
+            lines.append(f"| {r['N']:3d} | {r['note']} |")
         lines.append(
             f"| {r['N']:3d} | {1e3 * r['t_ours']:9.2f} | {1e3 * r['t_croc']:22.2f} | "
             f"{r['t_ours'] / r['t_croc']:5.2f} | {r['iters_ours']:>10d} / {r['iters_croc']:<9d} |"
@@ -352,7 +366,7 @@ def bench_borinot(croc: Croc, args, results: dict) -> None:
     for N in args.borinot or [50]:
         pb = canonical(knots=N, vehicle=vehicle, actuation=actuation)
         results["borinot"].append(bench_problem(croc, pb, args.repeats, args.warmup,
-                                                args.blocks))
+                                                args.blocks, own_optima=True))
     print(format_rows("Borinot canonical reach (six rotors, 2-joint arm): median wall time at "
                       "the same accuracy", results["borinot"]))
 

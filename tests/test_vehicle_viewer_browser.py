@@ -49,3 +49,14 @@ def test_borinot_page_moves_its_meshes(browser_ok, borinot_page, tmp_path):  # n
         assert np.linalg.norm(end - start) > 0.3 * np.linalg.norm(ee[-1] - ee[0])
         page.screenshot(path=str(tmp_path / "borinot.png"))
     assert (tmp_path / "borinot.png").stat().st_size > 10_000
+
+
+def test_qm_pin_view_opens_another_vehicles_results(borinot_page, tmp_path):
+    from qm_pin.cli import main
+
+    html, _ = borinot_page
+    out = tmp_path / "view.html"
+    assert main(["view", str(html.with_name("trajectory.npz")), "--html", str(out)]) == 0
+    # the same scene as the page optimize wrote (Borinot's meshes are most of its bytes)
+    assert out.stat().st_size == pytest.approx(html.stat().st_size, rel=0.01)
+    assert out.stat().st_size > 1_000_000
