@@ -124,6 +124,9 @@ class Problem:
                 tmax = paper.torque_max if old is None else old.torque_max
                 object.__setattr__(self, "actuation",
                                    ThrusterActuation(paper_layout(self.params), tmax))
+        if self.actuation is None and self.vehicle.params is not None:
+            object.__setattr__(self, "actuation", ThrusterActuation(
+                paper_layout(self.vehicle.params), self.vehicle.torque_max))
         if self.actuation is None:
             raise OcpError(f"vehicle '{self.vehicle.name}' needs its thruster actuation "
                            f"(Problem(actuation=...))")
