@@ -209,3 +209,25 @@ def test_cli_urdf_vehicle_writes_the_common_outputs(generator, tmp_path, capsys)
 def test_cli_track_needs_the_paper_vehicle(capsys):
     assert main(["optimize", "--vehicle", "borinot", "--track"]) == 2
     assert "--track needs the paper's vehicle" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------- Borinot
+def test_borinot_via_point_and_orientation_same_optimum_with_gn_and_ipopt(generator):
+    """Borinot (six rotors, layout thrust limits): a via-point and the final end-effector
+    orientation of the start; gn and IPOPT reach the same optimum (measured 2e-15 relative).
+    A body floor is IPOPT's only (gn has no state constraints): inactive here, same cost."""
+    from dataclasses import replace
+
+    vehicle, actuation = vehicle_named("borinot")
+    R0 = np.array(vehicle.ee_pose(np.asarray(vehicle.q0))[0])
+    pb = canonical(vehicle=vehicle, actuation=actuation)
+    final = replace(pb.targets[-1], orientation=tuple(map(tuple, R0)))
+    pb = pb.with_(targets=(EndEffectorTarget((0.3, 0.0, 0.2), time=1.0), final))
+    gn, ipopt = solve(pb, "gn", max_iter=300), solve(pb, "ipopt")
+    for sol in (gn, ipopt):
+        assert sol.success, sol.status
+        assert max(sol.ee_errors()) < 1e-3
+        assert sol.thrust.shape == (50, 6) and sol.joint_torque.shape == (50, 2)
+    assert gn.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
+    floored = solve(pb.with_(bounds=replace(pb.bounds, body_floor=-0.3)), "ipopt")
+    assert floored.success and floored.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
