@@ -12,14 +12,7 @@ from typing import Any
 
 import numpy as np
 
-
-def euler_zyx_deg(q: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles (phi, theta, psi), degrees, of the base quaternions (x, y, z, w)."""
-    x, y, z, w = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-    phi = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.degrees(np.c_[phi, theta, psi])
+from qm_pin.lie import euler_zyx_deg
 
 
 def plot_solution(sol: Any, path: str | Path) -> Path:
@@ -41,20 +34,22 @@ def plot_solution(sol: Any, path: str | Path) -> Path:
     ax.set(title="attitude ZYX (deg)", xlabel="t (s)")
     ax.legend(["roll", "pitch", "yaw"])
     ax = fig.add_subplot(2, 3, 3)
-    ax.plot(t, np.degrees(q[:, 7:9]))
+    pb = sol.problem
+    n_j, n_f = pb.vehicle.n_joints, pb.actuation.n_thrusters
+    ax.plot(t, np.degrees(q[:, pb.vehicle.joint_q]))
     ax.set(title="joint angles (deg)", xlabel="t (s)")
-    ax.legend(["th1", "th2"])
+    ax.legend([f"th{i + 1}" for i in range(n_j)])
     ax = fig.add_subplot(2, 3, 4)
-    ax.step(t[:-1], U[:, :4], where="post")
-    b = sol.problem.bounds
-    ax.axhline(b.thrust_max, color="k", ls=":")
-    ax.axhline(b.thrust_min, color="k", ls=":")
+    ax.step(t[:-1], U[:, pb.actuation.thrust], where="post")
+    lb, ub = pb.control_bounds()
+    for level in sorted(set(np.r_[lb[pb.actuation.thrust], ub[pb.actuation.thrust]])):
+        ax.axhline(level, color="k", ls=":")
     ax.set(title="rotor thrusts F_j (N)", xlabel="t (s)")
-    ax.legend(["F1", "F2", "F3", "F4"])
+    ax.legend([f"F{j + 1}" for j in range(n_f)])
     ax = fig.add_subplot(2, 3, 5)
-    ax.step(t[:-1], U[:, 4:6], where="post")
+    ax.step(t[:-1], U[:, pb.actuation.torque], where="post")
     ax.set(title="joint torques (N m)", xlabel="t (s)")
-    ax.legend(["tau1", "tau2"])
+    ax.legend([f"tau{i + 1}" for i in range(n_j)])
     ax = fig.add_subplot(2, 3, 6, projection="3d")
     ax.plot(p_ee[:, 0], p_ee[:, 1], p_ee[:, 2], label="end effector")
     ax.plot(q[:, 0], q[:, 1], q[:, 2], "--", label="body")

@@ -93,5 +93,8 @@ def _export_viewer(npz: Path, pb: Problem) -> str:
     except ImportError:
         return "qm_pin.viewer not available: no HTML written"
     html = npz.with_name("trajectory.html")
-    export_html(npz, html, params=pb.params)
+    if pb.vehicle.params is None:   # the URDF and thrusters travel in the npz
+        export_html(npz, html)
+    else:
+        export_html(npz, html, params=pb.vehicle.params)
     return f"wrote {html}"

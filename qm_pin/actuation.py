@@ -18,30 +18,36 @@ import numpy as np
 
 from . import _math as M
 from .params import Params
+from .thrusters import ROTOR_POSITIONS_D, YAW_SIGNS
 
-#: Rotor positions in B, in units of d, and the sign of each rotor in the yaw torque.
-ROTOR_POSITIONS_D = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-YAW_SIGNS = (-1.0, 1.0, -1.0, 1.0)
-#: Signs of W_j in the gyroscopic speed W (eq. 53).
-GYRO_SIGNS = (1.0, -1.0, 1.0, -1.0)
+#: Signs of W_j in the gyroscopic speed W (eq. 53): each rotor's spin (+1 counter-clockwise
+#: about z_B), the opposite of its drag moment's sign.
+GYRO_SIGNS = tuple(-s for s in YAW_SIGNS)
+
+__all__ = ["ROTOR_POSITIONS_D", "YAW_SIGNS", "GYRO_SIGNS", "mixer_matrix",
+           "wrench_from_speeds_squared", "gyroscopic_moment", "gyro_speed",
+           "generalized_force", "speeds_squared_from_wrench"]
 
 
 def mixer_matrix(p: Params) -> np.ndarray:
     """G of eq. (55), corrected: [T, Ta1, Ta2, Ta3] = G [W1^2, W2^2, W3^2, W4^2].
 
     The paper prints rows 2-3 garbled ("0 -d b 0 d b"); from eqs. 48-52 they are
-    d b (0, -1, 0, 1) and d b (-1, 0, 1, 0).
+    d b (0, -1, 0, 1) and d b (-1, 0, 1, 0).  Derived from the rotor layout of
+    :mod:`qm_pin.thrusters` (see :func:`_mixer_rows`; equal to the allocation of
+    :func:`qm_pin.thrusters.paper_layout`, tests/test_rotor_layout.py).
     """
     return np.array(_mixer_rows(p), dtype=float)
 
 
 def _mixer_rows(p) -> tuple:
-    """Rows of G (eq. 55) as tuples: numbers, or CasADi symbols for symbolic parameters."""
-    b, d, k = p.b, p.d, p.Kd
-    return ((b, b, b, b),
-            (0.0, -d * b, 0.0, d * b),
-            (-d * b, 0.0, d * b, 0.0),
-            (-k, k, -k, k))
+    """Rows of G (eq. 55) from the "+" layout of :mod:`qm_pin.thrusters` (rotor j at
+    ``d ROTOR_POSITIONS_D[j]``, axis z_B, yaw sign ``YAW_SIGNS[j]``): column j is
+    ``b (1, (r_j x z_B)_x, (r_j x z_B)_y)`` and ``YAW_SIGNS[j] Kd``.  Numbers, or CasADi
+    symbols for symbolic parameters (the simulator's plant takes its parameters as inputs)."""
+    cols = [(p.b, p.b * (p.d * y), -p.b * (p.d * x), yaw * p.Kd)
+            for (x, y, _), yaw in zip(ROTOR_POSITIONS_D, YAW_SIGNS, strict=True)]
+    return tuple(tuple(c[i] for c in cols) for i in range(4))
 
 
 def wrench_from_speeds_squared(p: Params, W2) -> tuple:

@@ -252,51 +252,6 @@ def test_cli_engine_pinocchio_casadi(tmp_path, capsys):
     assert "Pinocchio-CasADi" in capsys.readouterr().out
     report = json.loads(out.read_text())
     assert report["engine"] == "pinocchio-casadi" and report["passed"]
-
-
-# --------------------------------------------------------------------------- reach OCP
-def test_reach_on_paper_vehicle_same_optimum_as_hand_model(paper_funcs):
-    from qm_pin.pincasadi.reach import solve_reach
-    from qm_pin.pincasadi.vehicles import hand_model_vehicle, paper_vehicle
-
-    pinocchio_sol = solve_reach(paper_vehicle())
-    hand_sol = solve_reach(hand_model_vehicle())
-    assert pinocchio_sol.success and hand_sol.success
-    assert abs(pinocchio_sol.cost - hand_sol.cost) <= 1e-6 * max(1.0, hand_sol.cost)
-    np.testing.assert_allclose(pinocchio_sol.U, hand_sol.U, atol=1e-5)
-    assert np.linalg.norm(pinocchio_sol.ee_final - pinocchio_sol.target) < 1e-3
-
-
-def test_reach_solves_on_borinot(borinot_funcs):
-    from qm_pin.pincasadi.reach import solve_reach
-    from qm_pin.pincasadi.thrusters import borinot_layout
-    from qm_pin.pincasadi.vehicles import borinot_vehicle
-
-    sol = solve_reach(borinot_vehicle())
-    assert sol.success, sol.status
-    assert np.linalg.norm(sol.ee_final - sol.target) < 1e-3
-    layout = borinot_layout()
-    f = sol.U[:, :layout.n]
-    assert np.all(f >= layout.f_min - 1e-8) and np.all(f <= layout.f_max + 1e-8)
-    assert np.all(np.abs(sol.U[:, layout.n:]) <= 2.5 + 1e-8)   # URDF effort limit
-    assert np.linalg.norm(sol.V[-1]) < 0.1                       # comes (nearly) to rest
-    assert np.all(np.isfinite(sol.Q))
-
-
-def test_reach_reproduces_the_ocp_package_canonical_optimum(paper_funcs):
-    """The generic reach problem is ocp.canonical() (same cost, steps and bounds)."""
-    try:
-        from ocp import canonical, solve
-    except ImportError as exc:
-        pytest.skip(f"ocp package unavailable: {exc}")
-    from qm_pin.pincasadi.reach import solve_reach
-    from qm_pin.pincasadi.vehicles import paper_vehicle
-
-    ref = solve(canonical(), "ipopt", tol=1e-10)
-    sol = solve_reach(paper_vehicle())
-    assert abs(sol.cost - ref.cost()) <= 1e-6 * max(1.0, ref.cost())
-
-
 @pytest.mark.parametrize("g", [0.0, 3.7, 24.79])
 def test_gravity_of_the_parameters_reaches_the_generated_functions(g):
     """The generator builds its models at Pinocchio's 9.81; a parameter set's g must reach

@@ -6,8 +6,7 @@ import argparse
 import math
 
 from ..checks import arg_float, arg_int, as_option, number, output_dir
-from ..errors import InputError
-from ..errors import QmPinError
+from ..errors import InputError, QmPinError
 from ..params import TABLE_II, Params
 
 
@@ -53,16 +52,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--xy-feedback", nargs=2, type=arg_float(), metavar=("KP", "KD"),
                    help="with --track: outer X/Y position loop gains (paper: none)")
     other = p.add_argument_group(
-        "another vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; the reach "
-        "problem with the canonical weights, IPOPT; builds the generator on first use)")
+        "the vehicle (default: the paper's quadrotor on its hand-derived model); every option "
+        "above applies to every vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; "
+        "builds the generator on first use)")
     other.add_argument("--urdf", metavar="FILE", help="URDF of the vehicle (free-flyer root)")
     other.add_argument("--thrusters", metavar="TOML",
-                       help="its thruster layout (see qm_pin.pincasadi.thrusters."
-                            "layout_from_toml)")
+                       help="its thruster layout (see qm_pin.thrusters.layout_from_toml)")
     other.add_argument("--ee", metavar="FRAME", help="end-effector frame of the URDF")
     other.add_argument("--vehicle", choices=("borinot",),
                        help="a vehicle of example-robot-data with a known layout")
     p.set_defaults(func=run)
+
+
+def build_vehicle(args: argparse.Namespace, params: Params):
+    """(vehicle, actuation) chosen by --vehicle or --urdf/--thrusters/--ee, else None."""
+    from ocp.vehicles import from_files, vehicle_named
+
+    if args.vehicle and (args.urdf or args.thrusters or args.ee):
+        raise QmPinError("give either --vehicle or --urdf/--thrusters/--ee, not both")
+    if args.vehicle or args.urdf or args.thrusters or args.ee:
+        if args.params:
+            raise QmPinError("--params sets the paper's vehicle; with --urdf/--vehicle the URDF "
+                             "and the thruster layout define the vehicle")
+        if args.track:
+            raise QmPinError("--track needs the paper's vehicle (its controller and plant); "
+                             "drop --urdf/--vehicle or --track")
+    if args.vehicle:
+        return vehicle_named(args.vehicle, params)
+    if args.urdf or args.thrusters or args.ee:
+        if not (args.urdf and args.thrusters and args.ee):
+            raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
+        return from_files(args.urdf, args.thrusters, args.ee)
+    return None
 
 
 def build_problem(args: argparse.Namespace):
@@ -76,24 +97,26 @@ def build_problem(args: argparse.Namespace):
         number("--thrust-max", args.thrust_max, 0.0, 1e3, lo_open=True, unit="N")
     if args.floor is not None:
         number("--floor", args.floor, -1e3, 1e3, unit="m")
+    chosen = build_vehicle(args, params)
+    model = {} if chosen is None else {"vehicle": chosen[0], "actuation": chosen[1]}
     if args.knots is not None and args.knots < 2:
         raise OcpError(f"--knots must be >= 2, got {args.knots}")
     if args.horizon is not None and not (math.isfinite(args.horizon) and args.horizon > 0):
         raise OcpError(f"--horizon must be a positive number of seconds, got {args.horizon}")
     try:
-        return _problem(args, params)
+        return _problem(args, params, model)
     except InputError as exc:
         raise as_option(exc) from None
 
 
-def _problem(args: argparse.Namespace, params: Params):
+def _problem(args: argparse.Namespace, params: Params, model: dict):
     from dataclasses import replace
 
     from ocp import PROBLEMS, EndEffectorTarget
     from ocp.problem import rotation_from_rpy_deg
 
     pb = PROBLEMS[args.problem](knots=args.knots or 50, horizon=args.horizon or 2.0,
-                                step=args.step, params=params)
+                                step=args.step, params=params, **model)
     final = pb.targets[-1]
     if args.target is not None:
         final = replace(final, position=tuple(args.target))
@@ -129,20 +152,19 @@ def run(args: argparse.Namespace) -> int:
     if args.solver == "gn" and args.transcription != "shooting":
         raise QmPinError("--solver gn is a shooting method: it cannot run --transcription "
                          "collocation (use --solver ipopt or fatrop)")
-    if args.urdf or args.thrusters or args.ee or args.vehicle:
-        return run_other_vehicle(args)
     pb = build_problem(args)
     outcome = optimize(pb, args.solver, args.out, method=args.transcription,
                        max_iter=args.max_iter, html=not args.no_html)
     s = outcome.solution.summary()
     paths, report = dict(outcome.paths), None
+    label = pb.name if pb.vehicle.params is not None else f"{pb.name} ({pb.vehicle.name})"
     if args.track:
         from ocp.tracking import track
 
         report = track(outcome.solution, args.out,
                        xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None)
         paths.update({f"track {k}": p for k, p in report.paths.items()})
-    _print(args, {"problem": pb.name, **s}, paths, outcome.notes,
+    _print(args, {"problem": label, **s}, paths, outcome.notes,
            None if report is None else report.as_dict(),
            None if report is None else report.text())
     if report is not None and not report.status.startswith("ok"):
@@ -164,56 +186,3 @@ def _print(args: argparse.Namespace, summary: dict, paths: dict, notes=(),
         return
     extra = list(notes) + ([tracking_text] if tracking_text else [])
     print(optimization_table(summary, paths, extra))
-
-
-_PAPER_ONLY = ("orientation", "via", "free_time", "stationary", "thrust_max", "tilt_max",
-               "floor", "track", "params")
-
-
-def run_other_vehicle(args: argparse.Namespace) -> int:
-    """The reach problem on a URDF + thruster layout (or --vehicle), qm_pin.pincasadi."""
-    import json
-    from pathlib import Path
-
-    import numpy as np
-
-    from ..pincasadi import pinocchio_functions
-    from ..pincasadi.reach import ReachProblem, solve_reach
-    from ..pincasadi.thrusters import layout_from_toml
-    from ..pincasadi.vehicles import borinot_vehicle, urdf_vehicle
-
-    given = [f"--{n.replace('_', '-')}" for n in _PAPER_ONLY if getattr(args, n)]
-    if args.problem != "canonical" or args.solver not in ("auto", "ipopt") or given:
-        raise QmPinError("with --urdf/--vehicle only --target, --horizon, --knots, --max-iter "
-                         f"and --out apply (got {', '.join(given) or args.problem})")
-    try:
-        pb = ReachProblem(**{k: v for k, v in (("target", tuple(args.target or ())),
-                                              ("horizon", args.horizon), ("knots", args.knots))
-                             if v is not None and v != ()})
-    except InputError as exc:
-        raise as_option(exc) from None
-    if args.vehicle:
-        veh = borinot_vehicle()
-    elif not (args.urdf and args.thrusters and args.ee):
-        raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
-    else:
-        layout = layout_from_toml(args.thrusters)  # read first: the build below takes minutes
-        funcs = pinocchio_functions(args.urdf, "free-flyer", (args.ee,))
-        veh = urdf_vehicle(funcs, layout, args.ee)
-    sol = solve_reach(veh, pb, max_iter=args.max_iter)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    ee = np.array([np.array(veh.ee(q)).ravel() for q in sol.Q])
-    err = float(np.linalg.norm(sol.ee_final - sol.target))
-    n = veh.n_thrusters
-    np.savez(out / "trajectory.npz", t=sol.t, q=sol.Q, v=sol.V, thruster_force=sol.U[:, :n],
-             joint_torque=sol.U[:, n:], ee_position=ee, targets=sol.target[None])
-    summary = {"vehicle": sol.vehicle, "status": sol.status, "success": sol.success,
-               "iterations": sol.iterations, "solve_time_s": sol.solve_time_s,
-               "cost": sol.cost, "ee_final_error_m": err}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    _print(args, summary, {"trajectory": out / "trajectory.npz", "summary": out / "summary.json"})
-    if not sol.success:
-        raise QmPinError(f"the reach problem was not solved: IPOPT {sol.status}, end-effector "
-                         f"error {err:.3g} m (results written to {out})")
-    return 0

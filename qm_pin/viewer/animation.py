@@ -46,13 +46,16 @@ def draw_motion(scene: Scene, motion: Motion, follow: bool = False) -> np.ndarra
         if markers is not None and len(markers):
             draw_markers(vis, name, markers, COLORS[name])
             pts.append(markers)
+    rotors = scene.rotors
     if follow:  # the robot and its thrust arrows at t = 0
         arrow = 0.0 if motion.thrust is None else float(arrow_lengths(motion.thrust[0]).max())
         centre = frame_camera(vis, robot_points(scene.robot, motion.q[0], scene.robot.params,
-                                                arrow=arrow + HEAD_LENGTH), min_distance=0.0)
+                                                rotors=rotors, arrow=arrow + HEAD_LENGTH),
+                              min_distance=0.0)
         return centre - motion.q[0, :3]
     rows = np.unique(np.linspace(0, len(motion.q) - 1, 12).astype(int))
-    robots = [robot_points(scene.robot, motion.q[i], scene.robot.params) for i in rows]
+    robots = [robot_points(scene.robot, motion.q[i], scene.robot.params, rotors=rotors)
+              for i in rows]
     frame_camera(vis, np.vstack(pts + robots))
     return None
 
