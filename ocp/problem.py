@@ -127,6 +127,8 @@ class Problem:
         if self.actuation is not None:
             C.instance("actuation", self.actuation, ThrusterActuation,
                        "an ocp.actuation.ThrusterActuation")
+        C.instance("bounds", self.bounds, Bounds)
+        C.instance("weights", self.weights, Weights)
         C.integer("knots", self.knots, 2, MAX_KNOTS)
         C.number("horizon", self.horizon, 0.0, MAX_HORIZON, lo_open=True, unit="s")
         paper = Vehicle.from_params(self.params)

@@ -89,7 +89,7 @@ def rotor_speeds(layout: ThrusterLayout, f: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=16)
 def paper_layout(p: Params) -> ThrusterLayout:
-    """The paper's "+" quadrotor (geometry.md; eqs. 48-52): rotor j at d ROTOR_POSITIONS_D[j].
+    """The paper's "+" quadrotor (docs/conventions.md; eqs. 48-52): rotor j at d ROTOR_POSITIONS_D[j].
 
     Its yaw sign in eq. 52 is the sign of its drag moment along +z_B, i.e. ``-spin``;
     thrust bounds [0, b W_max^2].

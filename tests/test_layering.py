@@ -22,7 +22,6 @@ PACKAGES = ("qm_pin", "ocp")
 #: Left to the ocp/ rewrite of issue 10 (branch ocp-layer), which replaces these modules; listed
 #: so that this test covers ocp/ too.  Each entry must still occur (the list only shrinks).
 KNOWN_PRIVATE_IMPORTS = {
-    ("ocp.gauss_newton", "ocp.transcription._u_bounds"),
     ("ocp.tracking", "qm_pin._math"),
 }
 KNOWN_OUTSIDE_REFERENCES = {"ocp/model.py", "ocp/problem.py", "ocp/lie.py"}

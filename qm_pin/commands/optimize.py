@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..checks import arg_float, arg_int, as_option, number, output_dir
+from ..checks import (MAX_HORIZON, MAX_LENGTH, arg_float, arg_int, as_option, number,
+                      output_dir)
 from ..errors import InputError, QmPinError
 from ..params import TABLE_II, Params
 
@@ -97,6 +98,13 @@ def build_problem(args: argparse.Namespace):
         number("--thrust-max", args.thrust_max, 0.0, 1e3, lo_open=True, unit="N")
     if args.floor is not None:
         number("--floor", args.floor, -1e3, 1e3, unit="m")
+    # positions before the vehicle is built (a URDF vehicle's build can take minutes)
+    for axis, value in zip("XYZ", args.target or ()):
+        number(f"--target {axis}", value, -MAX_LENGTH, MAX_LENGTH, unit="m")
+    for via in args.via or ():
+        number("--via T", via[0], 0.0, MAX_HORIZON, lo_open=True, unit="s")
+        for axis, value in zip("XYZ", via[1:]):
+            number(f"--via {axis}", value, -MAX_LENGTH, MAX_LENGTH, unit="m")
     chosen = build_vehicle(args, params)
     model = {} if chosen is None else {"vehicle": chosen[0], "actuation": chosen[1]}
     if args.knots is not None and args.knots < 2:
