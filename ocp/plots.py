@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from qm_pin.atomic import savefig
+
 if TYPE_CHECKING:  # pragma: no cover
     from .results import Solution
 
@@ -62,6 +64,8 @@ def plot_solution(sol: "Solution", path: str | Path) -> Path:
     ax.legend()
     fig.suptitle(f"{sol.problem.name}: {sol.solver} {sol.status}, J = {sol.cost():.5g}")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        savefig(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return Path(path)

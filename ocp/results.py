@@ -8,7 +8,6 @@ error at each target, and the list of bounds active at the optimum.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,17 +142,39 @@ def bound_report(pb: Problem, X: np.ndarray, U: np.ndarray) -> tuple[float, list
     return viol, active
 
 
-def save(sol: Solution, out_dir: str | Path) -> dict[str, Path]:
-    """Write trajectory.npz, summary.json and states_controls.png into ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {"npz": out / "trajectory.npz", "summary": out / "summary.json",
-             "figure": out / "trajectory.png"}
-    targets = np.array([tg.position for tg in sol.problem.targets], dtype=float)
-    np.savez(paths["npz"], t=sol.t, q=sol.q, v=sol.v, thrust=sol.U[:, :4],
-             joint_torque=sol.U[:, 4:6], ee_position=sol.ee_position(), targets=targets)
-    paths["summary"].write_text(json.dumps(sol.summary(), indent=2) + "\n", encoding="utf-8")
+#: File names of a solution and of a failed solve's partial results (same keys).
+NAMES = {"npz": "trajectory.npz", "summary": "summary.json", "figure": "trajectory.png",
+         "html": "trajectory.html"}
+PARTIAL_NAMES = {k: v.replace(".", ".partial.", 1) for k, v in NAMES.items()}
+
+
+def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
+         summary: dict | None = None) -> dict[str, Path]:
+    """Write trajectory.npz, summary.json and trajectory.png (and the HTML) into ``out_dir``.
+
+    The files are staged under temporary names and renamed together at the end
+    (:class:`qm_pin.atomic.OutputSet`): an exception or a signal on the way leaves
+    ``out_dir`` as it was.  ``failed``: the best-found motion goes under ``PARTIAL_NAMES``
+    (summary ``"status": "failed"``, the solver's word in ``"solver_status"``), never over
+    a previous optimum; a successful save removes an earlier failed run's partial files.
+    ``html(arrays, path)``, when given, writes the viewer's page of the trajectory.
+    """
+    from qm_pin.atomic import OutputSet, save_json, save_npz
+
     from .plots import plot_solution
 
-    plot_solution(sol, paths["figure"])
-    return paths
+    names = PARTIAL_NAMES if failed else NAMES
+    summary = dict(sol.summary() if summary is None else summary)
+    if failed:
+        summary = {**summary, "status": "failed", "solver_status": summary["status"]}
+    targets = np.array([tg.position for tg in sol.problem.targets], dtype=float)
+    arrays = dict(t=sol.t, q=sol.q, v=sol.v, thrust=sol.U[:, :4],
+                  joint_torque=sol.U[:, 4:6], ee_position=sol.ee_position(), targets=targets)
+    keys = ("npz", "summary", "figure") + (("html",) if html is not None else ())
+    with OutputSet(out_dir, stale=() if failed else tuple(PARTIAL_NAMES.values())) as outs:
+        save_npz(outs.stage(names["npz"]), arrays)
+        save_json(outs.stage(names["summary"]), summary)
+        plot_solution(sol, outs.stage(names["figure"]))
+        if html is not None:
+            html(arrays, outs.stage(names["html"]))
+    return {k: outs.final(names[k]) for k in keys}

@@ -1,9 +1,11 @@
 """One optimisation as the command line runs it: solve, check, save, report.
 
 ``optimize(problem, solver)`` solves, writes trajectory.npz / summary.json / the figure (and
-the viewer's HTML when :mod:`qm_pin.viewer` is importable), and raises :class:`OcpError`
-with the solver's status and the best-found end-effector error, after saving, when the
-target is not reached or a bound is violated.
+the viewer's HTML when :mod:`qm_pin.viewer` is importable) as one set, and raises
+:class:`OcpError` with the solver's status and the best-found end-effector error when the
+target is not reached or a bound is violated -- after saving the best-found motion under
+the partial names (``trajectory.partial.npz``, ``summary.partial.json`` with
+``"status": "failed"``), so that a previous optimum in the same folder is kept.
 """
 
 from __future__ import annotations
@@ -49,26 +51,40 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
     if solver == "auto" and name == "gn" and sol.status == "control_bound_active":
         notes.append("gn ended on a control bound: solved again by IPOPT from its result")
         sol = solve(pb, "ipopt", warm=sol, max_iter=max_iter, method=method)
-    paths = save(sol, out_dir)
-    notes.append(_export_viewer(paths["npz"], pb) if html else "viewer export skipped")
     summary = sol.summary()
     err, viol = summary["ee_final_error_m"], summary["max_constraint_violation"]
     worst = max(summary["ee_target_errors_m"])
-    if not sol.success or worst > ee_tolerance or viol > FEASIBILITY_TOLERANCE:
+    failed = not sol.success or worst > ee_tolerance or viol > FEASIBILITY_TOLERANCE
+    writer = None
+    if not html:
+        notes.append("viewer export skipped")
+    elif failed:
+        notes.append("no viewer page for a failed solve")
+    else:
+        writer = _viewer_writer(pb)
+        if writer is None:
+            notes.append("qm_pin.viewer not available: no HTML written")
+    paths = save(sol, out_dir, failed=failed, html=writer, summary=summary)
+    if "html" in paths:
+        notes.append(f"wrote {paths.pop('html')}")
+    if failed:
         raise OcpError(
             f"target not reached: solver {name} ended with status '{sol.status}' after "
             f"{sol.iterations} iterations; best end-effector error {worst:.4g} m "
             f"(final {err:.4g} m, tolerance {ee_tolerance:g} m), constraint violation "
             f"{viol:.2g}; the target may lie outside the workspace or the rotor limits "
-            f"(partial results in {Path(out_dir)})")
+            f"(best-found motion in {paths['npz']}; earlier results kept)")
     return Outcome(sol, paths, notes)
 
 
-def _export_viewer(npz: Path, pb: Problem) -> str:
+def _viewer_writer(pb: Problem):
+    """``write(arrays, path)`` of the viewer's standalone page, or None without a viewer."""
     try:
         from qm_pin.viewer import export_html
     except ImportError:
-        return "qm_pin.viewer not available: no HTML written"
-    html = npz.with_name("trajectory.html")
-    export_html(npz, html, params=pb.params)
-    return f"wrote {html}"
+        return None
+
+    def write(arrays: dict, path: Path) -> None:
+        export_html(arrays, path, params=pb.params)
+
+    return write

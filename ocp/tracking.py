@@ -96,8 +96,7 @@ class TrackingReport:
 def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
           xy_feedback: tuple[float, float] | None = None) -> TrackingReport:
     """Simulate the paper's controller tracking ``sol``; save the run in out_dir/track."""
-    import json
-
+    from qm_pin.atomic import save_json
     from qm_pin.sim import SimConfig, save_results, simulate
 
     reference = OptimalReference(sol)
@@ -113,7 +112,7 @@ def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
     if out_dir is not None:
         folder = Path(out_dir) / "track"
         report.paths = save_results(result, folder, html=False)
-        (folder / "tracking.json").write_text(json.dumps(report.as_dict(), indent=2) + "\n")
+        save_json(folder / "tracking.json", report.as_dict())
         report.paths["tracking"] = folder / "tracking.json"
     return report
 

@@ -2,7 +2,9 @@
 
 Each sub-command lives in :mod:`qm_pin.commands` as a module with ``register(subparsers)``
 (adds its parser and sets ``func``).  User errors (:class:`qm_pin.errors.QmPinError`) are
-printed as one line and give exit status 2; no traceback.
+printed as one line and give exit status 2; no traceback.  SIGINT and SIGTERM stop a
+command cleanly (:mod:`qm_pin.interrupt`): temporary files removed, child processes ended,
+one line on stderr, exit status 130 (SIGINT) or 143 (SIGTERM); see docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import importlib
 import sys
 
 from .errors import QmPinError
+from .interrupt import exit_status, handling_signals, received
 
 #: Sub-command modules, in the order ``qm-pin --help`` lists them.
 COMMANDS = ("urdf", "validate", "simulate", "optimize", "view")
@@ -38,19 +41,35 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(argv[0] if argv else None)
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except QmPinError as exc:
-        print(f"qm-pin: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("qm-pin: interrupted", file=sys.stderr)
-        return 130
+    with handling_signals():
+        try:
+            parser = build_parser(argv[0] if argv else None)
+            args = parser.parse_args(argv)
+            if not getattr(args, "func", None):
+                parser.print_help()
+                return 2
+            return int(args.func(args) or 0)
+        except KeyboardInterrupt as exc:
+            return _stopped(exc)
+        except QmPinError as exc:
+            if received() is not None:  # a signal turned into an error deep inside
+                return _stopped(exc)
+            print(f"qm-pin: error: {exc}", file=sys.stderr)
+            return 2
+        except Exception:
+            if received() is not None:  # e.g. CasADi wrapping the interrupt in its own error
+                return _stopped(None)
+            raise
+
+
+def _stopped(exc: BaseException | None) -> int:
+    import signal
+
+    status = exit_status(exc)
+    name = signal.Signals(status - 128).name if status > 128 else "signal"
+    print(f"qm-pin: interrupted by {name}; no partial output written over earlier results",
+          file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,7 +18,6 @@ import hashlib
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import casadi as ca
 
 from .errors import QmPinError
+from .interrupt import run_child
 
 #: Bump to invalidate every cached library when the generated code changes meaning.
 CACHE_VERSION = "2"
@@ -70,10 +70,13 @@ def compiler() -> str | None:
 def _link(cc: str, flags: tuple[str, ...], source: Path, lib: Path) -> None:
     partial = lib.with_suffix(f".{os.getpid()}.tmp")
     cmd = [cc, *flags, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise QmPinError(f"compiling {source.name} failed: {res.stderr.strip()[:200]}")
-    os.replace(partial, lib)
+    try:  # the compiler dies with us on a signal (qm_pin.interrupt.run_child)
+        res = run_child(cmd)
+        if res.returncode != 0:
+            raise QmPinError(f"compiling {source.name} failed: {res.stderr.strip()[:200]}")
+        os.replace(partial, lib)
+    finally:
+        partial.unlink(missing_ok=True)
 
 
 def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),

@@ -146,7 +146,9 @@ class Params:
         lines += [f"{k} = {v!r}" for k, v in self.as_dict().items()]
         text = "\n".join(lines) + "\n"
         if path is not None:
-            Path(path).write_text(text, encoding="utf-8")
+            from .atomic import write_text
+
+            write_text(path, text)
         return text
 
 

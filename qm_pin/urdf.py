@@ -145,7 +145,6 @@ def generate_urdf(p: Params = TABLE_II) -> str:
 
 def write_urdf(path: str | Path = URDF_PATH, p: Params = TABLE_II) -> Path:
     """Write the generated URDF to ``path`` and return it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(generate_urdf(p), encoding="utf-8")
-    return path
+    from .atomic import write_text
+
+    return write_text(path, generate_urdf(p))

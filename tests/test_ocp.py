@@ -149,7 +149,10 @@ def test_unreachable_target_reports_status_and_keeps_results(tmp_path):
         optimize(pb, "gn", tmp_path, html=False)
     msg = str(info.value)
     assert "target not reached" in msg and "status" in msg and "error" in msg
-    assert (tmp_path / "trajectory.npz").exists() and (tmp_path / "summary.json").exists()
+    # the best-found motion under the partial names (docs/reliability.md, "Outputs")
+    assert (tmp_path / "trajectory.partial.npz").exists()
+    assert (tmp_path / "summary.partial.json").exists()
+    assert not (tmp_path / "trajectory.npz").exists()
 
 
 def test_thrust_limits_too_tight_to_hover_are_reported(tmp_path):

@@ -35,7 +35,7 @@ def test_optimize_unreachable_target_exits_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1 and err.startswith("qm-pin: error: target not reached")
-    assert (tmp_path / "summary.json").exists()
+    assert (tmp_path / "summary.partial.json").exists()
 
 
 def test_optimize_refuses_bad_options(tmp_path, capsys):

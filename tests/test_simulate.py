@@ -96,7 +96,10 @@ def test_diverging_run_stops_cleanly(tmp_path, capsys):
     assert 0 < len(res.arrays["t"]) < 5000
     assert np.all(np.isfinite(res.arrays["q"]))
     save_results(res, tmp_path, html=False)
-    assert (tmp_path / "results.npz").exists()
+    # a failed run's results go under their own names (docs/reliability.md, "Outputs")
+    assert (tmp_path / "results.partial.npz").exists()
+    assert not (tmp_path / "results.npz").exists()
+    assert json.loads((tmp_path / "summary.partial.json").read_text())["status"] == "failed"
 
 
 def test_cli_writes_results_and_rejects_bad_options(tmp_path, capsys):

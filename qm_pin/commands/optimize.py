@@ -129,11 +129,11 @@ _PAPER_ONLY = ("orientation", "via", "free_time", "stationary", "thrust_max", "t
 
 def run_other_vehicle(args: argparse.Namespace) -> int:
     """The reach problem on a URDF + thruster layout (or --vehicle), qm_pin.pincasadi."""
-    import json
-    from pathlib import Path
-
     import numpy as np
 
+    from ocp.results import NAMES, PARTIAL_NAMES
+
+    from ..atomic import OutputSet, save_json, save_npz
     from ..pincasadi import pinocchio_functions
     from ..pincasadi.reach import ReachProblem, solve_reach
     from ..pincasadi.thrusters import layout_from_toml
@@ -154,20 +154,25 @@ def run_other_vehicle(args: argparse.Namespace) -> int:
                                           ("horizon", args.horizon), ("knots", args.knots))
                          if v})
     sol = solve_reach(veh, pb, max_iter=args.max_iter)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     ee = np.array([np.array(veh.ee(q)).ravel() for q in sol.Q])
     err = float(np.linalg.norm(sol.ee_final - sol.target))
     n = veh.n_thrusters
-    np.savez(out / "trajectory.npz", t=sol.t, q=sol.Q, v=sol.V, thruster_force=sol.U[:, :n],
-             joint_torque=sol.U[:, n:], ee_position=ee, targets=sol.target[None])
     summary = {"vehicle": sol.vehicle, "status": sol.status, "success": sol.success,
                "iterations": sol.iterations, "solve_time_s": sol.solve_time_s,
                "cost": sol.cost, "ee_final_error_m": err}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    names = NAMES if sol.success else PARTIAL_NAMES
+    if not sol.success:
+        summary = {**summary, "status": "failed", "solver_status": sol.status}
+    with OutputSet(args.out, stale=tuple(PARTIAL_NAMES.values()) if sol.success else ()
+                   ) as outs:
+        save_npz(outs.stage(names["npz"]), dict(
+            t=sol.t, q=sol.Q, v=sol.V, thruster_force=sol.U[:, :n], joint_torque=sol.U[:, n:],
+            ee_position=ee, targets=sol.target[None]))
+        save_json(outs.stage(names["summary"]), summary)
+    npz, summ = outs.final(names["npz"]), outs.final(names["summary"])
     print(sol.summary())
-    print(f"wrote {out / 'trajectory.npz'}\nwrote {out / 'summary.json'}")
+    print(f"wrote {npz}\nwrote {summ}")
     if not sol.success:
         raise QmPinError(f"the reach problem was not solved: IPOPT {sol.status}, end-effector "
-                         f"error {err:.3g} m (results written to {out})")
+                         f"error {err:.3g} m (best-found motion in {npz})")
     return 0

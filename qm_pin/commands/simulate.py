@@ -1,7 +1,9 @@
 """``qm-pin simulate``: the paper's controller on the Pinocchio plant (Fig. 7).
 
-Writes results.npz, summary.json, fig7.png/.svg and results.html (viewer) to ``--out``.
-A diverging run keeps what it computed, reports ``status: diverged: ...`` and exits 2.
+Writes results.npz, summary.json, fig7.png/.svg and results.html (viewer) to ``--out``, as
+one set (an interrupted run writes nothing there).  A diverging run keeps what it computed
+under its own names (results.partial.npz, summary.partial.json with status "failed"),
+leaving an earlier good result in place, reports ``status: diverged: ...`` and exits 2.
 """
 
 from __future__ import annotations
@@ -72,5 +74,5 @@ def run(args: argparse.Namespace) -> int:
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     if s["status"] != "ok":
         raise SimulationError(f"simulation {s['status']} (results up to then saved in "
-                              f"{args.out})")
+                              f"{paths['results']})")
     return 0

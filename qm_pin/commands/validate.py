@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
-
+from ..atomic import save_json
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
 
@@ -34,9 +32,6 @@ def run(args: argparse.Namespace) -> int:
     report = validate(args.samples, args.seed, params)
     print(format_report(report))
     if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        except OSError as exc:
-            raise QmPinError(f"cannot write {args.json}: {exc.strerror}") from None
+        save_json(args.json, report)
         print(f"wrote {args.json}")
     return 0 if report["passed"] else 1

@@ -28,7 +28,6 @@ import hashlib
 import json
 import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +36,7 @@ import casadi as ca
 import pinocchio as pin
 
 from ..errors import ModelError
+from ..interrupt import run_child
 from ..params import TABLE_II, Params
 from .build import (PinCasadiBuildError, PinCasadiUnavailable, cache_root, generator,
                     toolchain)
@@ -137,8 +137,7 @@ def _generated(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, ...]
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".tmp-"))
     try:
         (tmp / "model.urdf").write_text(xml, encoding="utf-8")
-        res = subprocess.run([str(exe), str(tmp / "model.urdf"), root, str(tmp), *frames],
-                             capture_output=True, text=True, check=False)
+        res = run_child([str(exe), str(tmp / "model.urdf"), root, str(tmp), *frames])
         if res.returncode != 0:
             msg = res.stderr.strip().splitlines()[-1] if res.stderr.strip() else "no output"
             raise PinCasadiBuildError(f"the Pinocchio-CasADi generator failed: {msg}")

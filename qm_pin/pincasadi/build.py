@@ -35,7 +35,9 @@ from importlib import metadata
 from pathlib import Path
 
 from ..compile import cache_root  # one cache folder for the whole project
+from ..atomic import write_text
 from ..errors import QmPinError
+from ..interrupt import run_child
 
 GENERATOR_SOURCE = Path(__file__).with_name("generator.cpp")
 EXECUTABLE = "qm_pin_pincasadi_gen"
@@ -244,9 +246,13 @@ def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:
         print(f"qm-pin: building the Pinocchio-CasADi generator once ({opt}; a few minutes "
               f"and several GB of memory) into {exe.parent}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    try:  # the compiler dies with us on a signal; no partial executable is left
+        res = run_child(cmd)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     log = exe.with_name("build.log")
-    log.write_text(" ".join(cmd) + "\n\n" + res.stdout + res.stderr, encoding="utf-8")
+    write_text(log, " ".join(cmd) + "\n\n" + res.stdout + res.stderr)
     if res.returncode != 0:
         tmp.unlink(missing_ok=True)
         first = next((ln for ln in res.stderr.splitlines() if "error" in ln),
@@ -254,6 +260,6 @@ def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:
         raise PinCasadiBuildError(f"building the Pinocchio-CasADi generator failed: {first} "
                                   f"(full log: {log})")
     os.replace(tmp, exe)
-    (exe.parent / "build_seconds.txt").write_text(f"{time.perf_counter() - t0:.1f}\n")
+    write_text(exe.parent / "build_seconds.txt", f"{time.perf_counter() - t0:.1f}\n")
     if verbose:
         print(f"qm-pin: generator built in {time.perf_counter() - t0:.0f} s", file=sys.stderr)

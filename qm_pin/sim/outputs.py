@@ -7,19 +7,28 @@
 * ``desired`` (K, 6) X, Y, Z (m), psi, th1, th2 (rad); ``attitude_desired`` (K, 2)
   phi_d, theta_d (rad); ``euler`` (K, 3) actual phi, theta, psi (rad);
 * ``ee_position``, ``ee_desired`` (K, 3) m (Pinocchio frame ``ee``); ``saturated`` (K,).
+
+The files of a run are committed together (:class:`qm_pin.atomic.OutputSet`): an
+interrupted run writes nothing, and a run that did not end ``ok`` (diverged) writes its
+partial results under their own names (``results.partial.npz``, ``summary.partial.json``
+with ``"status": "failed"``, ``fig7.partial.png/svg``), never over a previous good result.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from ..errors import QmPinError
+from ..atomic import OutputSet, save_json, save_npz, savefig
 from ..robot import Robot
+
+#: File names of a complete run and of a failed run's partial results (same keys).
+NAMES = {"results": "results.npz", "summary": "summary.json", "png": "fig7.png",
+         "svg": "fig7.svg", "html": "results.html"}
+PARTIAL_NAMES = {k: v.replace(".", ".partial.", 1) for k, v in NAMES.items()}
 
 PANELS = (("x", "X (m)"), ("y", "Y (m)"), ("z", "Z (m)"), ("psi", "psi (rad)"),
           ("th1", "th1 (rad)"), ("th2", "th2 (rad)"))
@@ -64,38 +73,48 @@ def figure(arrays: dict[str, np.ndarray], title: str, paths: list[Path]) -> None
     axes[0, 0].legend(loc="lower right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    for path in paths:
-        fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        for path in paths:
+            savefig(fig, path, dpi=120)
+    finally:
+        plt.close(fig)
 
 
-def _write_html(npz: Path, html: Path, params) -> Path | None:
+def _write_html(arrays: dict, html: Path, params) -> bool:
     try:
         from ..viewer import export_html
     except ImportError:
         print("qm-pin: note: viewer not available, no HTML written", file=sys.stderr)
-        return None
-    return Path(export_html(npz, html, params=params))
+        return False
+    export_html(arrays, html, params=params)
+    return True
 
 
 def save_results(result, out_dir: str | Path, html: bool = True) -> dict[str, Path]:
-    """Write results.npz, summary.json, fig7.png, fig7.svg (and results.html) to out_dir."""
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise QmPinError(f"cannot create output folder {out}: {exc.strerror}") from None
-    paths = {"results": out / "results.npz", "summary": out / "summary.json",
-             "png": out / "fig7.png", "svg": out / "fig7.svg"}
-    np.savez_compressed(paths["results"], **result.arrays)
-    paths["summary"].write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
-    cfg = result.config
-    title = (f"{cfg.scenario} scenario, {cfg.controller} controller "
-             f"({result.summary['status']})")
-    if len(result.arrays["t"]):
-        figure(result.arrays, title, [paths["png"], paths["svg"]])
-        if html and len(result.arrays["t"]) >= 2:
-            written = _write_html(paths["results"], out / "results.html", cfg.params)
-            if written:
-                paths["html"] = written
+    """Write results.npz, summary.json, fig7.png, fig7.svg (and results.html) to out_dir.
+
+    All files are written first under temporary names and renamed together at the end, so
+    an exception or a signal on the way leaves ``out_dir`` as it was.  A run whose status is
+    not ``ok`` writes the ``PARTIAL_NAMES`` instead (summary status ``"failed"``, the
+    reason in ``"failure"``), leaving a previous good result in place; a complete run
+    removes the partial files of an earlier failed one.
+    """
+    ok = result.summary["status"] == "ok"
+    names = NAMES if ok else PARTIAL_NAMES
+    summary = result.summary if ok else {**result.summary, "status": "failed",
+                                         "failure": result.summary["status"]}
+    paths = {}
+    with OutputSet(out_dir, stale=tuple(PARTIAL_NAMES.values()) if ok else ()) as outs:
+        save_npz(outs.stage(names["results"]), result.arrays, compressed=True)
+        save_json(outs.stage(names["summary"]), summary)
+        paths = {k: outs.final(names[k]) for k in ("results", "summary")}
+        cfg = result.config
+        title = (f"{cfg.scenario} scenario, {cfg.controller} controller "
+                 f"({result.summary['status']})")
+        if len(result.arrays["t"]):
+            figure(result.arrays, title, [outs.stage(names["png"]), outs.stage(names["svg"])])
+            paths.update(png=outs.final(names["png"]), svg=outs.final(names["svg"]))
+            if ok and html and len(result.arrays["t"]) >= 2:
+                if _write_html(result.arrays, outs.stage(names["html"]), cfg.params):
+                    paths["html"] = outs.final(names["html"])
     return paths

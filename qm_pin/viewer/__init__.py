@@ -24,6 +24,7 @@ import meshcat
 import numpy as np
 import pinocchio as pin
 
+from ..atomic import OutputError, write_text
 from ..kinematics import R_IB_from_euler
 from ..params import TABLE_II, Params
 from .animation import DEFAULT_FPS, play_motion
@@ -73,13 +74,12 @@ def show_motion(vis: meshcat.Visualizer, results: ResultsSource, speed: float = 
 
 
 def _write(vis: meshcat.Visualizer, html_path: str | Path) -> Path:
+    """The standalone page, written atomically (:mod:`qm_pin.atomic`)."""
     path = Path(html_path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(vis.static_html(), encoding="utf-8")
-    except OSError as exc:
-        raise ResultsError(f"cannot write {path}: {exc.strerror}") from None
-    return path
+        return write_text(path, vis.static_html())
+    except OutputError as exc:
+        raise ResultsError(str(exc)) from None
 
 
 def export_html(results: ResultsSource | Motion, html_path: str | Path, speed: float = 1.0,

@@ -1,0 +1,104 @@
+"""Clean stops on SIGINT and SIGTERM, and child processes that end with their parent.
+
+:func:`handling_signals` (used by :func:`qm_pin.cli.main`) makes SIGTERM take the same path
+as Ctrl-C: the first SIGINT or SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt)
+wherever Python is running, so every ``finally`` and ``with`` block on the way out runs
+(temporary files removed by :mod:`qm_pin.atomic`, child processes killed by
+:func:`run_child`, the viewer's server stopped).  Further signals during that clean-up are
+recorded, not raised, so the clean-up finishes.  The CLI then exits with 128 + the signal
+number (130 for SIGINT, 143 for SIGTERM).
+
+:func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
+:mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
+kills the whole group (gcc's cc1, as, ld included) if anything interrupts the wait.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+from collections.abc import Iterator, Sequence
+
+#: Exit status of the CLI after each signal (the shell's 128 + N convention).
+EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (``signum``: SIGINT or SIGTERM)."""
+
+    def __init__(self, signum: int = signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+#: The first signal received while :func:`handling_signals` is active (None: none yet).
+_received: int | None = None
+
+
+def received() -> int | None:
+    """The signal that stopped this run, if one did (SIGINT or SIGTERM number)."""
+    return _received
+
+
+def _handler(signum, frame) -> None:
+    global _received
+    if _received is not None:  # already stopping: let the clean-up finish
+        return
+    _received = int(signum)
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def handling_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` inside the block (main thread only)."""
+    global _received
+    _received = None
+    try:
+        previous = {s: signal.signal(s, _handler) for s in EXIT_STATUS}
+    except ValueError:  # not the main thread: leave the process's handlers alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def exit_status(exc: BaseException | None = None) -> int:
+    """128 + the signal that stopped the run (130 for a plain KeyboardInterrupt)."""
+    signum = getattr(exc, "signum", None) or _received or signal.SIGINT
+    return EXIT_STATUS.get(signum, 128 + int(signum))
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        with contextlib.suppress(ProcessLookupError):
+            proc.kill()
+    proc.wait()
+
+
+def run_child(cmd: Sequence[str], **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run(cmd, capture_output=True, text=True)`` in a new process group.
+
+    If the wait is interrupted (KeyboardInterrupt, SIGTERM through :func:`handling_signals`,
+    any exception) the whole group is killed and reaped before the exception goes on, so no
+    compiler keeps running or writing after qm-pin has stopped.
+    """
+    kwargs.setdefault("capture_output", True)
+    kwargs.setdefault("text", True)
+    capture = kwargs.pop("capture_output")
+    if capture:
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+    with subprocess.Popen(list(cmd), start_new_session=True, **kwargs) as proc:
+        try:
+            out, err = proc.communicate()
+        except BaseException:
+            _kill_group(proc)
+            raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
