@@ -156,7 +156,8 @@ def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
     (:class:`qm_pin.atomic.OutputSet`): an exception or a signal on the way leaves
     ``out_dir`` as it was.  ``failed``: the best-found motion goes under ``PARTIAL_NAMES``
     (summary ``"status": "failed"``, the solver's word in ``"solver_status"``), never over
-    a previous optimum; a successful save removes an earlier failed run's partial files.
+    a previous optimum.  A successful save removes the files of earlier runs that it does
+    not write itself (a failed run's partial files, the HTML after ``html=None``).
     ``html(arrays, path)``, when given, writes the viewer's page of the trajectory.
     """
     from qm_pin.atomic import OutputSet, save_json, save_npz
@@ -171,7 +172,8 @@ def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
     arrays = dict(t=sol.t, q=sol.q, v=sol.v, thrust=sol.U[:, :4],
                   joint_torque=sol.U[:, 4:6], ee_position=sol.ee_position(), targets=targets)
     keys = ("npz", "summary", "figure") + (("html",) if html is not None else ())
-    with OutputSet(out_dir, stale=() if failed else tuple(PARTIAL_NAMES.values())) as outs:
+    stale = tuple(PARTIAL_NAMES.values()) + (() if failed else tuple(NAMES.values()))
+    with OutputSet(out_dir, stale=stale) as outs:
         save_npz(outs.stage(names["npz"]), arrays)
         save_json(outs.stage(names["summary"]), summary)
         plot_solution(sol, outs.stage(names["figure"]))

@@ -9,8 +9,9 @@ reader therefore sees either the old complete file or the new complete file, nev
 
 A run that writes several files commits them as one :class:`OutputSet`: each file is
 staged under a temporary name, and the renames are done together with SIGINT and SIGTERM
-blocked (a few microseconds), so a signal never leaves a new ``results.npz`` beside an old
-``summary.json``.  See ``docs/reliability.md`` ("Outputs").
+deferred (:func:`qm_pin.interrupt.signals_deferred`, a few microseconds), so a signal
+never leaves a new ``results.npz`` beside an old ``summary.json``.  See
+``docs/reliability.md`` ("Outputs").
 
 Functions: :func:`atomic_path` (context manager yielding the temporary path),
 :func:`write_bytes`, :func:`write_text`, :func:`save_json`, :func:`save_npz`,
@@ -24,11 +25,11 @@ import json
 import os
 import re
 import secrets
-import signal
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from .errors import QmPinError
+from .interrupt import signals_deferred
 
 #: Marker in every temporary name (``.results.npz.1234-9f3a.tmp.npz``).
 TEMP_MARK = ".tmp"
@@ -103,21 +104,6 @@ def _prepare_folder(folder: Path) -> None:
 
 
 @contextlib.contextmanager
-def signals_blocked() -> Iterator[None]:
-    """SIGINT and SIGTERM held back (delivered at the end) for a few renames."""
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    except (AttributeError, OSError, ValueError):  # no pthread_sigmask: best effort
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-@contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically.
 
@@ -133,7 +119,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         if not tmp.exists():
             raise OutputError(f"nothing was written for {path}")
         _fsync_file(tmp)
-        with signals_blocked():
+        with signals_deferred():
             os.replace(tmp, path)
             _LIVE.discard(tmp)
         _fsync_dir(path.parent)
@@ -201,7 +187,7 @@ class OutputSet:
 
     :meth:`stage` returns the temporary path of a final name; the staged files are renamed
     over their final names in :meth:`commit` (called by ``__exit__`` when the block ends
-    without an exception), with SIGINT and SIGTERM blocked so that the set is replaced as a
+    without an exception), with SIGINT and SIGTERM deferred so that the set is replaced as a
     whole.  ``stale`` names (e.g. an older run's partial files) are removed at the commit.
     On an exception every staged file is removed and nothing in the folder changes.
     """
@@ -237,7 +223,7 @@ class OutputSet:
         try:
             for tmp in self._staged.values():
                 _fsync_file(tmp)
-            with signals_blocked():
+            with signals_deferred():
                 for final, tmp in self._staged.items():
                     os.replace(tmp, final)
                     _LIVE.discard(tmp)

@@ -67,6 +67,37 @@ def handling_signals() -> Iterator[None]:
             signal.signal(s, h)
 
 
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM received inside the block take effect when it ends.
+
+    For the few renames that commit a set of outputs (:class:`qm_pin.atomic.OutputSet`):
+    inside the block a signal is only recorded; at the end the previous handlers are put
+    back and the recorded signal is raised again, so it then does what it would have done
+    (``Interrupted`` in the CLI, KeyboardInterrupt or the default action elsewhere).
+    Python runs signal handlers in the main thread only, whichever thread the signal hit,
+    so a recording handler is enough (a thread mask would miss numpy's worker threads).
+    Outside the main thread the block runs unprotected.
+    """
+    got: list[int] = []
+
+    def record(signum, frame) -> None:
+        got.append(int(signum))
+
+    try:
+        previous = {s: signal.signal(s, record) for s in EXIT_STATUS}
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if got:
+            signal.raise_signal(got[0])
+
+
 def exit_status(exc: BaseException | None = None) -> int:
     """128 + the signal that stopped the run (130 for a plain KeyboardInterrupt)."""
     signum = getattr(exc, "signum", None) or _received or signal.SIGINT

@@ -163,8 +163,8 @@ def run_other_vehicle(args: argparse.Namespace) -> int:
     names = NAMES if sol.success else PARTIAL_NAMES
     if not sol.success:
         summary = {**summary, "status": "failed", "solver_status": sol.status}
-    with OutputSet(args.out, stale=tuple(PARTIAL_NAMES.values()) if sol.success else ()
-                   ) as outs:
+    stale = tuple(PARTIAL_NAMES.values()) + (tuple(NAMES.values()) if sol.success else ())
+    with OutputSet(args.out, stale=stale) as outs:
         save_npz(outs.stage(names["npz"]), dict(
             t=sol.t, q=sol.Q, v=sol.V, thruster_force=sol.U[:, :n], joint_torque=sol.U[:, n:],
             ee_position=ee, targets=sol.target[None]))

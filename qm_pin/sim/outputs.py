@@ -96,15 +96,19 @@ def save_results(result, out_dir: str | Path, html: bool = True) -> dict[str, Pa
     All files are written first under temporary names and renamed together at the end, so
     an exception or a signal on the way leaves ``out_dir`` as it was.  A run whose status is
     not ``ok`` writes the ``PARTIAL_NAMES`` instead (summary status ``"failed"``, the
-    reason in ``"failure"``), leaving a previous good result in place; a complete run
-    removes the partial files of an earlier failed one.
+    reason in ``"failure"``), leaving a previous good result in place.  A complete run
+    removes the files of earlier runs that it does not write itself (the partial files of
+    a failed run, results.html after ``html=False``), so the folder holds one run's set.
     """
     ok = result.summary["status"] == "ok"
     names = NAMES if ok else PARTIAL_NAMES
     summary = result.summary if ok else {**result.summary, "status": "failed",
                                          "failure": result.summary["status"]}
     paths = {}
-    with OutputSet(out_dir, stale=tuple(PARTIAL_NAMES.values()) if ok else ()) as outs:
+    # files of an earlier run that this one does not write (e.g. --no-html) go at the commit
+    stale = tuple(NAMES.values()) + tuple(PARTIAL_NAMES.values()) if ok else \
+        tuple(PARTIAL_NAMES.values())
+    with OutputSet(out_dir, stale=stale) as outs:
         save_npz(outs.stage(names["results"]), result.arrays, compressed=True)
         save_json(outs.stage(names["summary"]), summary)
         paths = {k: outs.final(names[k]) for k in ("results", "summary")}

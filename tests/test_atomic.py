@@ -1,0 +1,169 @@
+"""qm_pin.atomic and qm_pin.interrupt: atomic files, output sets, deferred signals, child
+process groups, the CLI's exit status on SIGTERM (docs/reliability.md)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qm_pin.atomic import (OutputError, OutputSet, atomic_path, is_temporary,
+                           live_temporaries, save_json, save_npz, write_text)
+from qm_pin.interrupt import Interrupted, handling_signals, run_child, signals_deferred
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _files(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_write_replaces_the_whole_file_and_leaves_no_temporary(tmp_path):
+    path = write_text(tmp_path / "a.txt", "old")
+    write_text(path, "new content")
+    assert path.read_text() == "new content"
+    assert _files(tmp_path) == ["a.txt"] and not live_temporaries()
+
+
+def test_an_exception_while_writing_keeps_the_previous_file(tmp_path):
+    path = save_npz(tmp_path / "r.npz", {"t": np.arange(3.0)})
+
+    class Boom(Exception):
+        pass
+
+    def bad_arrays():
+        for k in range(5):
+            yield f"a{k}", np.zeros(1000)
+        raise Boom  # half-way through the archive
+
+    with pytest.raises(Boom):
+        with atomic_path(path) as tmp:
+            assert is_temporary(tmp) and tmp.parent == tmp_path and tmp.suffix == ".npz"
+            np.savez(tmp, **dict(bad_arrays()))
+    with np.load(path) as data:
+        assert list(data.files) == ["t"] and np.array_equal(data["t"], [0, 1, 2])
+    assert _files(tmp_path) == ["r.npz"] and not live_temporaries()
+
+
+def test_keyboard_interrupt_inside_a_write_removes_the_temporary(tmp_path):
+    path = write_text(tmp_path / "s.json", "{}")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(path) as tmp:
+            tmp.write_text('{"half')
+            raise KeyboardInterrupt
+    assert path.read_text() == "{}" and _files(tmp_path) == ["s.json"]
+
+
+def test_output_set_commits_all_or_nothing(tmp_path):
+    with OutputSet(tmp_path) as outs:
+        save_json(outs.stage("summary.json"), {"run": 1})
+        save_npz(outs.stage("results.npz"), {"t": np.zeros(2)})
+        assert _files(tmp_path) == sorted(p.name for p in outs._staged.values())
+    assert _files(tmp_path) == ["results.npz", "summary.json"]
+    with pytest.raises(RuntimeError):
+        with OutputSet(tmp_path) as outs:
+            save_json(outs.stage("summary.json"), {"run": 2})
+            raise RuntimeError("solver crashed before results.npz")
+    assert json.loads((tmp_path / "summary.json").read_text()) == {"run": 1}
+    assert _files(tmp_path) == ["results.npz", "summary.json"]
+
+
+def test_output_set_removes_stale_names_only_at_the_commit(tmp_path):
+    write_text(tmp_path / "results.partial.npz", "x")
+    write_text(tmp_path / "keep.txt", "x")
+    with OutputSet(tmp_path, stale=("results.partial.npz",)) as outs:
+        write_text(outs.stage("results.npz"), "good")
+        assert (tmp_path / "results.partial.npz").exists()
+    assert _files(tmp_path) == ["keep.txt", "results.npz"]
+
+
+def test_a_name_that_cannot_be_a_folder_is_one_clear_error(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="a file of that name exists"):
+        write_text(tmp_path / "file" / "a.txt", "x")
+    with pytest.raises(OutputError, match="file"):
+        OutputSet(tmp_path / "file")
+
+
+def test_a_signal_during_the_commit_takes_effect_after_it():
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+            done.append("renames finished")
+    assert done == ["renames finished"]
+
+
+def test_sigterm_becomes_interrupted_and_the_handlers_are_restored():
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(Interrupted) as info:
+        with handling_signals():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)
+    assert info.value.signum == signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
+def _alive(token: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and f"RELIO_TOKEN={token}".encode() in \
+                    (entry / "environ").read_bytes().split(b"\0"):
+                if (entry / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
+                    pids.append(int(entry.name))
+        except OSError:
+            pass
+    return pids
+
+
+def test_an_interrupted_child_dies_with_its_own_children():
+    """run_child kills the whole process group (gcc's cc1 and as too)."""
+    token = uuid.uuid4().hex
+    env = dict(os.environ, RELIO_TOKEN=token)
+
+    def alarm(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.5)
+        with pytest.raises(KeyboardInterrupt):
+            run_child(["sh", "-c", "sleep 30 & sleep 30; wait"], env=env)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    deadline = time.monotonic() + 5
+    while _alive(token) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(token)
+    res = run_child(["sh", "-c", "echo out; echo err >&2; exit 3"])
+    assert (res.returncode, res.stdout, res.stderr) == (3, "out\n", "err\n")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_cli_exits_143_or_130_with_one_line(tmp_path, signum):
+    """`qm-pin validate` with many samples, stopped mid-computation: its --json not written."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "qm_pin.cli", "validate", "--samples", "100000", "--json",
+         str(tmp_path / "v.json")], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(4.0)
+    assert proc.poll() is None, proc.stderr.read().decode()
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    lines = err.decode().strip().splitlines()
+    assert proc.returncode == 128 + signum, err.decode()
+    assert lines == [f"qm-pin: interrupted by {signal.Signals(signum).name}; no partial "
+                     "output written over earlier results"]
+    assert _files(tmp_path) == []
