@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
+from ..atomic import atomic_path
 from ..errors import QmPinError
 
 CHROMIUM = os.environ.get("QM_PIN_CHROMIUM", "/usr/bin/chromium")
@@ -100,12 +101,12 @@ def screenshot(url: str, png_path: str | Path, time_s: float | None = None,
                width: int = 1024, height: int = 768) -> Path:
     """Open ``url`` (file:// or http://), optionally seek the animation, save a PNG."""
     png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
     with chromium_page(width, height) as page:
         page.goto(url)
         wait_for_scene(page)
         if time_s is not None:
             seek(page, time_s)
         page.wait_for_timeout(500)
-        page.screenshot(path=str(png_path))
+        with atomic_path(png_path) as tmp:  # qm_pin.atomic: never a half-written PNG
+            page.screenshot(path=str(tmp), type="png")
     return png_path
