@@ -167,3 +167,38 @@ def test_cli_exits_143_or_130_with_one_line(tmp_path, signum):
     assert lines == [f"qm-pin: interrupted by {signal.Signals(signum).name}; no partial "
                      "output written over earlier results"]
     assert _files(tmp_path) == []
+
+
+def test_a_diverged_simulation_keeps_the_previous_good_result(tmp_path):
+    from qm_pin.params import PID, TABLE_III
+    from qm_pin.sim import SimConfig, save_results, simulate
+
+    good = simulate(SimConfig(controller="exact", t_final=0.2, duration=2.0))
+    save_results(good, tmp_path, html=False)
+    before = (tmp_path / "results.npz").read_bytes()
+    bad = simulate(SimConfig(controller="exact", gains=TABLE_III.__class__(
+        phi=PID(-64.0, -16.0, 0.0)), t_final=5.0, duration=1.0, chunk=100))
+    assert bad.summary["status"].startswith("diverged")
+    paths = save_results(bad, tmp_path, html=False)
+    assert (tmp_path / "results.npz").read_bytes() == before
+    assert paths["results"].name == "results.partial.npz"
+    partial = json.loads((tmp_path / "summary.partial.json").read_text())
+    assert partial["status"] == "failed" and partial["failure"].startswith("diverged")
+    with np.load(paths["results"]) as data:
+        assert 0 < len(data["t"]) < 5000
+    save_results(good, tmp_path, html=False)  # a complete run: the stale partial files go
+    assert _files(tmp_path) == ["fig7.png", "fig7.svg", "results.npz", "summary.json"]
+
+
+def test_a_failed_optimisation_keeps_the_previous_optimum(tmp_path):
+    from ocp import OcpError, canonical
+    from ocp.run import optimize
+
+    optimize(canonical(knots=10), "gn", tmp_path, html=False)
+    before = {n: (tmp_path / n).read_bytes() for n in _files(tmp_path)}
+    assert sorted(before) == ["summary.json", "trajectory.npz", "trajectory.png"]
+    with pytest.raises(OcpError, match="trajectory.partial.npz"):
+        optimize(canonical(knots=10, target=(50.0, 0.0, 0.0)), "gn", tmp_path, html=False)
+    assert {n: (tmp_path / n).read_bytes() for n in before} == before
+    partial = json.loads((tmp_path / "summary.partial.json").read_text())
+    assert partial["status"] == "failed" and partial["solver_status"]

@@ -79,7 +79,15 @@ def _run(args: list[str], out: Path, env: dict) -> float:
 
 
 def _content_key(path: Path, timing: tuple[str, ...]):
-    """What must be equal for two files to hold the same result."""
+    """What must be equal for two files to hold the same result ('corrupt: ...' if the
+    file cannot be read)."""
+    try:
+        return _read_key(path, timing)
+    except Exception as exc:  # any failure to read is a corrupt file
+        return f"corrupt: {type(exc).__name__}: {exc}"
+
+
+def _read_key(path: Path, timing: tuple[str, ...]):
     if path.suffix == ".npz":
         with np.load(path, allow_pickle=False) as data:
             h = hashlib.sha256()

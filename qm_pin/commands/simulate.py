@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from ..errors import SimulationError
 from ..params import TABLE_II, Params
@@ -66,7 +67,12 @@ def run(args: argparse.Namespace) -> int:
                     params=params,
                     **({"rate_jump_window": args.rate_jump_window}
                        if args.rate_jump_window is not None else {}))
-    result = simulate(cfg, progress=not args.no_progress)
+    try:
+        result = simulate(cfg, progress=not args.no_progress)
+    except KeyboardInterrupt:  # end the progress line: the CLI's message gets its own line
+        if not args.no_progress:
+            print(file=sys.stderr)
+        raise
     paths = save_results(result, args.out, html=not args.no_html)
     s = result.summary
     print(json.dumps({k: s[k] for k in ("status", "tracking", "sim_time_s", "wall_time_s",
