@@ -35,6 +35,10 @@ from .interrupt import signals_deferred
 TEMP_MARK = ".tmp"
 _TEMP_RE = re.compile(r"^\..+\.\d+-[0-9a-f]{8}\.tmp(\.[A-Za-z0-9]+)?$")
 
+#: Longest part of the final name kept in a temporary name (bytes): a final name that the
+#: file system accepts (<= 255 bytes) must not give a temporary name that it refuses.
+_BASE_MAX = 180
+
 #: Temporary files of this process not yet renamed or removed (for diagnostics and tests).
 _LIVE: set[Path] = set()
 
@@ -55,8 +59,10 @@ def live_temporaries() -> set[Path]:
 
 def temporary_name(path: Path) -> Path:
     """A fresh temporary name beside ``path`` that keeps its last suffix."""
-    suffix = path.suffix if re.fullmatch(r"\.[A-Za-z0-9]+", path.suffix) else ""
-    return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}"
+    suffix = path.suffix if re.fullmatch(r"\.[A-Za-z0-9]{1,16}", path.suffix) else ""
+    base = path.name if len(path.name.encode()) <= _BASE_MAX else \
+        path.name.encode()[:_BASE_MAX].decode("utf-8", "ignore")
+    return path.with_name(f".{base}.{os.getpid()}-{secrets.token_hex(4)}"
                           f"{TEMP_MARK}{suffix}")
 
 

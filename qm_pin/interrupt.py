@@ -10,7 +10,7 @@ number (130 for SIGINT, 143 for SIGTERM).
 
 :func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
 :mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
-kills the whole group (gcc's cc1, as, ld included) if anything interrupts the wait.
+stops the whole group (gcc's cc1, as, ld included) if anything interrupts the wait.
 """
 
 from __future__ import annotations
@@ -104,12 +104,21 @@ def exit_status(exc: BaseException | None = None) -> int:
     return EXIT_STATUS.get(signum, 128 + int(signum))
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        with contextlib.suppress(ProcessLookupError):
-            proc.kill()
+def _kill_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
+    """SIGTERM to the child's whole group (gcc then deletes its own temporary files), then
+    SIGKILL to whatever is left after ``grace`` seconds; the leader is reaped."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            if sig == signal.SIGKILL and proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.kill()
+        if sig == signal.SIGTERM:
+            try:
+                proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                pass
     proc.wait()
 
 
@@ -117,8 +126,9 @@ def run_child(cmd: Sequence[str], **kwargs) -> subprocess.CompletedProcess:
     """``subprocess.run(cmd, capture_output=True, text=True)`` in a new process group.
 
     If the wait is interrupted (KeyboardInterrupt, SIGTERM through :func:`handling_signals`,
-    any exception) the whole group is killed and reaped before the exception goes on, so no
-    compiler keeps running or writing after qm-pin has stopped.
+    any exception) the whole group gets SIGTERM (then SIGKILL after a grace time) and the
+    child is reaped before the exception goes on, so no compiler keeps running or writing
+    after qm-pin has stopped.
     """
     kwargs.setdefault("capture_output", True)
     kwargs.setdefault("text", True)

@@ -62,6 +62,12 @@ def test_keyboard_interrupt_inside_a_write_removes_the_temporary(tmp_path):
     assert path.read_text() == "{}" and _files(tmp_path) == ["s.json"]
 
 
+def test_a_long_final_name_gets_a_temporary_name_the_file_system_takes(tmp_path):
+    name = "r" * 240 + ".npz"   # 244 bytes: a valid name; name + pid + token would not be
+    save_npz(tmp_path / name, {"t": np.zeros(1)})
+    assert _files(tmp_path) == [name]
+
+
 def test_output_set_commits_all_or_nothing(tmp_path):
     with OutputSet(tmp_path) as outs:
         save_json(outs.stage("summary.json"), {"run": 1})

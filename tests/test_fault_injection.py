@@ -59,6 +59,12 @@ def _env(tmp_path: Path, token: str, cache: Path | None = None) -> dict[str, str
     return env
 
 
+def _with_tmpdir(env: dict, folder: Path) -> dict:
+    """A private TMPDIR (the compile step's generated C sources go there)."""
+    folder.mkdir()
+    return dict(env, TMPDIR=str(folder))
+
+
 def _default_sigint() -> None:
     # a background job of a non-interactive shell starts with SIGINT ignored
     signal.signal(signal.SIGINT, signal.SIG_DFL)
@@ -187,7 +193,8 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
     rng.shuffle(sigs)
     delivered, handled, states = 0, 0, []
     for i, (delay, signum) in enumerate(zip(delays, sigs)):
-        proc = _start(new_args, folder, env)
+        tmpdir = tmp_path / f"tmp-{i}"
+        proc = _start(new_args, folder, _with_tmpdir(env, tmpdir))
         time.sleep(delay)
         if proc.poll() is None:
             proc.send_signal(signum)
@@ -201,6 +208,7 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
         what = f"{command} kill {i} ({signum.name} at {delay:.2f} s)"
         states.append(_check_after_kill(proc, signum, err, folder, names, timing, old, new,
                                         token, what))
+        assert not list(tmpdir.iterdir()), f"{what}: left in TMPDIR: {list(tmpdir.iterdir())}"
         handled += proc.returncode == 128 + signum
         if states[-1] == "new":  # start the next kill from the old result again
             _restore(backup, folder)
@@ -218,7 +226,8 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
     for signum in (signal.SIGTERM, signal.SIGINT):
         token = uuid.uuid4().hex
         cache = tmp_path / f"cache-{signum.name}"
-        proc = _start(args, folder, _env(tmp_path, token, cache))
+        tmpdir = tmp_path / f"tmp-{signum.name}"
+        proc = _start(args, folder, _with_tmpdir(_env(tmp_path, token, cache), tmpdir))
         deadline = time.monotonic() + 120
         while not _compiler_running(token) and proc.poll() is None:
             assert time.monotonic() < deadline, "no compiler started"
@@ -232,3 +241,4 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
                                  token, f"compile kill {signum.name}") == "old"
         stray = [p.name for p in cache.rglob("*") if p.is_file() and p.suffix != ".so"]
         assert not stray, f"partial files left in the cache: {stray}"
+        assert not list(tmpdir.iterdir()), f"left in TMPDIR: {list(tmpdir.iterdir())}"
