@@ -208,3 +208,26 @@ def test_a_failed_optimisation_keeps_the_previous_optimum(tmp_path):
     assert {n: (tmp_path / n).read_bytes() for n in before} == before
     partial = json.loads((tmp_path / "summary.partial.json").read_text())
     assert partial["status"] == "failed" and partial["solver_status"]
+
+
+def test_view_stops_on_sigterm_and_its_server_ends(tmp_path):
+    """`qm-pin view` (live) is stopped by SIGTERM like by Ctrl-C: exit 0, server gone."""
+    token = uuid.uuid4().hex
+    env = dict(os.environ, PYTHONPATH=str(REPO), RELIO_TOKEN=token)
+    proc = subprocess.Popen([sys.executable, "-m", "qm_pin.cli", "view"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("viewer at http://127.0.0.1:"), line + proc.stderr.read()
+        assert len(_alive(token)) >= 2  # qm-pin and its Meshcat server
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0 and "viewer stopped" in out and "Traceback" not in err, err
+    deadline = time.monotonic() + 5
+    while _alive(token) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(token)

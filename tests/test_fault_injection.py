@@ -212,6 +212,9 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
         handled += proc.returncode == 128 + signum
         if states[-1] == "new":  # start the next kill from the old result again
             _restore(backup, folder)
+    print(f"\n{command}: {delivered} kills delivered over 0..{t_new:.1f} s, {handled} "
+          f"through the handler; folder afterwards: {states.count('old')} old, "
+          f"{states.count('new')} new")
     # the handler's path, not the default action, is what most kills exercised
     assert delivered >= KILLS_PER_COMMAND - 2 and handled >= delivered // 2, (delivered,
                                                                               handled)
