@@ -295,7 +295,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         croc.close()
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2, default=float) + "\n")
+        from qm_pin.atomic import write_text  # atomic: never a half-written report
+
+        write_text(args.json, json.dumps(results, indent=2, default=float) + "\n")
     return 0
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qm_pin.atomic import save_npz
 from qm_pin.errors import QmPinError
 from qm_pin.pincasadi.reach import ReachProblem, ReachSolution, Vehicle, solve_reach
 from qm_pin.pincasadi.vehicles import borinot_vehicle, hand_model_vehicle, paper_vehicle
@@ -37,7 +38,7 @@ def save(path: Path, veh: Vehicle, sol: ReachSolution, paper: bool) -> None:
             "ee_desired": np.tile(sol.target, (len(sol.t), 1)), "targets": sol.target[None],
             "joint_torque": sol.U[:, n:]}
     data["thrust" if paper else "thruster_force"] = sol.U[:, :n]
-    np.savez(path, **data)
+    save_npz(path, data)
     print(f"wrote {path}")
 
 
