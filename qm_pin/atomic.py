@@ -29,6 +29,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from .errors import QmPinError
+from .interrupt import check as check_interrupted
 from .interrupt import signals_deferred
 
 #: Marker in every temporary name (``.results.npz.1234-9f3a.tmp.npz``).
@@ -116,6 +117,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     The caller writes the whole file to the yielded path (and closes it).  On any exception
     the temporary file is removed and ``path`` is unchanged.
     """
+    check_interrupted()  # nothing is written once a signal has arrived
     path = Path(path)
     _prepare_folder(path.parent)
     tmp = temporary_name(path)
@@ -199,6 +201,7 @@ class OutputSet:
     """
 
     def __init__(self, folder: str | Path, stale: tuple[str, ...] = ()):
+        check_interrupted()
         self.folder = Path(folder)
         _prepare_folder(self.folder)
         self.stale = tuple(stale)
@@ -222,6 +225,7 @@ class OutputSet:
 
     def commit(self) -> dict[str, Path]:
         """Rename every staged file into place (as one step for signals); final paths."""
+        check_interrupted()
         missing = [f.name for f, t in self._staged.items() if not t.exists()]
         if missing:
             raise OutputError(f"nothing was written for {', '.join(missing)} in "
@@ -229,6 +233,7 @@ class OutputSet:
         try:
             for tmp in self._staged.values():
                 _fsync_file(tmp)
+            check_interrupted()
             with signals_deferred():
                 for final, tmp in self._staged.items():
                     os.replace(tmp, final)

@@ -48,7 +48,10 @@ def main(argv: list[str] | None = None) -> int:
             if not getattr(args, "func", None):
                 parser.print_help()
                 return 2
-            return int(args.func(args) or 0)
+            status = int(args.func(args) or 0)
+            if received() is not None:  # a library swallowed the interrupt and went on
+                return _stopped(None)
+            return status
         except KeyboardInterrupt as exc:
             return _stopped(exc)
         except QmPinError as exc:

@@ -4,9 +4,11 @@
 as Ctrl-C: the first SIGINT or SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt)
 wherever Python is running, so every ``finally`` and ``with`` block on the way out runs
 (temporary files removed by :mod:`qm_pin.atomic`, child processes killed by
-:func:`run_child`, the viewer's server stopped).  Further signals during that clean-up are
-recorded, not raised, so the clean-up finishes.  The CLI then exits with 128 + the signal
-number (130 for SIGINT, 143 for SIGTERM).
+:func:`run_child`, the viewer's server stopped).  Further signals in the next
+``CLEANUP_WINDOW`` seconds are ignored, not raised, so the clean-up finishes.  If a library
+swallows the exception and carries on, :func:`check` (called by :mod:`qm_pin.atomic` before
+any write) raises it again, so nothing is written after a signal.  The CLI then exits
+with 128 + the signal number (130 for SIGINT, 143 for SIGTERM).
 
 :func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
 :mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
@@ -19,6 +21,7 @@ import contextlib
 import os
 import signal
 import subprocess
+import time
 from collections.abc import Iterator, Sequence
 
 #: Exit status of the CLI after each signal (the shell's 128 + N convention).
@@ -35,6 +38,11 @@ class Interrupted(KeyboardInterrupt):
 
 #: The first signal received while :func:`handling_signals` is active (None: none yet).
 _received: int | None = None
+_received_at = 0.0
+
+#: Seconds after the first signal during which further ones are ignored (the
+#: clean-up: temporary files, the compiler group's grace time); later ones raise again.
+CLEANUP_WINDOW = 5.0
 
 
 def received() -> int | None:
@@ -42,11 +50,25 @@ def received() -> int | None:
     return _received
 
 
+def check() -> None:
+    """Raise :class:`Interrupted` if a signal already arrived in this run.
+
+    A library may swallow the exception raised by the handler (CasADi turns an interrupt
+    inside a solver into a solver status, Python ignores exceptions raised in ``__del__``)
+    and go on; :mod:`qm_pin.atomic` calls this before it writes or commits anything, so an
+    interrupted run never writes results after the signal.
+    """
+    if _received is not None:
+        raise Interrupted(_received)
+
+
 def _handler(signum, frame) -> None:
-    global _received
-    if _received is not None:  # already stopping: let the clean-up finish
-        return
-    _received = int(signum)
+    global _received, _received_at
+    now = time.monotonic()
+    if _received is not None and now - _received_at < CLEANUP_WINDOW:
+        return  # already stopping: let the clean-up finish
+    if _received is None:
+        _received, _received_at = int(signum), now
     raise Interrupted(signum)
 
 
@@ -65,6 +87,7 @@ def handling_signals() -> Iterator[None]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        _received = None
 
 
 @contextlib.contextmanager

@@ -231,3 +231,26 @@ def test_view_stops_on_sigterm_and_its_server_ends(tmp_path):
     while _alive(token) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _alive(token)
+
+
+def test_an_interrupt_swallowed_by_a_library_still_stops_the_writes(tmp_path, monkeypatch,
+                                                                     capsys):
+    """CasADi turns an interrupt inside a solver into a status and goes on: qm-pin must
+    still write nothing after the signal and exit 143."""
+    import qm_pin.validate
+    from qm_pin.cli import main
+
+    def swallowing_run(samples, seed, params):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass  # what a library that catches everything does
+        return {"passed": True}
+
+    monkeypatch.setattr(qm_pin.validate, "run", swallowing_run)
+    monkeypatch.setattr(qm_pin.validate, "format_report", lambda report: "report")
+    assert main(["validate", "--json", str(tmp_path / "v.json")]) == 143
+    assert _files(tmp_path) == []
+    assert capsys.readouterr().err.startswith("qm-pin: interrupted by SIGTERM")
+    write_text(tmp_path / "after.txt", "the API writes again once main has returned")

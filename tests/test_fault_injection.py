@@ -191,7 +191,7 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
     rng.shuffle(delays)
     sigs = [signal.SIGINT, signal.SIGTERM] * (KILLS_PER_COMMAND // 2 + 1)
     rng.shuffle(sigs)
-    delivered, handled, states = 0, 0, []
+    delivered, handled, states, log = 0, 0, [], []
     for i, (delay, signum) in enumerate(zip(delays, sigs)):
         tmpdir = tmp_path / f"tmp-{i}"
         proc = _start(new_args, folder, _with_tmpdir(env, tmpdir))
@@ -210,11 +210,13 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
                                         token, what))
         assert not list(tmpdir.iterdir()), f"{what}: left in TMPDIR: {list(tmpdir.iterdir())}"
         handled += proc.returncode == 128 + signum
+        log.append(f"{signum.name}@{delay:.2f}s:{proc.returncode}:{states[-1]}")
         if states[-1] == "new":  # start the next kill from the old result again
             _restore(backup, folder)
     print(f"\n{command}: {delivered} kills delivered over 0..{t_new:.1f} s, {handled} "
           f"through the handler; folder afterwards: {states.count('old')} old, "
-          f"{states.count('new')} new")
+          f"{states.count('new')} new\n  " + " ".join(sorted(log, key=lambda x: float(
+              x.split("@")[1].split("s")[0]))))
     # the handler's path, not the default action, is what most kills exercised
     assert delivered >= KILLS_PER_COMMAND - 2 and handled >= delivered // 2, (delivered,
                                                                               handled)
