@@ -7,7 +7,8 @@ wherever Python is running, so every ``finally`` and ``with`` block on the way o
 :func:`run_child`, the viewer's server stopped).  Further signals in the next
 ``CLEANUP_WINDOW`` seconds are ignored, not raised, so the clean-up finishes.  If a library
 swallows the exception and carries on, :func:`check` (called by :mod:`qm_pin.atomic` before
-any write) raises it again, so nothing is written after a signal.  The CLI then exits
+any write) raises it again, so nothing is written after a signal; where Python itself
+ignores it (``__del__``, weakref callbacks) it is raised again at the next line.  The CLI then exits
 with 128 + the signal number (130 for SIGINT, 143 for SIGTERM).
 
 :func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
@@ -21,6 +22,8 @@ import contextlib
 import os
 import signal
 import subprocess
+import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
 
@@ -62,9 +65,16 @@ def check() -> None:
         raise Interrupted(_received)
 
 
+#: True when an Interrupted was swallowed where Python ignores exceptions: raise it again.
+_rearmed = False
+
+
 def _handler(signum, frame) -> None:
-    global _received, _received_at
+    global _received, _received_at, _rearmed
     now = time.monotonic()
+    if _rearmed:
+        _rearmed = False
+        raise Interrupted(_received or signum)
     if _received is not None and now - _received_at < CLEANUP_WINDOW:
         return  # already stopping: let the clean-up finish
     if _received is None:
@@ -72,22 +82,51 @@ def _handler(signum, frame) -> None:
     raise Interrupted(signum)
 
 
+def _unraisable(hook):
+    """``sys.unraisablehook`` that keeps quiet about an Interrupted raised where Python
+    ignores exceptions (a ``__del__``, a weakref callback such as the import system's
+    module-lock clean-up) and sends the signal again, so that it is raised at the next
+    ordinary line instead of being lost (or printed as 'Exception ignored')."""
+
+    def quiet(unraisable) -> None:
+        global _rearmed
+        if not isinstance(unraisable.exc_value, Interrupted):
+            hook(unraisable)
+            return
+        _rearmed = True
+        # the signal again, from another thread a moment later: sent from here, the handler
+        # would run at once, inside this hook, where its exception is ignored again
+        threading.Thread(target=_resend, args=(unraisable.exc_value.signum,),
+                         daemon=True).start()
+
+    return quiet
+
+
+def _resend(signum: int) -> None:
+    time.sleep(0.005)
+    if _rearmed:  # still wanted: handling_signals has not ended meanwhile
+        os.kill(os.getpid(), signum)
+
+
 @contextlib.contextmanager
 def handling_signals() -> Iterator[None]:
     """SIGINT and SIGTERM raise :class:`Interrupted` inside the block (main thread only)."""
-    global _received
-    _received = None
+    global _received, _rearmed
+    _received, _rearmed = None, False
     try:
         previous = {s: signal.signal(s, _handler) for s in EXIT_STATUS}
     except ValueError:  # not the main thread: leave the process's handlers alone
         yield
         return
+    hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable(hook)
     try:
         yield
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-        _received = None
+        sys.unraisablehook = hook
+        _received, _rearmed = None, False
 
 
 @contextlib.contextmanager

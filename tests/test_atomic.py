@@ -254,3 +254,24 @@ def test_an_interrupt_swallowed_by_a_library_still_stops_the_writes(tmp_path, mo
     assert _files(tmp_path) == []
     assert capsys.readouterr().err.startswith("qm-pin: interrupted by SIGTERM")
     write_text(tmp_path / "after.txt", "the API writes again once main has returned")
+
+
+def test_an_interrupt_raised_where_python_ignores_exceptions_is_raised_again(capsys):
+    """A signal handled inside a __del__ (or the import system's weakref callbacks) must
+    neither be lost nor printed as 'Exception ignored ... Traceback'."""
+
+    class Slow:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.2)  # the handler runs here, inside __del__
+
+    reached = []
+    with pytest.raises(Interrupted):
+        with handling_signals():
+            obj = Slow()
+            del obj
+            reached.append("after __del__")
+            time.sleep(1.0)
+            reached.append("not reached")
+    assert reached == ["after __del__"]
+    assert "Exception ignored" not in capsys.readouterr().err

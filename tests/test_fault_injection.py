@@ -185,41 +185,51 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
     assert all(old[n] != new[n] for n in names), "the two generations must differ"
 
     rng = random.Random(f"{SEED}-{command}")
-    # stratified over the whole run: start-up, computing, writing
-    delays = [t_new * (i + rng.random()) / KILLS_PER_COMMAND
-              for i in range(KILLS_PER_COMMAND)]
-    rng.shuffle(delays)
+    # stratified over the whole run (start-up, computing, writing): kill i at a random
+    # moment of the i-th of K equal slices of the run's duration
+    strata = list(range(KILLS_PER_COMMAND))
+    rng.shuffle(strata)
     sigs = [signal.SIGINT, signal.SIGTERM] * (KILLS_PER_COMMAND // 2 + 1)
     rng.shuffle(sigs)
-    delivered, handled, states, log = 0, 0, [], []
-    for i, (delay, signum) in enumerate(zip(delays, sigs)):
-        tmpdir = tmp_path / f"tmp-{i}"
-        proc = _start(new_args, folder, _with_tmpdir(env, tmpdir))
-        time.sleep(delay)
-        if proc.poll() is None:
-            proc.send_signal(signum)
-            delivered += 1
-        try:
-            _, err = proc.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
-            pytest.fail(f"{command} did not stop within 60 s of {signum.name}")
-        what = f"{command} kill {i} ({signum.name} at {delay:.2f} s)"
-        states.append(_check_after_kill(proc, signum, err, folder, names, timing, old, new,
-                                        token, what))
-        assert not list(tmpdir.iterdir()), f"{what}: left in TMPDIR: {list(tmpdir.iterdir())}"
+    t_run = t_new
+    delivered, handled, states, log, attempt = 0, 0, [], [], 0
+    for stratum, signum in zip(strata, sigs):
+        for _ in range(4):  # the machine's load varies: a run that ended first is retried
+            attempt += 1
+            delay = t_run * (stratum + rng.random()) / KILLS_PER_COMMAND
+            tmpdir = tmp_path / f"tmp-{attempt}"
+            t0 = time.perf_counter()
+            proc = _start(new_args, folder, _with_tmpdir(env, tmpdir))
+            time.sleep(delay)
+            sent = proc.poll() is None
+            if sent:
+                proc.send_signal(signum)
+            try:
+                _, err = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+                pytest.fail(f"{command} did not stop within 60 s of {signum.name}")
+            what = f"{command} kill {attempt} ({signum.name} at {delay:.2f} s)"
+            state = _check_after_kill(proc, signum, err, folder, names, timing, old, new,
+                                      token, what)
+            assert not list(tmpdir.iterdir()), f"{what}: left in TMPDIR: {list(tmpdir.iterdir())}"
+            if state == "new":  # start the next kill from the old result again
+                _restore(backup, folder)
+            if sent:
+                break
+            t_run = time.perf_counter() - t0  # it finished before the kill: shorter runs
+        assert sent, f"{command} always finished before kill {stratum}"
+        delivered += 1
+        states.append(state)
         handled += proc.returncode == 128 + signum
-        log.append(f"{signum.name}@{delay:.2f}s:{proc.returncode}:{states[-1]}")
-        if states[-1] == "new":  # start the next kill from the old result again
-            _restore(backup, folder)
+        log.append(f"{signum.name}@{delay:.2f}s:{proc.returncode}:{state}")
     print(f"\n{command}: {delivered} kills delivered over 0..{t_new:.1f} s, {handled} "
           f"through the handler; folder afterwards: {states.count('old')} old, "
           f"{states.count('new')} new\n  " + " ".join(sorted(log, key=lambda x: float(
               x.split("@")[1].split("s")[0]))))
     # the handler's path, not the default action, is what most kills exercised
-    assert delivered >= KILLS_PER_COMMAND - 2 and handled >= delivered // 2, (delivered,
-                                                                              handled)
+    assert delivered == KILLS_PER_COMMAND and handled >= delivered // 2, (delivered, handled)
     if command == "simulate":
         _kill_during_compiler_runs(tmp_path, folder, backup, new_args, names, timing, old)
 
