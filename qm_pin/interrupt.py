@@ -53,6 +53,13 @@ def received() -> int | None:
     return _received
 
 
+def handled() -> None:
+    """The command stopped on the signal as its normal way to end (``qm-pin view``'s live
+    server): the CLI then returns the command's own status, not 130 / 143."""
+    global _received, _rearmed
+    _received, _rearmed = None, False
+
+
 def check() -> None:
     """Raise :class:`Interrupted` if a signal already arrived in this run.
 

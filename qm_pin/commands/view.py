@@ -17,6 +17,7 @@ import webbrowser
 from pathlib import Path
 
 from ..errors import QmPinError
+from ..interrupt import handled
 from ..params import TABLE_II, Params
 
 # The viewer (meshcat, pinocchio.visualize) takes ~2 s to import: it is imported inside the
@@ -125,6 +126,7 @@ def _serve(args: argparse.Namespace, params: Params) -> int:
             time.sleep(0.3)
         raise QmPinError("the viewer server stopped unexpectedly")
     except KeyboardInterrupt:
+        handled()  # Ctrl-C is how the live viewer ends: exit 0
         print("viewer stopped", flush=True)
         return 0
     finally:
