@@ -193,14 +193,14 @@ def test_functions_are_cached_by_urdf_content(paper_funcs, tmp_path, monkeypatch
     (tmp_path / exe.parent.name).mkdir()
     (tmp_path / exe.parent.name / build.EXECUTABLE).symlink_to(exe)
     calls = []
-    real_run = subprocess.run
+    real_run = pincasadi.run_child  # the generator runs through qm_pin.interrupt.run_child
 
     def run(cmd, *a, **k):
         if str(cmd[0]).endswith(build.EXECUTABLE):
             calls.append(cmd)
         return real_run(cmd, *a, **k)
 
-    monkeypatch.setattr(pincasadi.subprocess, "run", run)
+    monkeypatch.setattr(pincasadi, "run_child", run)
     xml = load_robot(TABLE_II).urdf_xml
     first = pincasadi.pinocchio_functions(xml, "free-flyer", ("ee",))
     again = pincasadi.pinocchio_functions(xml, "free-flyer", ("ee",))
