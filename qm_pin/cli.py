@@ -5,6 +5,8 @@ Each sub-command lives in :mod:`qm_pin.commands` as a module with ``register(sub
 printed as one line and give exit status 2; no traceback.  SIGINT and SIGTERM stop a
 command cleanly (:mod:`qm_pin.interrupt`): temporary files removed, child processes ended,
 one line on stderr, exit status 130 (SIGINT) or 143 (SIGTERM); see docs/reliability.md.
+Run as a program (``argv`` None), ``main`` leaves SIGINT and SIGTERM at their default
+actions when it returns, so a signal during interpreter exit prints no traceback.
 """
 
 from __future__ import annotations
@@ -40,8 +42,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    program = argv is None  # run as `qm-pin` / `python -m qm_pin.cli`: exits after this
     argv = sys.argv[1:] if argv is None else list(argv)
-    with handling_signals():
+    with handling_signals(then_default=program):
         try:
             parser = build_parser(argv[0] if argv else None)
             args = parser.parse_args(argv)

@@ -116,8 +116,13 @@ def _resend(signum: int) -> None:
 
 
 @contextlib.contextmanager
-def handling_signals() -> Iterator[None]:
-    """SIGINT and SIGTERM raise :class:`Interrupted` inside the block (main thread only)."""
+def handling_signals(then_default: bool = False) -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` inside the block (main thread only).
+
+    At the end the previous handlers are put back, or with ``then_default`` (a program
+    about to exit) the default actions, so that a signal during interpreter exit ends the
+    process quietly instead of printing a KeyboardInterrupt traceback.
+    """
     global _received, _rearmed
     _received, _rearmed = None, False
     try:
@@ -131,7 +136,7 @@ def handling_signals() -> Iterator[None]:
         yield
     finally:
         for s, h in previous.items():
-            signal.signal(s, h)
+            signal.signal(s, signal.SIG_DFL if then_default else h)
         sys.unraisablehook = hook
         _received, _rearmed = None, False
 

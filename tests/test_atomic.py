@@ -275,3 +275,16 @@ def test_an_interrupt_raised_where_python_ignores_exceptions_is_raised_again(cap
             reached.append("not reached")
     assert reached == ["after __del__"]
     assert "Exception ignored" not in capsys.readouterr().err
+
+
+def test_a_signal_after_the_command_has_finished_ends_the_program_quietly(tmp_path):
+    """Between main() returning and the interpreter's exit: the default action, no
+    KeyboardInterrupt traceback; the command's output is complete."""
+    code = ("import os, signal, sys, time; from qm_pin.cli import main; "
+            f"sys.argv = ['qm-pin', 'urdf', '--out', {str(tmp_path / 'r.urdf')!r}]; "
+            "main(); os.kill(os.getpid(), signal.SIGINT); time.sleep(5); sys.exit(7)")
+    res = subprocess.run([sys.executable, "-c", code], env=dict(os.environ,
+                         PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert res.returncode == -signal.SIGINT and "Traceback" not in res.stderr, res.stderr
+    assert (tmp_path / "r.urdf").read_text().rstrip().endswith("</robot>")

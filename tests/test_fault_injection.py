@@ -144,10 +144,6 @@ def _check_after_kill(proc, signum, err: bytes, folder: Path, names, timing, old
     text = err.decode("utf-8", "replace")
     rc = proc.returncode
     assert rc in (128 + signum, -signum, 0), f"{what}: exit status {rc}\n{text}"
-    if rc == 128 + signum:
-        lines = text.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("qm-pin: interrupted"), \
-            f"{what}: stderr should be one line:\n{text}"
     left = sorted(p.name for p in folder.iterdir())
     assert left == sorted(names), f"{what}: folder holds {left}"
     keys = _keys(folder, names, timing)
@@ -155,6 +151,14 @@ def _check_after_kill(proc, signum, err: bytes, folder: Path, names, timing, old
     mixed = {n: ("old" if keys[n] == old[n] else "new" if keys[n] == new[n] else "corrupt")
              for n in names}
     assert state is not None, f"{what}: not one complete result: {mixed}"
+    startup = rc == -signum and state == "old"  # before qm-pin's handler was installed
+    if not startup:  # (there Python's own KeyboardInterrupt traceback may show)
+        assert "Traceback" not in text and "Exception ignored" not in text, \
+            f"{what}:\n{text}"
+    if rc == 128 + signum:
+        lines = text.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("qm-pin: interrupted"), \
+            f"{what}: stderr should be one line:\n{text}"
     deadline = time.monotonic() + 5.0  # a killed group may take a moment to be reaped
     while _alive(token) and time.monotonic() < deadline:
         time.sleep(0.05)
