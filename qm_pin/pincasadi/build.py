@@ -34,8 +34,8 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
-from ..compile import cache_root  # one cache folder for the whole project
 from ..atomic import write_text
+from ..compile import cache_root  # one cache folder for the whole project
 from ..errors import QmPinError
 from ..interrupt import run_child
 
