@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from qm_pin.atomic import savefig
 from qm_pin.lie import euler_zyx_deg
 
 
@@ -59,6 +60,8 @@ def plot_solution(sol: Any, path: str | Path) -> Path:
     ax.legend()
     fig.suptitle(f"{sol.problem.name}: {sol.solver} {sol.status}, J = {sol.cost():.5g}")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        savefig(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return Path(path)

@@ -5,7 +5,11 @@ Each sub-command lives in :mod:`qm_pin.commands` as a module with ``register(sub
 printed as one line and give exit status 2; no traceback.  Bad option values and option
 conflicts are refused by argparse or :mod:`qm_pin.checks` in one line, also with status 2.
 Any other exception is a bug: one line with its type and a request for a bug report, exit
-status 1 (``QM_PIN_DEBUG=1`` shows the traceback).  See ``docs/reliability.md``.
+status 1 (``QM_PIN_DEBUG=1`` shows the traceback).  SIGINT and SIGTERM stop a command
+cleanly (:mod:`qm_pin.interrupt`): temporary files removed, child processes ended, one line
+on stderr, exit status 130 (SIGINT) or 143 (SIGTERM); see ``docs/reliability.md``.
+Run as a program (``argv`` None), ``main`` leaves SIGINT and SIGTERM at their default
+actions when it returns, so a signal during interpreter exit prints no traceback.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import os
 import sys
 
 from .errors import QmPinError
+from .interrupt import exit_status, handling_signals, received
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -49,39 +54,59 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    program = argv is None  # run as `qm-pin` / `python -m qm_pin.cli`: exits after this
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(argv[0] if argv else None)
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except QmPinError as exc:
-        print(f"qm-pin: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("qm-pin: interrupted", file=sys.stderr)
-        return 130
-    except MemoryError:
-        print("qm-pin: error: out of memory (ask for a smaller run)", file=sys.stderr)
-        return 1
-    except OSError as exc:  # disk full, file vanished, permission changed during the run
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"qm-pin: error: {exc.strerror or _one_line(exc)}{where}", file=sys.stderr)
-        return 1
-    except Exception as exc:  # a bug: visible, one line, never exit 2
-        if os.environ.get("QM_PIN_DEBUG"):
-            raise
-        print(f"qm-pin: internal error: {type(exc).__name__}: {_one_line(exc)} -- this is a "
-              "bug in qm-pin: please report it with the command line (QM_PIN_DEBUG=1 shows "
-              "the traceback)", file=sys.stderr)
-        return 1
+    with handling_signals(then_default=program):
+        try:
+            parser = build_parser(argv[0] if argv else None)
+            args = parser.parse_args(argv)
+            if not getattr(args, "func", None):
+                parser.print_help()
+                return 2
+            status = int(args.func(args) or 0)
+            if received() is not None:  # a library swallowed the interrupt and went on
+                return _stopped(None)
+            return status
+        except KeyboardInterrupt as exc:
+            return _stopped(exc)
+        except QmPinError as exc:
+            if received() is not None:  # a signal turned into an error deep inside
+                return _stopped(exc)
+            print(f"qm-pin: error: {_one_line(exc)}", file=sys.stderr)
+            return 2
+        except MemoryError:
+            print("qm-pin: error: out of memory (ask for a smaller run)", file=sys.stderr)
+            return 1
+        except OSError as exc:  # disk full, file vanished, permission changed during the run
+            if received() is not None:
+                return _stopped(None)
+            where = f" ({exc.filename})" if exc.filename else ""
+            print(f"qm-pin: error: {exc.strerror or _one_line(exc)}{where}", file=sys.stderr)
+            return 1
+        except Exception as exc:  # a bug: visible, one line, never exit 2
+            if received() is not None:  # e.g. CasADi wrapping the interrupt in its own error
+                return _stopped(None)
+            if os.environ.get("QM_PIN_DEBUG"):
+                raise
+            print(f"qm-pin: internal error: {type(exc).__name__}: {_one_line(exc)} -- this is "
+                  "a bug in qm-pin: please report it with the command line (QM_PIN_DEBUG=1 "
+                  "shows the traceback)", file=sys.stderr)
+            return 1
 
 
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text if len(text) <= 500 else text[:497] + "..."
+
+
+def _stopped(exc: BaseException | None) -> int:
+    import signal
+
+    status = exit_status(exc)
+    name = signal.Signals(status - 128).name if status > 128 else "signal"
+    print(f"qm-pin: interrupted by {name}; no partial output written over earlier results",
+          file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

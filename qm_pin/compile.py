@@ -24,7 +24,6 @@ import hashlib
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 from functools import lru_cache
@@ -35,6 +34,7 @@ import casadi as ca
 from . import cache
 from .cache import cache_root  # noqa: F401  (public: the cache folder of the project)
 from .errors import QmPinError
+from .interrupt import run_child
 
 #: Bump to invalidate every cached library when the generated code changes meaning.
 CACHE_VERSION = "2"
@@ -75,8 +75,8 @@ def _link(cc: str, flags: tuple[str, ...], source: Path, lib: Path) -> None:
     """Compile ``source`` to ``lib`` (temporary name, rename, then the stamp)."""
     partial = cache.temp_path(lib)
     cmd = [cc, *flags, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True)
+    try:  # the compiler dies with us on a signal (qm_pin.interrupt.run_child)
+        res = run_child(cmd)
         if res.returncode != 0:
             raise QmPinError(f"compiling {source.name} failed: {res.stderr.strip()[:200]}")
         with open(partial, "rb+") as fh:

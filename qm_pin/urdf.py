@@ -173,7 +173,7 @@ def shipped_urdf_path() -> Path | None:
 
 def write_urdf(path: str | Path = URDF_PATH, p: Params = TABLE_II) -> Path:
     """Write the generated URDF to ``path`` and return it."""
+    from .atomic import write_text
+
     path = output_file("path", path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(generate_urdf(p), encoding="utf-8")
-    return path
+    return write_text(path, generate_urdf(p))

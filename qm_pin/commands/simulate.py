@@ -1,12 +1,15 @@
 """``qm-pin simulate``: the paper's controller on the Pinocchio plant (Fig. 7).
 
-Writes results.npz, summary.json, fig7.png/.svg and results.html (viewer) to ``--out``.
-A diverging run keeps what it computed, reports ``status: diverged: ...`` and exits 2.
+Writes results.npz, summary.json, fig7.png/.svg and results.html (viewer) to ``--out``, as
+one set (an interrupted run writes nothing there).  A diverging run keeps what it computed
+under its own names (results.partial.npz, summary.partial.json with status "failed"),
+leaving an earlier good result in place, reports ``status: diverged: ...`` and exits 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..checks import arg_float, arg_int, as_option, output_dir, output_file
 from ..errors import InputError, SimulationError
@@ -73,7 +76,13 @@ def run(args: argparse.Namespace) -> int:
         raise as_option(exc) from None
     from ..report import emit_json, simulation_table
 
-    result = simulate(cfg, progress=not (args.no_progress or args.quiet or args.json == "-"))
+    progress = not (args.no_progress or args.quiet or args.json == "-")
+    try:
+        result = simulate(cfg, progress=progress)
+    except KeyboardInterrupt:  # end the progress line: the CLI's message gets its own line
+        if progress:
+            print(file=sys.stderr)
+        raise
     paths = save_results(result, args.out, html=not args.no_html)
     s = result.summary
     if args.json:
@@ -84,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         print(simulation_table(s, paths))
     if s["status"] != "ok":
         raise SimulationError(f"simulation {s['status']} (results up to then saved in "
-                              f"{args.out})")
+                              f"{paths['results']})")
     return 0
 
 

@@ -31,7 +31,6 @@ import hashlib
 import json
 import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +42,7 @@ import pinocchio as pin
 from .. import cache
 from ..checks import read_text
 from ..errors import ModelError
+from ..interrupt import run_child
 from ..params import TABLE_II, Params
 from .build import PinCasadiBuildError, PinCasadiUnavailable, generator, toolchain
 
@@ -237,8 +237,7 @@ def _run_generator(exe: Path, xml: str, sha: str, root: str, frames: tuple[str, 
                    out: Path, versions: dict[str, str]) -> None:
     """Run the generator into ``out`` and write its manifest (sizes, SHA-256, versions)."""
     (out / "model.urdf").write_text(xml, encoding="utf-8")
-    res = subprocess.run([str(exe), str(out / "model.urdf"), root, str(out), *frames],
-                         capture_output=True, text=True, check=False)
+    res = run_child([str(exe), str(out / "model.urdf"), root, str(out), *frames])
     if res.returncode != 0:
         msg = res.stderr.strip().splitlines()[-1] if res.stderr.strip() else "no output"
         raise PinCasadiBuildError(f"the Pinocchio-CasADi generator failed: {msg}")

@@ -1,0 +1,219 @@
+"""Clean stops on SIGINT and SIGTERM, and child processes that end with their parent.
+
+:func:`handling_signals` (used by :func:`qm_pin.cli.main`) makes SIGTERM take the same path
+as Ctrl-C: the first SIGINT or SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt)
+wherever Python is running, so every ``finally`` and ``with`` block on the way out runs
+(temporary files removed by :mod:`qm_pin.atomic`, child processes killed by
+:func:`run_child`, the viewer's server stopped).  Further signals in the next
+``CLEANUP_WINDOW`` seconds are ignored, not raised, so the clean-up finishes.  If a library
+swallows the exception and carries on, :func:`check` (called by :mod:`qm_pin.atomic` before
+any write) raises it again, so nothing is written after a signal; where Python itself
+ignores it (``__del__``, weakref callbacks) it is raised again at the next line.  The CLI then exits
+with 128 + the signal number (130 for SIGINT, 143 for SIGTERM).
+
+:func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
+:mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
+stops the whole group (gcc's cc1, as, ld included) if anything interrupts the wait.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+
+#: Exit status of the CLI after each signal (the shell's 128 + N convention).
+EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (``signum``: SIGINT or SIGTERM)."""
+
+    def __init__(self, signum: int = signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+#: The first signal received while :func:`handling_signals` is active (None: none yet).
+_received: int | None = None
+_received_at = 0.0
+
+#: Seconds after the first signal during which further ones are ignored (the
+#: clean-up: temporary files, the compiler group's grace time); later ones raise again.
+CLEANUP_WINDOW = 5.0
+
+
+def received() -> int | None:
+    """The signal that stopped this run, if one did (SIGINT or SIGTERM number)."""
+    return _received
+
+
+def handled() -> None:
+    """The command stopped on the signal as its normal way to end (``qm-pin view``'s live
+    server): the CLI then returns the command's own status, not 130 / 143."""
+    global _received, _rearmed
+    _received, _rearmed = None, False
+
+
+def check() -> None:
+    """Raise :class:`Interrupted` if a signal already arrived in this run.
+
+    A library may swallow the exception raised by the handler (CasADi turns an interrupt
+    inside a solver into a solver status, Python ignores exceptions raised in ``__del__``)
+    and go on; :mod:`qm_pin.atomic` calls this before it writes or commits anything, so an
+    interrupted run never writes results after the signal.
+    """
+    if _received is not None:
+        raise Interrupted(_received)
+
+
+#: True when an Interrupted was swallowed where Python ignores exceptions: raise it again.
+_rearmed = False
+
+
+def _handler(signum, frame) -> None:
+    global _received, _received_at, _rearmed
+    now = time.monotonic()
+    if _rearmed:
+        _rearmed = False
+        raise Interrupted(_received or signum)
+    if _received is not None and now - _received_at < CLEANUP_WINDOW:
+        return  # already stopping: let the clean-up finish
+    if _received is None:
+        _received, _received_at = int(signum), now
+    raise Interrupted(signum)
+
+
+def _unraisable(hook):
+    """``sys.unraisablehook`` that keeps quiet about an Interrupted raised where Python
+    ignores exceptions (a ``__del__``, a weakref callback such as the import system's
+    module-lock clean-up) and sends the signal again, so that it is raised at the next
+    ordinary line instead of being lost (or printed as 'Exception ignored')."""
+
+    def quiet(unraisable) -> None:
+        global _rearmed
+        if not isinstance(unraisable.exc_value, Interrupted):
+            hook(unraisable)
+            return
+        _rearmed = True
+        # the signal again, from another thread a moment later: sent from here, the handler
+        # would run at once, inside this hook, where its exception is ignored again
+        threading.Thread(target=_resend, args=(unraisable.exc_value.signum,),
+                         daemon=True).start()
+
+    return quiet
+
+
+def _resend(signum: int) -> None:
+    time.sleep(0.005)
+    if _rearmed:  # still wanted: handling_signals has not ended meanwhile
+        os.kill(os.getpid(), signum)
+
+
+@contextlib.contextmanager
+def handling_signals(then_default: bool = False) -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` inside the block (main thread only).
+
+    At the end the previous handlers are put back, or with ``then_default`` (a program
+    about to exit) the default actions, so that a signal during interpreter exit ends the
+    process quietly instead of printing a KeyboardInterrupt traceback.
+    """
+    global _received, _rearmed
+    _received, _rearmed = None, False
+    try:
+        previous = {s: signal.signal(s, _handler) for s in EXIT_STATUS}
+    except ValueError:  # not the main thread: leave the process's handlers alone
+        yield
+        return
+    hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable(hook)
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, signal.SIG_DFL if then_default else h)
+        sys.unraisablehook = hook
+        _received, _rearmed = None, False
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM received inside the block take effect when it ends.
+
+    For the few renames that commit a set of outputs (:class:`qm_pin.atomic.OutputSet`):
+    inside the block a signal is only recorded; at the end the previous handlers are put
+    back and the recorded signal is raised again, so it then does what it would have done
+    (``Interrupted`` in the CLI, KeyboardInterrupt or the default action elsewhere).
+    Python runs signal handlers in the main thread only, whichever thread the signal hit,
+    so a recording handler is enough (a thread mask would miss numpy's worker threads).
+    Outside the main thread the block runs unprotected.
+    """
+    got: list[int] = []
+
+    def record(signum, frame) -> None:
+        got.append(int(signum))
+
+    try:
+        previous = {s: signal.signal(s, record) for s in EXIT_STATUS}
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if got:
+            signal.raise_signal(got[0])
+
+
+def exit_status(exc: BaseException | None = None) -> int:
+    """128 + the signal that stopped the run (130 for a plain KeyboardInterrupt)."""
+    signum = getattr(exc, "signum", None) or _received or signal.SIGINT
+    return EXIT_STATUS.get(signum, 128 + int(signum))
+
+
+def _kill_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
+    """SIGTERM to the child's whole group (gcc then deletes its own temporary files), then
+    SIGKILL to whatever is left after ``grace`` seconds; the leader is reaped."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            if sig == signal.SIGKILL and proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.kill()
+        if sig == signal.SIGTERM:
+            try:
+                proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                pass
+    proc.wait()
+
+
+def run_child(cmd: Sequence[str], **kwargs) -> subprocess.CompletedProcess:
+    """``subprocess.run(cmd, capture_output=True, text=True)`` in a new process group.
+
+    If the wait is interrupted (KeyboardInterrupt, SIGTERM through :func:`handling_signals`,
+    any exception) the whole group gets SIGTERM (then SIGKILL after a grace time) and the
+    child is reaped before the exception goes on, so no compiler keeps running or writing
+    after qm-pin has stopped.
+    """
+    kwargs.setdefault("capture_output", True)
+    kwargs.setdefault("text", True)
+    capture = kwargs.pop("capture_output")
+    if capture:
+        kwargs.setdefault("stdout", subprocess.PIPE)
+        kwargs.setdefault("stderr", subprocess.PIPE)
+    with subprocess.Popen(list(cmd), start_new_session=True, **kwargs) as proc:
+        try:
+            out, err = proc.communicate()
+        except BaseException:
+            _kill_group(proc)
+            raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
