@@ -204,7 +204,9 @@ def sha256_of(path: Path) -> str:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary name in the same folder (fsync, rename).
 
-    A local helper until the project-wide atomic writer of rel-io is merged.
+    Kept apart from :mod:`qm_pin.atomic` on purpose: its temporary carries the cache's
+    prefix (:func:`temp_prefix`), so the next build removes what a killed one left, and the
+    file is made world-readable like the rest of the shared cache.
     """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path.name))
     try:

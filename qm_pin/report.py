@@ -16,15 +16,13 @@ Nothing here computes a figure: every number comes from the summary it is given.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from .atomic import write_text
 from .errors import QmPinError
 
 #: Channels of the simulation's tracking table, with their units.
@@ -109,8 +107,8 @@ def to_json(report: Any) -> str:
 def emit_json(report: Any, target: str, stream=None) -> Path | None:
     """Write ``report`` as JSON to ``target``: '-' is stdout (returns None), else a file.
 
-    The file is written atomically (a temporary name in the same folder, flushed, synced and
-    renamed): an interrupted run never leaves half a JSON file.
+    The file is written atomically (:func:`qm_pin.atomic.write_text`): an interrupted run
+    never leaves half a JSON file, and nothing is written once a signal has arrived.
     """
     text = to_json(report)
     if target == "-":
@@ -118,26 +116,10 @@ def emit_json(report: Any, target: str, stream=None) -> Path | None:
         return None
     path = Path(target)
     try:
-        write_text_atomic(path, text)
+        write_text(path, text)
     except OSError as exc:
         raise QmPinError(f"cannot write {target}: {exc.strerror}") from None
     return path
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def _in_notebook() -> bool:
