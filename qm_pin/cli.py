@@ -14,7 +14,7 @@ import sys
 from .errors import QmPinError
 
 #: Sub-command modules, in the order ``qm-pin --help`` lists them.
-COMMANDS = ("urdf", "validate", "simulate", "optimize", "view")
+COMMANDS = ("urdf", "validate", "simulate", "optimize", "view", "study")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

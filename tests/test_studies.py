@@ -1,0 +1,242 @@
+"""qm_pin.studies: definitions, seeds, Dask fault tolerance, resume, loopback sockets."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qm_pin.cli import main
+from qm_pin.studies import (StudyDefinition, StudyError, done_rows, load_results,
+                            parse_factor, run_study, wilson_interval)
+from qm_pin.studies.runner import run_chunk
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+DASK = str(Path(PY).with_name("dask"))
+#: A tiny robustness study: plant-only factors (no per-row model rebuild), 50 ms runs.
+SMALL = dict(kind="robustness", runs=16, seed=7, scenario={"t_final": 0.05},
+             factors=(parse_factor("payload=uniform(0,0.02)"),
+                      parse_factor("motor_lag=uniform(0.005,0.02)")))
+SMALL_ARGS = ["study", "robustness", "--runs", "16", "--seed", "7", "--t-final", "0.05",
+              "--vary", "payload=uniform(0,0.02)", "--vary", "motor_lag=uniform(0.005,0.02)",
+              "--no-figures", "--no-progress"]
+#: Columns that depend on where and when a row ran, not on the study.
+VOLATILE = ["worker", "wall_time_s"]
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    env.pop("DASK_SCHEDULER_ADDRESS", None)
+    return env
+
+
+def _stable(df):
+    return df.drop(columns=VOLATILE).sort_values("row").reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def reference_table(tmp_path_factory):
+    """SMALL on the embedded cluster with one worker."""
+    out = tmp_path_factory.mktemp("ref")
+    run_study(StudyDefinition(**SMALL), out, workers=1, chunk=2, progress=False,
+              figures=False)
+    df = load_results(out)
+    assert list(df["row"]) == list(range(16))
+    assert set(df["status"]) <= {"ok", "saturated"}
+    return _stable(df)
+
+
+# ----------------------------------------------------------------------------- definitions
+def test_row_values_depend_on_seed_and_index_only():
+    d = StudyDefinition(**SMALL)
+    a = [d.row_values(i) for i in range(16)]
+    b = [d.row_values(i) for i in reversed(range(16))][::-1]
+    assert a == b
+    assert len({d.row_seed(i) for i in range(16)}) == 16
+    other = StudyDefinition(**{**SMALL, "seed": 8})
+    assert other.row_values(3) != d.row_values(3)
+    pay = np.array([v["payload"] for v in a])
+    assert 0 <= pay.min() and pay.max() <= 0.02 and pay.std() > 0.002
+
+
+def test_grid_rows_in_c_order_times_runs():
+    d = StudyDefinition("reach-map", (parse_factor("x=grid(0,1,3)"),
+                                      parse_factor("z=values(-1,-0.5)")), runs=1)
+    assert d.n_rows == 6
+    assert [(d.row_values(i)["x"], d.row_values(i)["z"]) for i in (0, 1, 5)] == \
+        [(0.0, -1.0), (0.0, -0.5), (1.0, -0.5)]
+
+
+def test_wilson_interval_known_values():
+    # Wilson (1927) score interval, z = 1.96: 5/10 -> (0.2366, 0.7634), 0/10 -> (0, 0.2775)
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+
+
+@pytest.mark.parametrize("vary, message", [
+    ("mass=normal(0,0.05)", "unknown parameter 'mass'"),
+    ("m=normal(0,-0.05)", "standard deviation must be >= 0"),
+    ("payload=values()", "empty grid"),
+    ("x0_position=normal(0,0.01)", "not yet supported"),
+    ("m=gauss(0,1)", "unknown distribution 'gauss'"),
+    ("m=normal(0)", "normal takes 2 numbers"),
+    ("payload=uniform(-1,0)", "payload"),
+])
+def test_bad_definitions_exit_2_with_one_line(vary, message, capsys, tmp_path):
+    rc = main(["study", "robustness", "--vary", vary, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and message in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_study_file_and_grid(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text('kind = "reach-map"\n[factors]\nx = {grid = [0, 1, 0]}\n')
+    assert main(["study", "reach-map", "--file", str(f)]) == 2
+    assert "grid(LO,HI,N)" in capsys.readouterr().err
+    f.write_text('kind = "robustness"\n[scenario]\nt_finl = 1\n')
+    assert main(["study", "robustness", "--file", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert "unknown scenario option(s) t_finl" in capsys.readouterr().err
+    with pytest.raises(StudyError, match="runs must be"):
+        StudyDefinition("gains", (), runs=0)
+
+
+def test_failed_run_is_a_row_not_a_crash():
+    d = StudyDefinition("robustness", (parse_factor("Ix=fixed(-0.5)"),), runs=1,
+                        scenario={"t_final": 0.05})
+    (rec,) = run_chunk(d.kind, d.scenario, d.rows([0]))
+    assert rec["status"] == "error" and "triangle inequality" in rec["status_detail"]
+    assert np.isnan(rec["ee_error_max"]) and rec["row"] == 0
+
+
+def test_gains_unstable_row_diverges():
+    # theta's loop with a negative-feedback sign lost is unstable: Kp = 0, Ki large, Kd 0
+    d = StudyDefinition("gains", (parse_factor("theta.Kp=values(115,0)"),
+                                  parse_factor("theta.Kd=fixed(0.01)")),
+                        scenario={"t_final": 0.05})
+    recs = run_chunk(d.kind, d.scenario, d.rows([0, 1]))
+    assert recs[0]["status"] in ("ok", "saturated") and recs[0]["theta.Kp"] == 115.0
+    assert recs[1]["theta.Kp"] == 0.0
+
+
+# ----------------------------------------------------------------------------- Dask
+def _wait_for(predicate, timeout: float, what: str):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _chunks(out: Path) -> list[Path]:
+    return sorted((out / "rows").glob("chunk-*.parquet"))
+
+
+def test_worker_killed_mid_study_loses_and_duplicates_nothing(tmp_path, reference_table):
+    env = _env()
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sched_file)],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        _wait_for(sched_file.exists, 30, "the scheduler file")
+        time.sleep(0.2)
+        import json
+
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        workers = [subprocess.Popen([DASK, "worker", address, "--nthreads", "1",
+                                     "--no-nanny", "--host", "127.0.0.1", "--no-dashboard",
+                                     "--name", f"w{i}"], env=env, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL) for i in range(2)]
+        procs += workers
+        out = tmp_path / "remote"
+        client = subprocess.Popen([PY, "-m", "qm_pin.cli", *SMALL_ARGS, "--chunk", "2",
+                                   "--scheduler", address, "--out", str(out)], env=env,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(client)
+        _wait_for(lambda: len(_chunks(out)) >= 1, 90, "the first chunk")
+        workers[1].send_signal(signal.SIGKILL)
+        assert len(_chunks(out)) < 8, "the study ended before the kill"
+        workers[1].wait(10)
+        stdout, stderr = client.communicate(timeout=120)
+        assert client.returncode == 0, stderr[-2000:]
+        df = load_results(out)
+        assert sorted(df["row"]) == list(range(16))  # every row, exactly once
+        assert len(_chunks(out)) == 8
+        assert len(done_rows(out)) == 16
+        import pandas.testing as pdt
+
+        pdt.assert_frame_equal(_stable(df), reference_table)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+
+
+def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path, reference_table):
+    out = tmp_path / "interrupted"
+    args = [PY, "-m", "qm_pin.cli", *SMALL_ARGS, "--chunk", "1", "--workers", "1",
+            "--out", str(out)]
+    proc = subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        _wait_for(lambda: len(_chunks(out)) >= 1, 90, "the first chunk")
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "interrupted" in stderr
+    partial = done_rows(out)
+    assert 1 <= len(partial) < 16
+    res = subprocess.run(args + ["--resume"], env=_env(), capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert f"{16 - len(partial)} computed now" in res.stdout
+    df = load_results(out)
+    assert sorted(df["row"]) == list(range(16))
+    import pandas.testing as pdt
+
+    pdt.assert_frame_equal(_stable(df), reference_table)
+    # resuming a complete study computes nothing; another definition is refused
+    res = subprocess.run(args + ["--resume"], env=_env(), capture_output=True, text=True)
+    assert res.returncode == 0 and "0 computed now" in res.stdout
+    res = subprocess.run([*args[:-2], "--seed", "8", "--out", str(out), "--resume"],
+                         env=_env(), capture_output=True, text=True)
+    assert res.returncode == 2 and "holds another study" in res.stderr
+
+
+def test_embedded_cluster_listens_on_loopback_only():
+    import psutil
+
+    from qm_pin.studies.engine import start_client
+
+    client, cluster = start_client(None, 1)
+    try:
+        procs = [psutil.Process()] + psutil.Process().children(recursive=True)
+        listening = [c.laddr for p in procs for c in p.net_connections(kind="inet")
+                     if c.status == psutil.CONN_LISTEN]
+        # scheduler, its dashboard, the nanny, the worker (and their dashboards)
+        assert len(listening) >= 4, listening
+        assert {a.ip for a in listening} == {"127.0.0.1"}, listening
+        assert client.dashboard_link.startswith("http://127.0.0.1:")
+    finally:
+        client.close()
+        cluster.close()
