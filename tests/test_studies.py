@@ -20,11 +20,11 @@ from qm_pin.studies.runner import run_chunk
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 DASK = str(Path(PY).with_name("dask"))
-#: A tiny robustness study: plant-only factors (no per-row model rebuild), 50 ms runs.
-SMALL = dict(kind="robustness", runs=16, seed=7, scenario={"t_final": 0.05},
+#: A tiny robustness study: plant-only factors (no per-row model rebuild), 150 ms runs.
+SMALL = dict(kind="robustness", runs=16, seed=7, scenario={"t_final": 0.15},
              factors=(parse_factor("payload=uniform(0,0.02)"),
                       parse_factor("motor_lag=uniform(0.005,0.02)")))
-SMALL_ARGS = ["study", "robustness", "--runs", "16", "--seed", "7", "--t-final", "0.05",
+SMALL_ARGS = ["study", "robustness", "--runs", "16", "--seed", "7", "--t-final", "0.15",
               "--vary", "payload=uniform(0,0.02)", "--vary", "motor_lag=uniform(0.005,0.02)",
               "--no-figures", "--no-progress"]
 #: Columns that depend on where and when a row ran, not on the study.
@@ -46,9 +46,18 @@ def _stable(df):
 def reference_table(tmp_path_factory):
     """SMALL on the embedded cluster with one worker."""
     out = tmp_path_factory.mktemp("ref")
-    run_study(StudyDefinition(**SMALL), out, workers=1, chunk=2, progress=False,
-              figures=False)
+    run_study(StudyDefinition(**SMALL), out, workers=1, chunk=2, progress=False)
     df = load_results(out)
+    import json
+
+    meta = json.loads((out / "study.json").read_text())
+    assert meta["status"] == "complete" and meta["rows_written"] == 16
+    assert meta["definition"]["seed"] == 7 and meta["versions"]["dask"]
+    n_ok = int((df["status"] == "ok").sum())
+    assert meta["totals"]["failure_rate"] == pytest.approx(1 - n_ok / 16)
+    assert meta["totals"]["failure_rate_ci95_wilson"] == list(wilson_interval(16 - n_ok, 16))
+    assert meta["figures"] == ["histograms.png"] and (out / "histograms.png").stat().st_size
+    assert (df["ee_error_max"] > 0).all() and (df["max_rotor_speed"] > 200).all()
     assert list(df["row"]) == list(range(16))
     assert set(df["status"]) <= {"ok", "saturated"}
     return _stable(df)
@@ -120,14 +129,48 @@ def test_failed_run_is_a_row_not_a_crash():
     assert np.isnan(rec["ee_error_max"]) and rec["row"] == 0
 
 
-def test_gains_unstable_row_diverges():
-    # theta's loop with a negative-feedback sign lost is unstable: Kp = 0, Ki large, Kd 0
-    d = StudyDefinition("gains", (parse_factor("theta.Kp=values(115,0)"),
-                                  parse_factor("theta.Kd=fixed(0.01)")),
-                        scenario={"t_final": 0.05})
-    recs = run_chunk(d.kind, d.scenario, d.rows([0, 1]))
-    assert recs[0]["status"] in ("ok", "saturated") and recs[0]["theta.Kp"] == 115.0
-    assert recs[1]["theta.Kp"] == 0.0
+def test_gains_row_beyond_the_sampled_derivative_limit_diverges():
+    # phi's derivative gain with a 1 ms zero-order hold: Kd dt = 3 > 2 is unstable in
+    # discrete time (the Table III Kd = 16 gives Kd dt = 0.016)
+    d = StudyDefinition("gains", (parse_factor("phi.Kd=values(16,3000)"),),
+                        scenario={"t_final": 0.1})
+    ok, bad = run_chunk(d.kind, d.scenario, d.rows([0, 1]))
+    assert ok["status"] == "ok" and ok["ee_error_max"] < 1e-4 and ok["phi.Kd"] == 16.0
+    assert bad["status"] == "diverged" and "non-finite" in bad["status_detail"]
+    assert bad["sim_time_s"] < 0.05
+
+
+def test_reach_rows_report_success_bounds_and_failure(tmp_path):
+    d = StudyDefinition("reach-map", (parse_factor("x=fixed(0.5)"), parse_factor("y=fixed(0.2)"),
+                                      parse_factor("z=values(-1.0,-1.5)")),
+                        scenario={"problem": "demining", "knots": 10})
+    ground, below = run_chunk(d.kind, d.scenario, d.rows([0, 1]))
+    assert ground["success"] and ground["status"] == "ok" and ground["solver"] == "ipopt"
+    assert ground["ee_final_error_m"] < 1e-3 and ground["cost"] > 0
+    assert "ee_floor" in ground["active_bounds"].split(",")
+    assert ground["iterations"] > 0 and ground["solve_time_s"] > 0
+    assert not below["success"] and below["status"] == "failed"
+    assert "below the floor" in below["status_detail"]
+    import pandas as pd
+
+    from qm_pin.studies.report import write_figures
+
+    paths = write_figures(d, pd.DataFrame([ground, below]), tmp_path)
+    assert [p.name for p in paths] == ["reach_slices.png", "reach_map.html"]
+    import base64
+    import re
+
+    import umsgpack
+
+    page = (tmp_path / "reach_map.html").read_text()
+    cmds = [umsgpack.unpackb(base64.b64decode(b)) for b in
+            re.findall(r'"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"', page)]
+    (cloud,) = [c for c in cmds if c.get("path") == "/meshcat/study/targets"]
+    geometry = cloud["object"]["geometries"][0]["data"]["attributes"]
+    pos = np.frombuffer(geometry["position"]["array"].data, np.float32).reshape(-1, 3)
+    col = np.frombuffer(geometry["color"]["array"].data, np.float32).reshape(-1, 3)
+    assert np.allclose(pos, [[0.5, 0.2, -1.0], [0.5, 0.2, -1.5]])
+    assert np.allclose(col[1], [1, 0, 0]) and not np.allclose(col[0], [1, 0, 0])
 
 
 # ----------------------------------------------------------------------------- Dask

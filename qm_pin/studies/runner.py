@@ -34,7 +34,9 @@ SIM_METRICS = tuple(f"track_{c}_{s}" for c in CHANNELS for s in ("max", "rms")) 
     "ee_error_max", "ee_error_rms", "max_rotor_speed", "saturated_time_s", "sim_time_s")
 REACH_METRICS = ("success", "cost", "ee_final_error_m", "max_constraint_violation",
                  "active_bounds", "iterations", "solve_time_s", "solver")
-#: Statuses of a row.
+#: Statuses of a row: ok; diverged (simulation stopped on a bad state); saturated (rotor
+#: command clipped some time); failed (target not reached, or refused as unreachable);
+#: error (the run raised: e.g. a sampled parameter set that is not physical).
 STATUSES = ("ok", "diverged", "saturated", "failed", "error")
 
 #: SimConfig fields a study's scenario may set (engine and params are the study's own).
@@ -181,10 +183,11 @@ def reach_rows(scenario: dict, rows: list[dict]) -> list[dict]:
         try:
             m, status, detail = _solve_reach(scenario, (v["x"], v["y"], v["z"]))
         except Exception as exc:  # noqa: BLE001 - a failed solve is a row
+            status = "failed" if isinstance(exc, QmPinError) else "error"
             m = {"success": False, "cost": math.nan, "ee_final_error_m": math.nan,
                  "max_constraint_violation": math.nan, "active_bounds": "",
                  "iterations": -1, "solve_time_s": math.nan, "solver": ""}
-            status, detail = "error", _one_line(exc)
+            detail = _one_line(exc)
         out.append({**m, "status": status, "status_detail": detail,
                     "wall_time_s": time.perf_counter() - tic})
     return out
