@@ -28,7 +28,7 @@ SMALL_ARGS = ["study", "robustness", "--runs", "16", "--seed", "7", "--t-final",
               "--vary", "payload=uniform(0,0.02)", "--vary", "motor_lag=uniform(0.005,0.02)",
               "--no-figures", "--no-progress"]
 #: Columns that depend on where and when a row ran, not on the study.
-VOLATILE = ["worker", "wall_time_s"]
+VOLATILE = ["worker", "wall_time_s", "cpu_time_s"]
 
 
 def _env() -> dict:

@@ -35,8 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "$DASK_SCHEDULER_ADDRESS, else an embedded cluster on 127.0.0.1)")
     p.add_argument("--workers", type=int, help="embedded cluster: worker processes "
                    "(default: one per core)")
-    p.add_argument("--chunk", type=int, help="rows per task (default: ~8 tasks per worker, "
-                   "at most 100)")
+    p.add_argument("--chunk", type=int, help="rows per task (default: sized from the "
+                   "measured row cost to ~10 s per task)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-figures", action="store_true")
     sim = p.add_argument_group("scenario of robustness and gains (SimConfig)")

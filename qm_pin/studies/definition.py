@@ -289,9 +289,11 @@ def load_study_file(path: str | Path) -> dict:
 
 
 def default_factors(kind: str, scenario: dict | None = None) -> tuple[Factor, ...]:
-    """The factors of a study given none: robustness, 5 uncertain parameters (m, the body
-    inertias, m2, b, Kd: relative std 5 %, b 3 %) and a payload up to 20 g; gains, theta's Kp x Kd grid around Table
-    III's; reach-map, a 20 x 20 x 10 grid of targets in the problem's reach."""
+    """The factors of a study given none.
+
+    robustness: 5 uncertain parameters (m, the body inertias, m2, b, Kd: relative std 5 %,
+    b 3 %) and a payload up to 20 g; gains: theta's Kp x Kd grid around Table III's;
+    reach-map: a 20 x 20 x 10 grid of targets in the problem's reach."""
     scenario = scenario or {}
     if kind == "robustness":
         return tuple(parse_factor(t) for t in (

@@ -5,8 +5,10 @@
   defaults listen on every interface).  ``scheduler="tcp://HOST:PORT"`` (or the
   ``DASK_SCHEDULER_ADDRESS`` environment variable) connects to an existing cluster as given,
   with Dask's TLS settings (``distributed.comm.tls.*`` in the Dask config) passed through.
-* Work: the missing rows, in chunks of consecutive rows (:func:`default_chunk`), one task
-  per chunk running :func:`qm_pin.studies.runner.run_chunk`.  A worker that dies has its
+* Work: the missing rows, in chunks of consecutive rows, one task per chunk running
+  :func:`qm_pin.studies.runner.run_chunk`; chunks are submitted as earlier ones finish
+  (two per worker thread in flight), one row each until a row's cost is measured, then
+  sized to take about CHUNK_SECONDS (:func:`chunk_size`).  A worker that dies has its
   chunks rerun elsewhere by the scheduler.
 * Results: as each chunk finishes, the client writes ``rows/chunk-<first row>.parquet``
   atomically (temporary name, fsync, rename), so an interrupted study keeps every finished
@@ -139,13 +141,20 @@ def read_study_json(out_dir: str | Path) -> dict | None:
 
 
 # ----------------------------------------------------------------------------- cluster
-def default_chunk(n_rows: int, n_workers: int) -> int:
-    """Rows per task: about 8 tasks per worker (balance, resume granularity), at most 100.
+#: Wall time aimed at per chunk once the row cost is known (s): Dask's ~ms per task and the
+#: Parquet write are then < 1 % of the work, and an interrupt loses at most this per worker.
+CHUNK_SECONDS = 10.0
+#: Rows per chunk at most (memory of a result, progress granularity).
+MAX_CHUNK = 1000
+#: Tasks kept in flight per worker thread (one running, one queued).
+IN_FLIGHT = 2
 
-    A simulation row costs >= 5 ms even on the batch loop and a Dask task ~1 ms of
-    scheduling, so chunks of >= 20 rows keep the overhead < 1 %; on today's Python loop a
-    row costs seconds and any chunk size is far below 5 %."""
-    return max(1, min(100, -(-n_rows // (8 * max(1, n_workers)))))
+
+def chunk_size(row_seconds: float | None) -> int:
+    """Rows for the next chunk: 1 until a row's cost is measured, then CHUNK_SECONDS' worth."""
+    if row_seconds is None or not row_seconds > 0:
+        return 1
+    return max(1, min(MAX_CHUNK, int(CHUNK_SECONDS / row_seconds)))
 
 
 def start_client(scheduler: str | None, workers: int | None):
@@ -224,33 +233,50 @@ def run_study(defn: StudyDefinition, out_dir: str | Path, *, scheduler: str | No
 
 
 def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta):
+    """Submit chunks as earlier ones finish (IN_FLIGHT per worker thread), sized from the
+    measured row cost unless ``chunk`` is given; write each finished chunk."""
+    from collections import deque
+    from statistics import median
+
     from distributed import as_completed
     from tqdm import tqdm
 
     client, cluster = start_client(scheduler, workers)
-    futures = []
+    pending = as_completed()
+    queue = deque(missing)
+    row_times: list[float] = []
+
+    def slots() -> int:
+        return IN_FLIGHT * max(1, sum(client.nthreads().values()))
+
+    def submit() -> None:
+        size = chunk or chunk_size(median(row_times[-200:]) if row_times else None)
+        rows = [queue.popleft() for _ in range(min(size, len(queue)))]
+        pending.add(client.submit(run_chunk, defn.kind, defn.scenario, defn.rows(rows),
+                                  key=f"qm-pin-study-{defn.study_id}-{rows[0]}", pure=False))
+
     try:
         n_w = _n_workers(client)
-        size = chunk or default_chunk(len(missing), n_w)
-        meta.update(workers=n_w, chunk=size, scheduler=client.scheduler.address)
+        meta.update(workers=n_w, chunk=chunk or f"adaptive ({CHUNK_SECONDS:g} s)",
+                    scheduler=client.scheduler.address)
         dashboard = client.dashboard_link
         print(f"qm-pin: study {defn.study_id}: {len(missing)} of {defn.n_rows} rows to run "
-              f"on {n_w} worker(s), {size} per chunk; dashboard {dashboard}", file=log)
-        chunks = [missing[i:i + size] for i in range(0, len(missing), size)]
-        futures = [client.submit(run_chunk, defn.kind, defn.scenario, defn.rows(c),
-                                 key=f"qm-pin-study-{defn.study_id}-{c[0]}", pure=False,
-                                 retries=2)
-                   for c in chunks]
+              f"on {n_w} worker(s); dashboard {dashboard}", file=log)
         bar = tqdm(total=defn.n_rows, initial=defn.n_rows - len(missing), unit="run",
                    disable=not progress, file=log, smoothing=0.1)
         computed = 0
         try:
-            for fut in as_completed(futures):
+            while queue and pending.count() < slots():
+                submit()
+            for fut in pending:
                 records = fut.result()
+                fut.release()
                 _write_chunk(out / ROWS_DIR, records)
                 computed += len(records)
+                row_times.extend(r["wall_time_s"] for r in records)
                 bar.update(len(records))
-                fut.release()
+                while queue and pending.count() < slots():
+                    submit()
         finally:
             bar.close()
         return dashboard, computed
@@ -259,8 +285,7 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
         _write_json(out / STUDY_JSON, meta)
         raise
     finally:
-        for f in futures:
-            f.cancel()
+        pending.clear()
         client.close(timeout=10)
         if cluster is not None:
             cluster.close(timeout=10)

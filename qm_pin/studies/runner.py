@@ -123,13 +123,14 @@ def simulate_rows(scenario: dict, rows: list[dict]) -> list[dict]:
 
     out = []
     for row in rows:
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         try:
             m, status, detail = _sim_metrics(simulate(sim_config(scenario, row["values"])))
         except Exception as exc:  # noqa: BLE001 - a failed run is a row, never a crash
             m, status, detail = {k: math.nan for k in SIM_METRICS}, "error", _one_line(exc)
         out.append({**m, "status": status, "status_detail": detail,
-                    "wall_time_s": time.perf_counter() - tic})
+                    "wall_time_s": time.perf_counter() - tic,
+                    "cpu_time_s": time.process_time() - cpu})
     return out
 
 
@@ -179,7 +180,7 @@ def reach_rows(scenario: dict, rows: list[dict]) -> list[dict]:
     out = []
     for row in rows:
         v = row["values"]
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         try:
             m, status, detail = _solve_reach(scenario, (v["x"], v["y"], v["z"]))
         except Exception as exc:  # noqa: BLE001 - a failed solve is a row
@@ -189,7 +190,8 @@ def reach_rows(scenario: dict, rows: list[dict]) -> list[dict]:
                  "iterations": -1, "solve_time_s": math.nan, "solver": ""}
             detail = _one_line(exc)
         out.append({**m, "status": status, "status_detail": detail,
-                    "wall_time_s": time.perf_counter() - tic})
+                    "wall_time_s": time.perf_counter() - tic,
+                    "cpu_time_s": time.process_time() - cpu})
     return out
 
 
@@ -201,7 +203,8 @@ def _one_line(exc: BaseException) -> str:
 # ----------------------------------------------------------------------------- chunk
 def run_chunk(kind: str, scenario: dict, rows: list[dict]) -> list[dict]:
     """One record per row: {"row", "seed", <factor values>, <metrics>, "status",
-    "status_detail", "worker", "wall_time_s"}, in the order of ``rows``."""
+    "status_detail", "wall_time_s", "cpu_time_s" (of the worker process), "worker"}, in
+    the order of ``rows``."""
     runner = reach_rows if kind == "reach-map" else simulate_rows
     worker = worker_name()
     metrics = runner(scenario, rows)
