@@ -235,18 +235,19 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path, reference_ta
     out = tmp_path / "interrupted"
     args = [PY, "-m", "qm_pin.cli", *SMALL_ARGS, "--chunk", "1", "--workers", "1",
             "--out", str(out)]
+    # its own process group, default SIGINT disposition: killpg is what Ctrl-C does
     proc = subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True,
+                            text=True, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for(lambda: len(_chunks(out)) >= 1, 90, "the first chunk")
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stderr[-2000:]
-    assert "interrupted" in stderr
+    assert "qm-pin: interrupted" in stderr and "Traceback" not in stderr, stderr[-2000:]
     partial = done_rows(out)
     assert 1 <= len(partial) < 16
     res = subprocess.run(args + ["--resume"], env=_env(), capture_output=True, text=True,

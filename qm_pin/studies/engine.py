@@ -17,10 +17,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,10 +172,26 @@ def start_client(scheduler: str | None, workers: int | None):
         except (OSError, TimeoutError) as exc:
             raise QmPinError(f"cannot connect to the Dask scheduler {address}: {exc}") from None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
-                           dashboard_address=f"{LOOPBACK}:0",
-                           worker_dashboard_address=f"{LOOPBACK}:0", silence_logs=40)
+    with _sigint_ignored():  # inherited by the worker processes: Ctrl-C stops the client
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host=LOOPBACK, dashboard_address=f"{LOOPBACK}:0",
+                               worker_dashboard_address=f"{LOOPBACK}:0", silence_logs=40)
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore SIGINT while the embedded workers are spawned, so that they inherit it: a
+    Ctrl-C (sent to the whole foreground process group) then interrupts the client alone,
+    which closes the cluster, instead of printing a traceback from every worker."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _n_workers(client) -> int:
