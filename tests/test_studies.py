@@ -284,3 +284,24 @@ def test_embedded_cluster_listens_on_loopback_only():
     finally:
         client.close()
         cluster.close()
+
+
+def test_example_study_file_and_command_line_overrides():
+    import argparse
+
+    from qm_pin.commands.study import definition
+
+    ns = dict(kind="robustness", file=str(REPO / "examples" / "study_robustness.toml"),
+              vary=["b=normal(0,0.01)"], runs=None, seed=None, controller=None, t_final=3.0,
+              duration=None, dt=None, saturation=None, motor_lag=None, payload=None,
+              problem=None, knots=None, horizon=None, max_iter=None)
+    d = definition(argparse.Namespace(**ns))
+    assert d.runs == 200 and d.seed == 1 and d.scenario == {"t_final": 3.0,
+                                                            "controller": "exact"}
+    assert [f.text() for f in d.factors] == [
+        "m=normal(0,0.05)", "I_body=normal(0,0.05)", "b=normal(0,0.01)",
+        "payload=uniform(0,0.02)", "motor_lag=uniform(0.01,0.03)"]
+    g = definition(argparse.Namespace(**{**ns, "kind": "gains", "file": None, "t_final": None,
+                                         "vary": ["theta.Kp=grid(20,200,8)",
+                                                  "theta.Kd=grid(0,16,8)"]}))
+    assert g.n_rows == 64 and g.row_values(63) == {"theta.Kp": 200.0, "theta.Kd": 16.0}
