@@ -129,7 +129,7 @@ def test_failed_run_is_a_row_not_a_crash():
     assert np.isnan(rec["ee_error_max"]) and rec["row"] == 0
 
 
-def test_gains_row_beyond_the_sampled_derivative_limit_diverges():
+def test_gains_row_beyond_the_sampled_derivative_limit_diverges(tmp_path):
     # phi's derivative gain with a 1 ms zero-order hold: Kd dt = 3 > 2 is unstable in
     # discrete time (the Table III Kd = 16 gives Kd dt = 0.016)
     d = StudyDefinition("gains", (parse_factor("phi.Kd=values(16,3000)"),),
@@ -138,6 +138,16 @@ def test_gains_row_beyond_the_sampled_derivative_limit_diverges():
     assert ok["status"] == "ok" and ok["ee_error_max"] < 1e-4 and ok["phi.Kd"] == 16.0
     assert bad["status"] == "diverged" and "non-finite" in bad["status_detail"]
     assert bad["sim_time_s"] < 0.05
+    import pandas as pd
+
+    from qm_pin.studies.report import summarise, write_figures
+
+    df = pd.DataFrame([ok, bad])
+    assert [p.name for p in write_figures(d, df, tmp_path)] == ["histograms.png",
+                                                               "stability.png"]
+    totals = summarise(d, df)
+    assert totals["status_counts"] == {"ok": 1, "diverged": 1}
+    assert totals["failure_rate"] == 0.5
 
 
 def test_reach_rows_report_success_bounds_and_failure(tmp_path):

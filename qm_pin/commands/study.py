@@ -3,7 +3,7 @@
 Kinds: robustness (the paper scenario under sampled plant uncertainty), reach-map (grid of
 end-effector targets solved with qm-pin optimize's problem), gains (Table III gains).
 Factors: --vary NAME=KIND(args), KIND one of normal(MEAN,STD), uniform(LO,HI), fixed(V),
-grid(LO,HI,N), values(a,b,...); robustness factors m Ix Iy Iz L0 L1 L2 m0 m1 m2 b Kd Ir are
+grid(LO,HI,N), values(a,b,...); robustness factors m Ix Iy Iz I_body L0 L1 L2 m0 m1 m2 b Kd Ir are
 relative errors (0.05 = +5 %), payload in kg, motor_lag in s; gains CHANNEL.Kp|Kd|Ki;
 reach-map x y z in m.  Without factors, the defaults of qm_pin.studies.default_factors.
 Writes OUT/rows/chunk-*.parquet (one row per run), OUT/study.json and the figures.
