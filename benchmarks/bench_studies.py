@@ -14,7 +14,8 @@ Per-run time in the study = compute time x workers / rows; overhead = per-run / 
 (goal <= 10 %; it includes each worker's warm-up, so it falls with more rows); the CPU time
 per run inside the worker against a single call's CPU time (insensitive to other load);
 speed-up = compute time (1 worker) / compute time (2 workers) (goal >= 1.8x;
-needs two idle cores: on a shared machine it measures the load of the others too).
+needs two idle cores: the script prints, before and after, the speed-up of two plain busy
+loops in two processes, what the machine's other load leaves).
 
     python benchmarks/bench_studies.py [--rows 8] [--t-final 7]
 """
@@ -31,6 +32,30 @@ from qm_pin.studies.engine import start_client
 from qm_pin.studies.runner import sim_config
 
 from machine import machine  # benchmarks/machine.py
+
+
+def _busy(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i * i
+    return s
+
+
+def machine_parallelism(n: int = 10_000_000) -> float:
+    """Control: speed-up of two pure-Python busy loops in 2 processes against one after the
+    other (2.0 on two idle cores; what the other users of the machine leave)."""
+    import multiprocessing as mp
+
+    tic = time.perf_counter()
+    _busy(n)
+    _busy(n)
+    serial = time.perf_counter() - tic
+    with mp.get_context("spawn").Pool(2) as pool:
+        pool.map(_busy, [1000, 1000])  # start-up out of the timing
+        tic = time.perf_counter()
+        pool.map(_busy, [n, n])
+        parallel = time.perf_counter() - tic
+    return serial / parallel
 
 
 def cluster_overhead(workers: int) -> float:
@@ -54,6 +79,7 @@ def main() -> None:
                                           parse_factor("motor_lag=uniform(0.005,0.02)")),
                            runs=args.rows, seed=1, scenario={"t_final": args.t_final})
     print(f"machine: {machine()}")
+    print(f"control, the machine's own 2-process speed-up now: {machine_parallelism():.2f}x")
     rows = defn.rows(range(args.rows))
     simulate(sim_config(defn.scenario, rows[0]["values"]))  # warm-up (model, reference)
     tic, cpu = time.perf_counter(), time.process_time()
@@ -79,6 +105,7 @@ def main() -> None:
     print(f"throughput 2 workers / 1 worker: {results[1] / results[2]:.2f}x "
           f"({args.rows / results[1]:.3f} vs {args.rows / results[2]:.3f} runs/s; "
           f"{args.t_final} s simulated per run)")
+    print(f"control, the machine's own 2-process speed-up now: {machine_parallelism():.2f}x")
     print(f"machine after: {machine()}")
 
 
