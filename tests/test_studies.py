@@ -60,6 +60,8 @@ def reference_table(tmp_path_factory):
     assert (df["ee_error_max"] > 0).all() and (df["max_rotor_speed"] > 200).all()
     assert list(df["row"]) == list(range(16))
     assert set(df["status"]) <= {"ok", "saturated"}
+    assert set(df["study_id"]) == {StudyDefinition(**SMALL).study_id}
+    assert list(df.columns[:5]) == ["study_id", "row", "seed", "payload", "motor_lag"]
     return _stable(df)
 
 

@@ -288,7 +288,7 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
             while queue and pending.count() < slots():
                 submit()
             for fut in pending:
-                records = fut.result()
+                records = [{"study_id": defn.study_id, **r} for r in fut.result()]
                 fut.release()
                 _write_chunk(out / ROWS_DIR, records)
                 computed += len(records)

@@ -29,7 +29,9 @@ def wilson_interval(failures: int, n: int, z: float = Z95) -> tuple[float, float
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    lo = 0.0 if failures == 0 else max(0.0, centre - half)  # exact ends (no round-off)
+    hi = 1.0 if failures == n else min(1.0, centre + half)
+    return (lo, hi)
 
 
 def summarise(defn: StudyDefinition, df) -> dict:
@@ -164,6 +166,7 @@ def _reach_viewer(df, path: Path) -> list[Path]:
         from matplotlib import colormaps
 
         from ..viewer import configuration, recording_visualizer, show_configuration
+        from ..viewer.scene import frame_camera
     except ImportError:
         return []
     vis = recording_visualizer()
@@ -179,6 +182,7 @@ def _reach_viewer(df, path: Path) -> list[Path]:
         colors[ok] = colormaps["viridis"](s)[:, :3]
     vis["/meshcat/study/targets"].set_object(
         mg.PointCloud(pts.T.astype(np.float32), colors.T.astype(np.float32), size=0.03))
+    frame_camera(vis, np.vstack([pts, np.zeros((1, 3))]))  # the targets and the vehicle
     from .engine import atomic_write_bytes
 
     atomic_write_bytes(path, vis.static_html().encode("utf-8"))
