@@ -198,7 +198,7 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
     t_run = t_new
     delivered, handled, states, log, attempt = 0, 0, [], [], 0
     for stratum, signum in zip(strata, sigs):
-        for _ in range(4):  # the machine's load varies: a run that ended first is retried
+        for _ in range(6):  # the machine's load varies: a run that ended first is retried
             attempt += 1
             delay = t_run * (stratum + rng.random()) / KILLS_PER_COMMAND
             tmpdir = tmp_path / f"tmp-{attempt}"
@@ -222,7 +222,8 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
                 _restore(backup, folder)
             if sent:
                 break
-            t_run = time.perf_counter() - t0  # it finished before the kill: shorter runs
+            # it finished before the kill: aim earlier (runs vary with the machine's load)
+            t_run = 0.85 * min(t_run, time.perf_counter() - t0)
         assert sent, f"{command} always finished before kill {stratum}"
         delivered += 1
         states.append(state)

@@ -52,7 +52,9 @@ class StudyRun:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp name in the same folder, fsync, rename).
 
-    Local helper until the project's shared atomic writer lands."""
+    Not :func:`qm_pin.atomic.write_bytes`, which refuses to write once a signal has arrived:
+    a study interrupted by Ctrl-C still records its finished chunks and ``study.json``'s
+    "interrupted" status, so that ``--resume`` knows what is done."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as fh:
         fh.write(data)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_bytes
 from .definition import StudyDefinition
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
@@ -183,7 +184,5 @@ def _reach_viewer(df, path: Path) -> list[Path]:
     vis["/meshcat/study/targets"].set_object(
         mg.PointCloud(pts.T.astype(np.float32), colors.T.astype(np.float32), size=0.03))
     frame_camera(vis, np.vstack([pts, np.zeros((1, 3))]))  # the targets and the vehicle
-    from .engine import atomic_write_bytes
-
-    atomic_write_bytes(path, vis.static_html().encode("utf-8"))
+    write_bytes(path, vis.static_html().encode("utf-8"))
     return [path]
