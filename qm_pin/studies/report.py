@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_bytes
+from ..atomic import savefig, write_bytes
 from .definition import StudyDefinition
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
@@ -103,7 +103,7 @@ def _histograms(defn, df, path: Path) -> Path:
     fig.suptitle(f"{defn.kind} study {defn.study_id}: "
                  + ", ".join(f.text() for f in defn.factors), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -123,7 +123,7 @@ def _stability(defn, df, path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title("stability region (paper scenario)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -155,7 +155,7 @@ def _reach_slices(df, path: Path) -> Path:
         ax.axis("off")
     if sc is not None:
         fig.colorbar(sc, ax=axes.ravel().tolist(), label="cost J (red x: not reached)")
-    fig.savefig(path, dpi=110)
+    savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
