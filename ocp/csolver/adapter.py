@@ -1,0 +1,166 @@
+"""Today's :class:`ocp.problem.Problem` as a :class:`ocp.csolver.core.StageOcp` (thin adapter).
+
+Everything physical comes from the ocp modules (one home each): the step of
+:func:`ocp.model.step_function`, the retraction and tangent map of :mod:`ocp.lie`, the
+least-squares residuals of :mod:`ocp.costs`, the path inequalities of
+:func:`ocp.transcription.path_constraints` (g >= 0, passed as c = -g <= 0).  Added here:
+
+* control box rows ``u - u_max <= 0``, ``u_min - u <= 0`` (per thruster and joint);
+* joint-angle limits as state rows;
+* ``stationary_final``: ``v_N = 0``; ``hard_target=True``: ``p_ee(x_N) = p*`` of the final
+  target as an equality (its soft cost term dropped).
+
+Stage parameters p_k = (dt, P_k) with P_k the target parameters of :mod:`ocp.costs`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from qm_pin.kinematics import ee_pose_I_from_q
+
+from .. import costs, lie
+from ..model import NDX, NQ, NU, NX, hover_controls, step_function
+from ..problem import OcpError, Problem
+from ..results import Solution
+from ..transcription import path_constraints
+from . import core
+
+SOLVER_NAME = "csolver"
+
+
+def control_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
+    b = pb.bounds
+    return (np.r_[[b.thrust_min] * 4, [-b.torque_max] * 2],
+            np.r_[[b.thrust_max] * 4, [b.torque_max] * 2])
+
+
+def _state_rows(pb: Problem, x) -> tuple[list, list[str]]:
+    """c(x) <= 0 rows of a knot's state: tilt, floors (from transcription), joint limits."""
+    b = pb.bounds
+    rows = [-g for g in path_constraints(pb, x)]
+    names = [n for n, v in (("tilt_max", b.tilt_max), ("body_floor", b.body_floor),
+                            ("ee_floor", b.ee_floor)) if v is not None]
+    for i in range(2):
+        if b.joint_max is not None:
+            rows.append(x[7 + i] - b.joint_max[i])
+            names.append(f"joint_max[{i + 1}]")
+        if b.joint_min is not None:
+            rows.append(b.joint_min[i] - x[7 + i])
+            names.append(f"joint_min[{i + 1}]")
+    return rows, names
+
+
+def _structure_key(pb: Problem, hard_target: bool) -> str:
+    return repr((pb.params, pb.weights, pb.bounds, pb.step, pb.stationary_final, hard_target))
+
+
+@lru_cache(maxsize=16)
+def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
+    x, u, dx = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("dx", NDX)
+    p, pN = ca.SX.sym("p", 1 + costs.NP), ca.SX.sym("pN", costs.NP)
+    dt = p[0]
+    F = step_function(pb.params, pb.step)
+    lb, ub = control_bounds(pb)
+    srows, snames = _state_rows(pb, x)
+    u_names = ([f"thrust_max[{j + 1}]" for j in range(4)]
+               + [f"torque_max[{i + 1}]" for i in range(2)]
+               + [f"thrust_min[{j + 1}]" for j in range(4)]
+               + [f"torque_min[{i + 1}]" for i in range(2)])
+    c_path = ca.vertcat(u - ca.DM(ub), ca.DM(lb) - u, *srows)
+    c_term = ca.vertcat(*srows) if srows else None
+    eq, eq_names = [], []
+    if pb.stationary_final:
+        eq.append(x[NQ:])
+        eq_names += [f"stationary v_N[{i}]" for i in range(NX - NQ)]
+    if hard_target:
+        _, p_ee_I = ee_pose_I_from_q(pb.params, x[:NQ])
+        eq.append(p_ee_I - pN[0:3])
+        eq_names += [f"hard_target {a}" for a in "xyz"]
+    fn = ca.Function
+    return core.StageOcp(
+        nx=NX, ndx=NDX, nu=NU,
+        dynamics=fn("F", [x, u, p], [F(x, u, dt)]),
+        integrate=fn("integrate", [x, dx], [ca.vertcat(lie.integrate(x[:NQ], dx[:NQ - 1]),
+                                                       x[NQ:] + dx[NQ - 1:])]),
+        tangent=fn("tangent", [x], [lie.tangent_map(x)]),
+        running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, p[1:])]),
+        terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN)]),
+        path_ineq=fn("c", [x, u, p], [c_path]),
+        terminal_ineq=None if c_term is None else fn("cN", [x, pN], [c_term]),
+        terminal_eq=fn("eN", [x, pN], [ca.vertcat(*eq)]) if eq else None,
+        path_ineq_names=tuple(u_names + snames), terminal_ineq_names=tuple(snames),
+        terminal_eq_names=tuple(eq_names))
+
+
+def stage_ocp(pb: Problem, hard_target: bool = False) -> core.StageOcp:
+    """The :class:`StageOcp` of ``pb`` (cached by structure: targets are parameters)."""
+    return _stage_ocp(_structure_key(pb, hard_target), pb, hard_target)
+
+
+def parameters(pb: Problem, hard_target: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(P (N, 15) stage parameters (dt, P_k), P_N (14))."""
+    Pk = costs.knot_parameters(pb)
+    P = np.hstack([np.full((pb.knots, 1), pb.dt), Pk[:-1]])
+    PN = Pk[-1].copy()
+    if hard_target:
+        PN[3] = 0.0          # the final position target is a constraint, not a cost
+    return P, PN
+
+
+def _check(pb: Problem) -> None:
+    if pb.free_time:
+        raise OcpError("the csolver solver needs a fixed final time (use --solver ipopt)")
+    g0 = [float(g) for g in path_constraints(pb, ca.DM(np.asarray(pb.x0)))]
+    if any(g < -1e-9 for g in g0):
+        raise OcpError("the initial state violates a path bound (tilt or floor heights) by "
+                       f"{-min(g0):.3g}")
+
+
+def supports(pb: Problem) -> bool:
+    return not pb.free_time
+
+
+@lru_cache(maxsize=8)
+def _rollout(params, step: str, N: int) -> ca.Function:
+    F = step_function(params, step)
+    return F.mapaccum("roll", N)
+
+
+def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Hover thrusts (clipped to the box) rolled out from x0."""
+    U = np.tile(np.clip(hover_controls(pb.params), *control_bounds(pb)), (pb.knots, 1))
+    Xr = np.array(_rollout(pb.params, pb.step, pb.knots)(np.asarray(pb.x0), U.T, pb.dt)).T
+    return np.vstack([np.asarray(pb.x0), Xr]), U
+
+
+def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200,
+                  hard_target: bool = False, compile_c: bool = True, guess=None,
+                  **options) -> Solution:
+    """Solve ``pb`` with the constrained Riccati interior point of :mod:`ocp.csolver.core`.
+
+    ``guess=(X, U)`` overrides the warm start (hover, or ``warm``'s X, U).
+    ``extra['kkt']`` holds the certificate, ``extra['active_constraints']`` the multipliers.
+    """
+    _check(pb)
+    ocp = stage_ocp(pb, hard_target)
+    if guess is not None:
+        X, U = (np.asarray(a, dtype=float) for a in guess)
+    elif warm is not None and warm.problem.knots == pb.knots:
+        X, U = warm.X, warm.U
+    else:
+        X, U = hover_guess(pb)
+    P, PN = parameters(pb, hard_target)
+    res = core.solve(ocp, np.asarray(pb.x0), X, U, P, PN, max_iter=max_iter,
+                     compile_c=compile_c, **options)
+    extra = {"transcription": "shooting", "kkt": res.kkt.as_dict(),
+             "active_constraints": res.active_multipliers(ocp),
+             "cost_history": [h[0] for h in res.history]}
+    if not res.success:
+        extra["worst_violation"] = res.kkt.worst
+    return Solution(problem=pb, X=res.X, U=res.U, horizon=pb.horizon, solver=SOLVER_NAME,
+                    status=res.status, success=res.success, iterations=res.iterations,
+                    solve_time_s=res.solve_time_s, extra=extra)

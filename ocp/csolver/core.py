@@ -1,0 +1,591 @@
+"""A stage-wise constrained OCP solver: primal-dual interior point on the Riccati recursion.
+
+The problem (any vehicle: only CasADi Functions and dimensions come in, see :class:`StageOcp`)
+
+    min  sum_k ||r_k(x_k, u_k, p_k)||^2 + ||r_N(x_N, p_N)||^2
+    s.t. x_{k+1} = F(x_k, u_k, p_k)     (on the state manifold: x (+) dx, tangent map T(x))
+         c_k(x_k, u_k, p_k) <= 0,  c_N(x_N, p_N) <= 0     (box bounds on u included here)
+         e_k(x_k, u_k, p_k)  = 0,  e_N(x_N, p_N)  = 0
+         x_0 = x0
+
+Unknowns: states X (multiple shooting), controls U, slacks s > 0 with c + s = 0, inequality
+multipliers lam > 0, equality multipliers y.  Each iteration linearises in the tangent space
+(as :mod:`ocp.gauss_newton`: A, B, gap f, Gauss-Newton Hessian 2 J_r' J_r, exact gradients),
+and takes the primal-dual Newton step of the barrier problem (barrier parameter mu).  With
+Sigma = diag(lam / s), the slack and multiplier steps are eliminated stage by stage
+(docs/solver.md, eqs. S1-S4):
+
+    Hessian  += C' Sigma C + rho E' E                                            (S1)
+    gradient += C' (Sigma (c + s) + mu / s) + E' (y + rho e)                      (S2)
+    dlam = Sigma (C dz + c + s) + mu / s - lam,    ds = -(c + s) - C dz            (S3)
+    y+   = y + rho (e + E dz)                                                       (S4)
+
+so the condensed step is an unconstrained LQ problem of the same stage structure, solved by
+the Riccati recursion of ``ocp/riccati.c``.  Equalities enter as a proximal (augmented
+Lagrangian) term with a large rho and a multiplier update every iteration: the fixed point
+has e = 0 exactly.  Fraction-to-the-boundary (tau = 0.995) keeps s, lam > 0; a backtracking
+line search on the l1 merit
+
+    phi = J - mu sum log s + nu (sum |f_k|_1 + |c + s|_1 + |e|_1)
+
+globalises the step; mu follows IPOPT's monotone rule (decrease when the barrier problem is
+solved to 10 mu).  The KKT certificate (:class:`Kkt`) is measured at the returned point with
+the dynamics multipliers (costates) that zero the state rows of the Lagrangian gradient.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from qm_pin.compile import compiled
+from qm_pin.errors import QmPinError
+
+from ..riccati import RiccatiSolver, stage_length
+
+#: Documented tolerances of the certificate (docs/solver.md, "Stopping rule").
+TOL_STATIONARITY = 1e-6   #: max |grad_u L| (cost units per control unit)
+TOL_FEASIBILITY = 1e-8    #: max of gaps (tangent units), c_+ and |e| (SI units)
+TOL_COMPLEMENTARITY = 1e-8  #: max |lam_i c_i|
+_TAU = 0.995
+_KAPPA_EPS = 10.0
+_MIN_ALPHA = 1e-6
+_GAMMA = 1e-5            #: filter margin
+_REG_MAX = 1e8           #: largest Levenberg-Marquardt weight on |du|^2
+
+
+class CsolverError(QmPinError):
+    """The constrained solver cannot be set up for a problem (bad dimensions or Functions)."""
+
+
+@dataclass(frozen=True)
+class StageOcp:
+    """A multiple-shooting OCP given by CasADi Functions (see the module docstring).
+
+    Stage Functions take (x, u, p) and terminal ones (x, p_N); ``p`` holds stage
+    parameters (time step, targets, ...) that change without recompiling.  Missing
+    constraint Functions mean no constraint of that kind.  Row names label the constraint
+    rows in reports (e.g. 'thrust_max[2]').
+    """
+
+    nx: int
+    ndx: int
+    nu: int
+    dynamics: ca.Function            #: F(x, u, p) -> x_next
+    integrate: ca.Function           #: (x, dx) -> x (+) dx
+    tangent: ca.Function             #: x -> T(x), ndx x nx, first order of (. (-) x)
+    running: ca.Function             #: (x, u, p) -> r
+    terminal: ca.Function            #: (x, pN) -> r
+    path_ineq: ca.Function | None = None      #: (x, u, p) -> c <= 0
+    terminal_ineq: ca.Function | None = None  #: (x, pN) -> c <= 0
+    path_eq: ca.Function | None = None        #: (x, u, p) -> e = 0
+    terminal_eq: ca.Function | None = None    #: (x, pN) -> e = 0
+    path_ineq_names: tuple[str, ...] = ()
+    terminal_ineq_names: tuple[str, ...] = ()
+    path_eq_names: tuple[str, ...] = ()
+    terminal_eq_names: tuple[str, ...] = ()
+
+    def size_out(self, name: str) -> int:
+        f = getattr(self, name)
+        return 0 if f is None else int(f.size1_out(0))
+
+
+@dataclass
+class Kkt:
+    """First-order optimality residuals at a point (docs/solver.md, "Certificate")."""
+
+    stationarity: float
+    feasibility: float
+    complementarity: float
+    worst: str = ""                     #: the most violated constraint, in words
+
+    def ok(self) -> bool:
+        return (self.stationarity <= TOL_STATIONARITY and self.feasibility <= TOL_FEASIBILITY
+                and self.complementarity <= TOL_COMPLEMENTARITY)
+
+    def as_dict(self) -> dict:
+        return {"stationarity": self.stationarity, "primal_feasibility": self.feasibility,
+                "complementarity": self.complementarity,
+                "tolerances": {"stationarity": TOL_STATIONARITY,
+                               "primal_feasibility": TOL_FEASIBILITY,
+                               "complementarity": TOL_COMPLEMENTARITY}}
+
+
+@dataclass
+class CsolverResult:
+    X: np.ndarray
+    U: np.ndarray
+    status: str
+    success: bool
+    iterations: int
+    solve_time_s: float
+    cost: float
+    kkt: Kkt
+    lam: np.ndarray                 #: (N, nc) path inequality multipliers
+    lam_N: np.ndarray               #: (ncN,)
+    y: np.ndarray                   #: (N, ne)
+    y_N: np.ndarray                 #: (neN,)
+    c: np.ndarray                   #: (N, nc) path inequality values at X, U
+    c_N: np.ndarray
+    history: list = field(default_factory=list)
+
+    def active_multipliers(self, ocp: StageOcp, tol: float = 1e-6) -> dict[str, dict]:
+        """{row name: {'knots': [...], 'max_multiplier': m}} of the active inequality rows."""
+        out: dict[str, dict] = {}
+        for j, name in enumerate(ocp.path_ineq_names):
+            act = np.nonzero(self.c[:, j] > -tol)[0]
+            if act.size:
+                out[name] = {"knots": [int(k) for k in act],
+                             "max_multiplier": float(self.lam[act, j].max())}
+        for j, name in enumerate(ocp.terminal_ineq_names):
+            if self.c_N[j] > -tol:
+                out.setdefault(name, {"knots": [], "max_multiplier": 0.0})
+                out[name]["knots"].append(len(self.c))
+                out[name]["max_multiplier"] = max(out[name]["max_multiplier"],
+                                                   float(self.lam_N[j]))
+        for j, name in enumerate(ocp.terminal_eq_names):
+            out[name] = {"knots": [len(self.c)], "max_multiplier": float(abs(self.y_N[j]))}
+        for j, name in enumerate(ocp.path_eq_names):
+            out[name] = {"knots": list(range(len(self.c))),
+                         "max_multiplier": float(np.abs(self.y[:, j]).max(initial=0.0))}
+        return out
+
+
+# --------------------------------------------------------------------------- compiled step
+
+def _jac_at_zero(expr, d, z):
+    return ca.substitute(ca.jacobian(expr, d), z, ca.DM.zeros(z.shape))
+
+
+def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
+    """(x, u, xn, p) -> [Riccati stage block ; constraint block] of one stage."""
+    nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
+    x, u, xn, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("xn", nx), ca.SX.sym("p", n_p)
+    dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
+    z = ca.vertcat(dx, du)
+    xp, up = ocp.integrate(x, dx), u + du
+    Fp = ocp.dynamics(xp, up, p)
+    F0 = ocp.dynamics(x, u, p)
+    TF = ocp.tangent(F0)
+    A = ca.mtimes(TF, _jac_at_zero(Fp, dx, z))
+    B = ca.mtimes(TF, _jac_at_zero(Fp, du, z))
+    f = ca.mtimes(ocp.tangent(xn), F0 - xn)
+    rp = ocp.running(xp, up, p)
+    r = ca.substitute(rp, z, ca.DM.zeros(z.shape))
+    Jx, Ju = _jac_at_zero(rp, dx, z), _jac_at_zero(rp, du, z)
+    blk = [A, B, f, 2 * ca.mtimes(Jx.T, Jx), 2 * ca.mtimes(Ju.T, Jx), 2 * ca.mtimes(Ju.T, Ju),
+           2 * ca.mtimes(Jx.T, r), 2 * ca.mtimes(Ju.T, r), ca.sumsqr(r)]
+    cons = []
+    for fn in (ocp.path_ineq, ocp.path_eq):
+        if fn is None:
+            continue
+        gp = fn(xp, up, p)
+        cons += [ca.substitute(gp, z, ca.DM.zeros(z.shape)), _jac_at_zero(gp, dx, z),
+                 _jac_at_zero(gp, du, z)]
+    out = ca.vertcat(*[ca.vec(o) for o in blk + cons])
+    return ca.Function("cs_stage", [x, u, xn, p], [ca.densify(ca.cse(out))])
+
+
+def _terminal_function(ocp: StageOcp, n_pN: int) -> ca.Function:
+    nx, ndx = ocp.nx, ocp.ndx
+    x, p, dx = ca.SX.sym("x", nx), ca.SX.sym("p", n_pN), ca.SX.sym("dx", ndx)
+    xp = ocp.integrate(x, dx)
+    rp = ocp.terminal(xp, p)
+    r = ca.substitute(rp, dx, ca.DM.zeros(ndx))
+    J = _jac_at_zero(rp, dx, dx)
+    parts = [2 * ca.mtimes(J.T, J), 2 * ca.mtimes(J.T, r), ca.sumsqr(r)]
+    for fn in (ocp.terminal_ineq, ocp.terminal_eq):
+        if fn is None:
+            continue
+        gp = fn(xp, p)
+        parts += [ca.substitute(gp, dx, ca.DM.zeros(ndx)), _jac_at_zero(gp, dx, dx)]
+    out = ca.vertcat(*[ca.vec(o) for o in parts])
+    return ca.Function("cs_term", [x, p], [ca.densify(ca.cse(out))])
+
+
+def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
+    """(X, U, dX, dU, alpha, P, PN) -> X (+) alpha dX, U + alpha dU, stage data, terminal data."""
+    nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
+    X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
+    dX, dU = ca.MX.sym("dX", ndx, N + 1), ca.MX.sym("dU", nu, N)
+    alpha, P, PN = ca.MX.sym("alpha"), ca.MX.sym("P", n_p, N), ca.MX.sym("PN", n_pN)
+    xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
+    retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
+    Xn = retract(X, alpha * dX)
+    Un = U + alpha * dU
+    stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P)
+    term = _terminal_function(ocp, n_pN)(Xn[:, N], PN)
+    outs = [ca.densify(o) for o in (Xn, Un, stage, term)]
+    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN], outs)
+
+
+def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> str:
+    h = hashlib.sha256()
+    for f in (ocp.dynamics, ocp.integrate, ocp.tangent, ocp.running, ocp.terminal,
+              ocp.path_ineq, ocp.terminal_ineq, ocp.path_eq, ocp.terminal_eq):
+        h.update(b"-" if f is None else f.serialize().encode())
+    h.update(f"{N}|{n_p}|{n_pN}".encode())
+    return h.hexdigest()
+
+
+_CACHE: dict[str, ca.Function] = {}
+
+
+def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
+                   compile_c: bool = True) -> ca.Function:
+    """The compiled (cached on disk and in memory) trial-point Function of a structure."""
+    key = _structure_key(ocp, N, n_p, n_pN) + ("c" if compile_c else "v")
+    if key not in _CACHE:
+        f = _trial_function(ocp, N, n_p, n_pN)
+        _CACHE[key] = compiled(f, key, ("-O2",)) if compile_c else f
+        if len(_CACHE) > 16:
+            _CACHE.pop(next(iter(_CACHE)))
+    return _CACHE[key]
+
+
+# --------------------------------------------------------------------------- the iterate
+
+class _Data:
+    """Zero-copy buffers of the compiled trial Function and views of its blocks."""
+
+    def __init__(self, f: ca.Function, ocp: StageOcp, N: int, n_p: int, n_pN: int) -> None:
+        nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
+        nc, ne = ocp.size_out("path_ineq"), ocp.size_out("path_eq")
+        ncN, neN = ocp.size_out("terminal_ineq"), ocp.size_out("terminal_eq")
+        self.nc, self.ne, self.ncN, self.neN = nc, ne, ncN, neN
+        L = stage_length(ndx, nu)
+        Lc = nc * (1 + ndx + nu) + ne * (1 + ndx + nu)
+        Lt = ndx * ndx + ndx + 1 + ncN * (1 + ndx) + neN * (1 + ndx)
+        self.L = L
+        self.X, self.U = np.zeros((N + 1, nx)), np.zeros((N, nu))
+        self.dX, self.dU = np.zeros((N + 1, ndx)), np.zeros((N, nu))
+        self.alpha = np.zeros(1)
+        self.P, self.PN = np.zeros((N, n_p)), np.zeros(n_pN)
+        self.Xn, self.Un = np.zeros((N + 1, nx)), np.zeros((N, nu))
+        self.stage = np.zeros((N, L + Lc))
+        self.term = np.zeros(Lt)
+        self._buf, self._eval = f.buffer()
+        for i, a in enumerate([self.X, self.U, self.dX, self.dU, self.alpha, self.P, self.PN]):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate([self.Xn, self.Un, self.stage, self.term]):
+            self._buf.set_res(i, memoryview(a))
+        # views into the stage block (column-major matrices)
+        s = self.stage
+        o = 0
+
+        def take(rows, cols):
+            nonlocal o
+            v = s[:, o:o + rows * cols]
+            o += rows * cols
+            return v.reshape(N, cols, rows).transpose(0, 2, 1) if cols > 1 else v
+        self.A, self.B, self.f = take(ndx, ndx), take(ndx, nu), take(ndx, 1)
+        self.Q, self.S, self.R = take(ndx, ndx), take(nu, ndx), take(nu, nu)
+        self.qx, self.qu, self.l = take(ndx, 1), take(nu, 1), take(1, 1)
+        self.c, self.Cx, self.Cu = take(nc, 1), take(nc, ndx), take(nc, nu)
+        self.e, self.Ex, self.Eu = take(ne, 1), take(ne, ndx), take(ne, nu)
+        t = self.term
+        o = 0
+
+        def take_t(rows, cols):
+            nonlocal o
+            v = t[o:o + rows * cols]
+            o += rows * cols
+            return v.reshape(cols, rows).T if cols > 1 else v
+        self.PNmat, self.pN, self.lN = take_t(ndx, ndx), take_t(ndx, 1), take_t(1, 1)
+        self.cN, self.CN = take_t(ncN, 1), take_t(ncN, ndx)
+        self.eN, self.EN = take_t(neN, 1), take_t(neN, ndx)
+
+    def __call__(self) -> None:
+        self._eval()
+
+    def cost(self) -> float:
+        return float(self.l.sum() + self.lN[0])
+
+    def gap_l1(self) -> float:
+        return float(np.abs(self.f).sum())
+
+
+@dataclass
+class _Duals:
+    s: np.ndarray
+    lam: np.ndarray
+    sN: np.ndarray
+    lamN: np.ndarray
+    y: np.ndarray
+    yN: np.ndarray
+
+    def copy(self) -> "_Duals":
+        return _Duals(*(a.copy() for a in (self.s, self.lam, self.sN, self.lamN, self.y,
+                                           self.yN)))
+
+
+class _Solver:
+    def __init__(self, ocp: StageOcp, N: int, P: np.ndarray, PN: np.ndarray, x0: np.ndarray,
+                 compile_c: bool, rho: float, mu0: float, reg: float) -> None:
+        self.ocp, self.N = ocp, N
+        f = trial_function(ocp, N, P.shape[1], PN.size, compile_c)
+        self.d = _Data(f, ocp, N, P.shape[1], PN.size)
+        self.d.P[:], self.d.PN[:] = P, PN
+        self.x0 = np.asarray(x0, dtype=float)
+        self.riccati = RiccatiSolver(N, ocp.ndx, ocp.nu)
+        self.cond = np.zeros((N, self.d.L))
+        self.term = np.zeros(ocp.ndx * ocp.ndx + ocp.ndx + 1)
+        self.rho, self.mu, self.reg = rho, mu0, reg
+        self.filter: list[tuple[float, float]] = []
+        self.theta_max = np.inf
+        self.X, self.U = np.zeros((N + 1, ocp.nx)), np.zeros((N, ocp.nu))
+        self.snap: np.ndarray | None = None     # stage block at the current point
+        self.tsnap: np.ndarray | None = None
+
+    # evaluation at X (+) alpha dX
+    def evaluate(self, alpha: float) -> None:
+        d = self.d
+        d.X[:], d.U[:], d.alpha[0] = self.X, self.U, alpha
+        d.dX[:], d.dU[:] = self.riccati.dX, self.riccati.dU
+        d()
+
+    def start(self, X: np.ndarray, U: np.ndarray) -> None:
+        self.X[:], self.U[:] = X, U
+        self.riccati.dX[:], self.riccati.dU[:] = 0.0, 0.0
+        self.evaluate(0.0)
+        d = self.d
+        s = np.maximum(-d.c, 1e-2)
+        sN = np.maximum(-d.cN, 1e-2)
+        self.duals = _Duals(s, self.mu / s, sN, self.mu / sN, np.zeros((self.N, d.ne)),
+                            np.zeros(d.neN))
+        self.keep()
+
+    def keep(self) -> None:
+        """Store the data of the current (accepted) point."""
+        self.snap, self.tsnap = self.d.stage.copy(), self.d.term.copy()
+
+    # ------------------------------------------------------------------ the Newton step
+    def direction(self) -> None:
+        d, D, mu, rho = self.d, self.duals, self.mu, self.rho
+        N, ndx, nu = self.N, self.ocp.ndx, self.ocp.nu
+        cond = self.cond
+        cond[:] = d.stage[:, :d.L]
+        o = ndx * ndx + ndx * nu + ndx
+        Q = cond[:, o:o + ndx * ndx].reshape(N, ndx, ndx)          # symmetric: layout-free
+        S = cond[:, o + ndx * ndx:o + ndx * ndx + nu * ndx].reshape(N, ndx, nu)  # S^T view
+        oR = o + ndx * ndx + nu * ndx
+        R = cond[:, oR:oR + nu * nu].reshape(N, nu, nu)
+        qx = cond[:, oR + nu * nu:oR + nu * nu + ndx]
+        qu = cond[:, oR + nu * nu + ndx:oR + nu * nu + ndx + nu]
+        if d.nc:
+            sig = D.lam / D.s
+            w = sig * (d.c + D.s) + mu / D.s                         # eq. S2
+            sCx, sCu = sig[:, :, None] * d.Cx, sig[:, :, None] * d.Cu
+            Q += np.einsum("kci,kcj->kij", d.Cx, sCx)
+            S += np.einsum("kci,kcj->kij", d.Cx, sCu)               # (S^T)_ij = Cx_i' Sig Cu_j
+            R += np.einsum("kci,kcj->kij", d.Cu, sCu)
+            qx += np.einsum("kci,kc->ki", d.Cx, w)
+            qu += np.einsum("kci,kc->ki", d.Cu, w)
+        if d.ne:
+            we = D.y + rho * d.e
+            Q += rho * np.einsum("kci,kcj->kij", d.Ex, d.Ex)
+            S += rho * np.einsum("kci,kcj->kij", d.Ex, d.Eu)
+            R += rho * np.einsum("kci,kcj->kij", d.Eu, d.Eu)
+            qx += np.einsum("kci,kc->ki", d.Ex, we)
+            qu += np.einsum("kci,kc->ki", d.Eu, we)
+        t = self.term
+        t[:] = d.term[:t.size]                                       # P_N, p_N, l_N
+        PN = t[:ndx * ndx].reshape(ndx, ndx)                         # symmetric
+        pN = t[ndx * ndx:ndx * ndx + ndx]
+        if d.ncN:
+            sigN = D.lamN / D.sN
+            PN += d.CN.T @ (sigN[:, None] * d.CN)
+            pN += d.CN.T @ (sigN * (d.cN + D.sN) + mu / D.sN)
+        if d.neN:
+            PN += rho * d.EN.T @ d.EN
+            pN += d.EN.T @ (D.yN + rho * d.eN)
+        reg = self.reg
+        while self.riccati.solve(cond, t, reg) != 0 or not np.all(np.isfinite(self.riccati.dU)):
+            reg = max(10 * reg, 1e-8)
+            if reg > 1e6:
+                raise CsolverError("the condensed Newton system stays indefinite (NaN data)")
+        dX, dU = self.riccati.dX, self.riccati.dU
+        # eliminated variables (eq. S3, S4)
+        if d.nc:
+            dc = np.einsum("kci,ki->kc", d.Cx, dX[:N]) + np.einsum("kci,ki->kc", d.Cu, dU)
+            self.ds = -(d.c + D.s) - dc
+            self.dlam = sig * (dc + d.c + D.s) + mu / D.s - D.lam
+        else:
+            self.ds = self.dlam = np.zeros((N, 0))
+        if d.ncN:
+            dcN = d.CN @ dX[N]
+            self.dsN = -(d.cN + D.sN) - dcN
+            self.dlamN = sigN * (dcN + d.cN + D.sN) + mu / D.sN - D.lamN
+        else:
+            self.dsN = self.dlamN = np.zeros(0)
+        self.dy = (rho * (d.e + np.einsum("kci,ki->kc", d.Ex, dX[:N])
+                          + np.einsum("kci,ki->kc", d.Eu, dU)) if d.ne
+                   else np.zeros((N, 0)))
+        self.dyN = rho * (d.eN + d.EN @ dX[N]) if d.neN else np.zeros(0)
+
+    # ------------------------------------------------------------------ merit and search
+    def measures(self, s: np.ndarray, sN: np.ndarray) -> tuple[float, float]:
+        """(theta, phi): constraint violation (l1) and barrier objective at the data point."""
+        d = self.d
+        theta = (d.gap_l1() + np.abs(d.c + s).sum() + np.abs(d.cN + sN).sum()
+                 + np.abs(d.e).sum() + np.abs(d.eN).sum())
+        phi = d.cost() - self.mu * (np.log(s).sum() + np.log(sN).sum())
+        return float(theta), float(phi)
+
+    def acceptable(self, theta: float, phi: float, theta0: float, phi0: float) -> bool:
+        """Filter test: better than the current point in theta or phi, and not dominated."""
+        if not (np.isfinite(theta) and np.isfinite(phi)):
+            return False
+        tiny = 1e-13 * max(1.0, abs(phi0))
+        if theta > self.theta_max:
+            return False
+        if not (theta <= (1 - _GAMMA) * theta0 or phi <= phi0 - _GAMMA * theta0 + tiny):
+            return False
+        return all(theta <= (1 - _GAMMA) * t or phi <= f - _GAMMA * t + tiny
+                   for t, f in self.filter)
+
+    @staticmethod
+    def _max_step(v: np.ndarray, dv: np.ndarray) -> float:
+        neg = dv < 0
+        if not np.any(neg):
+            return 1.0
+        return float(min(1.0, np.min(-_TAU * v[neg] / dv[neg])))
+
+    def line_search(self) -> float:
+        """One primal-dual step, filter line search; returns the accepted alpha (0: none)."""
+        D = self.duals
+        self.d.stage[:], self.d.term[:] = self.snap, self.tsnap
+        theta0, phi0 = self.measures(D.s, D.sN)
+        if not np.isfinite(self.theta_max):
+            self.theta_max = 1e4 * max(1.0, theta0)
+        a_p = min(self._max_step(D.s, self.ds), self._max_step(D.sN, self.dsN))
+        a_d = min(self._max_step(D.lam, self.dlam), self._max_step(D.lamN, self.dlamN))
+        alpha = a_p
+        while alpha >= _MIN_ALPHA:
+            self.evaluate(alpha)
+            s, sN = D.s + alpha * self.ds, D.sN + alpha * self.dsN
+            theta, phi = self.measures(s, sN)
+            if self.acceptable(theta, phi, theta0, phi0):
+                if phi > phi0 - 1e-12 * abs(phi0):      # not an objective step: remember
+                    self.filter.append((theta0, phi0))
+                self.X[:], self.U[:] = self.d.Xn, self.d.Un
+                D.s, D.sN = s, sN
+                D.lam = D.lam + a_d * self.dlam
+                D.lamN = D.lamN + a_d * self.dlamN
+                D.y = D.y + alpha * self.dy
+                D.yN = D.yN + alpha * self.dyN
+                self.keep()
+                return alpha
+            alpha *= 0.5
+        self.d.stage[:], self.d.term[:] = self.snap, self.tsnap
+        return 0.0
+
+    # ------------------------------------------------------------------ certificate
+    def kkt(self, barrier: bool = False) -> tuple[Kkt, float]:
+        """(certificate at the current point, barrier-problem error for the mu update)."""
+        d, D, N = self.d, self.duals, self.N
+        lam, lamN = D.lam, D.lamN
+        gx = d.qx + np.einsum("kci,kc->ki", d.Cx, lam) + np.einsum("kci,kc->ki", d.Ex, D.y)
+        gu = d.qu + np.einsum("kci,kc->ki", d.Cu, lam) + np.einsum("kci,kc->ki", d.Eu, D.y)
+        pi = d.pN + d.CN.T @ lamN + d.EN.T @ D.yN       # costate of the last gap
+        A, B = d.A, d.B
+        ru = np.empty_like(gu)
+        for k in range(N - 1, -1, -1):
+            ru[k] = gu[k] + B[k].T @ pi
+            pi = gx[k] + A[k].T @ pi
+        stat = float(np.abs(ru).max())
+        c_all = np.concatenate([d.c.ravel(), d.cN])
+        lam_all = np.concatenate([lam.ravel(), lamN])
+        feas = max(float(np.abs(d.f).max(initial=0)), float(np.max(c_all, initial=0)),
+                   float(np.abs(d.e).max(initial=0)), float(np.abs(d.eN).max(initial=0)))
+        comp = float(np.max(np.abs(lam_all * np.minimum(c_all, 0)), initial=0))
+        s_all = np.concatenate([D.s.ravel(), D.sN])
+        bar = max(stat, float(np.abs(d.f).max(initial=0)),
+                  float(np.abs(c_all + s_all).max(initial=0)),
+                  float(np.abs(d.e).max(initial=0)), float(np.abs(d.eN).max(initial=0)),
+                  float(np.abs(s_all * lam_all - self.mu).max(initial=0)))
+        return Kkt(stat, feas, comp, self.worst_violation()), bar
+
+    def worst_violation(self) -> str:
+        d, ocp = self.d, self.ocp
+        cands = []
+        if d.f.size:
+            k, i = np.unravel_index(np.argmax(np.abs(d.f)), d.f.shape)
+            cands.append((float(abs(d.f[k, i])), f"dynamics (shooting gap) at knot {k + 1}"))
+        if d.nc:
+            k, j = np.unravel_index(np.argmax(d.c), d.c.shape)
+            cands.append((float(d.c[k, j]), f"{ocp.path_ineq_names[j]} at knot {k}"))
+        if d.ncN:
+            j = int(np.argmax(d.cN))
+            cands.append((float(d.cN[j]), f"{ocp.terminal_ineq_names[j]} at knot {self.N}"))
+        if d.ne:
+            k, j = np.unravel_index(np.argmax(np.abs(d.e)), d.e.shape)
+            cands.append((float(abs(d.e[k, j])), f"{ocp.path_eq_names[j]} at knot {k}"))
+        if d.neN:
+            j = int(np.argmax(np.abs(d.eN)))
+            cands.append((float(abs(d.eN[j])), f"{ocp.terminal_eq_names[j]} at knot {self.N}"))
+        if not cands:
+            return ""
+        v, name = max(cands)
+        return f"{name} violated by {v:.3g}" if v > 0 else ""
+
+
+def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
+          PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
+          mu0: float = 1e-2, mu_min: float = 1e-11, reg: float = 1e-9,
+          reg0: float = 1e-9) -> CsolverResult:
+    """Solve ``ocp`` from the guess (X, U) (X[0] must be x0).  See the module docstring.
+
+    Success means the certificate's three residuals are below the documented tolerances
+    (TOL_*); the same rule for the API, the command line and the benchmarks.
+    """
+    N = U.shape[0]
+    if X.shape != (N + 1, ocp.nx) or U.shape != (N, ocp.nu):
+        raise CsolverError(f"guess shapes X {X.shape}, U {U.shape} do not match N = {N}, "
+                           f"nx = {ocp.nx}, nu = {ocp.nu}")
+    P = np.atleast_2d(np.asarray(P, dtype=float))
+    sv = _Solver(ocp, N, P, np.asarray(PN, dtype=float).ravel(), x0, compile_c, rho, mu0,
+                 reg0)
+    t0 = time.perf_counter()
+    X = np.array(X, dtype=float)
+    X[0] = x0
+    sv.start(X, U)
+    status, it, history = "max_iter", 0, []
+    kkt, bar = sv.kkt()
+    while True:
+        if kkt.ok():
+            status = "converged"
+            break
+        if it >= max_iter:
+            break
+        while bar <= _KAPPA_EPS * sv.mu and sv.mu > mu_min:
+            sv.mu = max(mu_min, min(0.2 * sv.mu, sv.mu ** 1.5))
+            sv.filter.clear()
+            kkt, bar = sv.kkt()
+        sv.direction()
+        alpha = sv.line_search()
+        if alpha == 0.0:
+            if sv.reg < _REG_MAX:           # Levenberg-Marquardt: shorter, safer step
+                sv.reg = min(_REG_MAX, max(100 * sv.reg, 1e-6))
+                continue
+            status = "line_search_failed"
+            kkt, bar = sv.kkt()
+            break
+        sv.reg = max(reg, sv.reg / 10) if alpha == 1.0 else (
+            min(_REG_MAX, 10 * sv.reg) if alpha < 0.25 else sv.reg)
+        it += 1
+        kkt, bar = sv.kkt()
+        history.append((sv.d.cost(), kkt.stationarity, kkt.feasibility, kkt.complementarity,
+                        sv.mu, alpha))
+    elapsed = time.perf_counter() - t0
+    d, D = sv.d, sv.duals
+    return CsolverResult(X=sv.X.copy(), U=sv.U.copy(), status=status,
+                         success=kkt.ok(), iterations=it, solve_time_s=elapsed,
+                         cost=d.cost(), kkt=kkt, lam=D.lam.copy(), lam_N=D.lamN.copy(),
+                         y=D.y.copy(), y_N=D.yN.copy(), c=d.c.copy(), c_N=d.cN.copy(),
+                         history=history)
