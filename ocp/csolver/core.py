@@ -162,10 +162,21 @@ def _jac_at_zero(expr, d, z):
     return ca.substitute(ca.jacobian(expr, d), z, ca.DM.zeros(z.shape))
 
 
+def _curvature(fn, args, lam, z, n1):
+    """Blocks (xx, ux, uu) of the Hessian of lam' g at z = 0 (constraint curvature)."""
+    if fn is None:
+        return 0, 0, 0
+    H = ca.substitute(ca.hessian(ca.dot(lam, fn(*args)), z)[0], z, ca.DM.zeros(z.shape))
+    return H[:n1, :n1], H[n1:, :n1], H[n1:, n1:]
+
+
 def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
-    """(x, u, xn, p) -> [Riccati stage block ; constraint block] of one stage."""
+    """(x, u, xn, p, lam, y) -> [Riccati stage block ; constraint block] of one stage."""
     nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
     x, u, xn, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("xn", nx), ca.SX.sym("p", n_p)
+    lam = ca.SX.sym("lam", ocp.size_out("path_ineq"))
+    y = ca.SX.sym("y", ocp.size_out("path_eq"))
+    pi = ca.SX.sym("pi", ndx)
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     z = ca.vertcat(dx, du)
     xp, up = ocp.integrate(x, dx), u + du
@@ -178,8 +189,14 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
     rp = ocp.running(xp, up, p)
     r = ca.substitute(rp, z, ca.DM.zeros(z.shape))
     Jx, Ju = _jac_at_zero(rp, dx, z), _jac_at_zero(rp, du, z)
-    blk = [A, B, f, 2 * ca.mtimes(Jx.T, Jx), 2 * ca.mtimes(Ju.T, Jx), 2 * ca.mtimes(Ju.T, Ju),
-           2 * ca.mtimes(Jx.T, r), 2 * ca.mtimes(Ju.T, r), ca.sumsqr(r)]
+    Hxx, Hux, Huu = 2 * ca.mtimes(Jx.T, Jx), 2 * ca.mtimes(Ju.T, Jx), 2 * ca.mtimes(Ju.T, Ju)
+    for fn, mult in ((ocp.path_ineq, lam), (ocp.path_eq, y)):
+        cxx, cux, cuu = _curvature(fn, (xp, up, p), mult, z, ndx)
+        Hxx, Hux, Huu = Hxx + cxx, Hux + cux, Huu + cuu
+    TF0 = ca.substitute(TF, z, ca.DM.zeros(z.shape))
+    Hd = ca.substitute(ca.hessian(ca.dot(pi, ca.mtimes(TF0, Fp)), z)[0], z, ca.DM.zeros(z.shape))
+    Hxx, Hux, Huu = Hxx + Hd[:ndx, :ndx], Hux + Hd[ndx:, :ndx], Huu + Hd[ndx:, ndx:]
+    blk = [A, B, f, Hxx, Hux, Huu, 2 * ca.mtimes(Jx.T, r), 2 * ca.mtimes(Ju.T, r), ca.sumsqr(r)]
     cons = []
     for fn in (ocp.path_ineq, ocp.path_eq):
         if fn is None:
@@ -188,24 +205,29 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
         cons += [ca.substitute(gp, z, ca.DM.zeros(z.shape)), _jac_at_zero(gp, dx, z),
                  _jac_at_zero(gp, du, z)]
     out = ca.vertcat(*[ca.vec(o) for o in blk + cons])
-    return ca.Function("cs_stage", [x, u, xn, p], [ca.densify(ca.cse(out))])
+    return ca.Function("cs_stage", [x, u, xn, p, lam, y, pi], [ca.densify(ca.cse(out))])
 
 
 def _terminal_function(ocp: StageOcp, n_pN: int) -> ca.Function:
     nx, ndx = ocp.nx, ocp.ndx
     x, p, dx = ca.SX.sym("x", nx), ca.SX.sym("p", n_pN), ca.SX.sym("dx", ndx)
+    lam = ca.SX.sym("lam", ocp.size_out("terminal_ineq"))
+    y = ca.SX.sym("y", ocp.size_out("terminal_eq"))
     xp = ocp.integrate(x, dx)
     rp = ocp.terminal(xp, p)
     r = ca.substitute(rp, dx, ca.DM.zeros(ndx))
     J = _jac_at_zero(rp, dx, dx)
-    parts = [2 * ca.mtimes(J.T, J), 2 * ca.mtimes(J.T, r), ca.sumsqr(r)]
+    H = 2 * ca.mtimes(J.T, J)
+    for fn, mult in ((ocp.terminal_ineq, lam), (ocp.terminal_eq, y)):
+        H = H + _curvature(fn, (xp, p), mult, dx, ndx)[0]
+    parts = [H, 2 * ca.mtimes(J.T, r), ca.sumsqr(r)]
     for fn in (ocp.terminal_ineq, ocp.terminal_eq):
         if fn is None:
             continue
         gp = fn(xp, p)
         parts += [ca.substitute(gp, dx, ca.DM.zeros(ndx)), _jac_at_zero(gp, dx, dx)]
     out = ca.vertcat(*[ca.vec(o) for o in parts])
-    return ca.Function("cs_term", [x, p], [ca.densify(ca.cse(out))])
+    return ca.Function("cs_term", [x, p, lam, y], [ca.densify(ca.cse(out))])
 
 
 def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
@@ -214,14 +236,20 @@ def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
     X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
     dX, dU = ca.MX.sym("dX", ndx, N + 1), ca.MX.sym("dU", nu, N)
     alpha, P, PN = ca.MX.sym("alpha"), ca.MX.sym("P", n_p, N), ca.MX.sym("PN", n_pN)
+    LAM = ca.MX.sym("LAM", ocp.size_out("path_ineq"), N)
+    Y = ca.MX.sym("Y", ocp.size_out("path_eq"), N)
+    LAMN = ca.MX.sym("LAMN", ocp.size_out("terminal_ineq"))
+    YN = ca.MX.sym("YN", ocp.size_out("terminal_eq"))
+    PI = ca.MX.sym("PI", ndx, N)
     xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
     retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
     Xn = retract(X, alpha * dX)
     Un = U + alpha * dU
-    stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P)
-    term = _terminal_function(ocp, n_pN)(Xn[:, N], PN)
+    stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P, LAM, Y, PI)
+    term = _terminal_function(ocp, n_pN)(Xn[:, N], PN, LAMN, YN)
     outs = [ca.densify(o) for o in (Xn, Un, stage, term)]
-    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN], outs)
+    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN, LAM, Y, LAMN, YN, PI],
+                       outs)
 
 
 def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> str:
@@ -266,11 +294,15 @@ class _Data:
         self.dX, self.dU = np.zeros((N + 1, ndx)), np.zeros((N, nu))
         self.alpha = np.zeros(1)
         self.P, self.PN = np.zeros((N, n_p)), np.zeros(n_pN)
+        self.LAM, self.Y = np.zeros((N, nc)), np.zeros((N, ne))
+        self.LAMN, self.YN = np.zeros(ncN), np.zeros(neN)
+        self.PI = np.zeros((N, ndx))
         self.Xn, self.Un = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self.stage = np.zeros((N, L + Lc))
         self.term = np.zeros(Lt)
         self._buf, self._eval = f.buffer()
-        for i, a in enumerate([self.X, self.U, self.dX, self.dU, self.alpha, self.P, self.PN]):
+        for i, a in enumerate([self.X, self.U, self.dX, self.dU, self.alpha, self.P, self.PN,
+                               self.LAM, self.Y, self.LAMN, self.YN, self.PI]):
             self._buf.set_arg(i, memoryview(a))
         for i, a in enumerate([self.Xn, self.Un, self.stage, self.term]):
             self._buf.set_res(i, memoryview(a))
@@ -336,6 +368,8 @@ class _Solver:
         self.cond = np.zeros((N, self.d.L))
         self.term = np.zeros(ocp.ndx * ocp.ndx + ocp.ndx + 1)
         self.rho, self.mu, self.reg = rho, mu0, reg
+        self.curvature = True
+        self.costates = np.zeros((N, ocp.ndx))
         self.filter: list[tuple[float, float]] = []
         self.theta_max = np.inf
         self.X, self.U = np.zeros((N + 1, ocp.nx)), np.zeros((N, ocp.nu))
@@ -347,6 +381,10 @@ class _Solver:
         d = self.d
         d.X[:], d.U[:], d.alpha[0] = self.X, self.U, alpha
         d.dX[:], d.dU[:] = self.riccati.dX, self.riccati.dU
+        D = getattr(self, "duals", None)
+        if D is not None and self.curvature:
+            d.LAM[:], d.Y[:], d.LAMN[:], d.YN[:] = D.lam, D.y, D.lamN, D.yN
+            d.PI[:] = self.costates
         d()
 
     def start(self, X: np.ndarray, U: np.ndarray) -> None:
@@ -407,7 +445,7 @@ class _Solver:
         reg = self.reg
         while self.riccati.solve(cond, t, reg) != 0 or not np.all(np.isfinite(self.riccati.dU)):
             reg = max(10 * reg, 1e-8)
-            if reg > 1e6:
+            if reg > _REG_MAX:
                 raise CsolverError("the condensed Newton system stays indefinite (NaN data)")
         dX, dU = self.riccati.dX, self.riccati.dU
         # eliminated variables (eq. S3, S4)
@@ -497,6 +535,7 @@ class _Solver:
         ru = np.empty_like(gu)
         for k in range(N - 1, -1, -1):
             ru[k] = gu[k] + B[k].T @ pi
+            self.costates[k] = pi
             pi = gx[k] + A[k].T @ pi
         stat = float(np.abs(ru).max())
         c_all = np.concatenate([d.c.ravel(), d.cN])
@@ -538,9 +577,12 @@ class _Solver:
 def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
           PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
           mu0: float = 1e-2, mu_min: float = 1e-11, reg: float = 1e-9,
-          reg0: float = 1e-9) -> CsolverResult:
+          reg0: float = 1e-9, hessian: str = "gauss_newton") -> CsolverResult:
     """Solve ``ocp`` from the guess (X, U) (X[0] must be x0).  See the module docstring.
 
+    ``hessian``: 'gauss_newton' (2 J_r' J_r, PSD: from poor guesses) or 'lagrangian' (adds
+    the curvature of the constraints and of the dynamics times their multipliers: faster
+    near a solution, may be indefinite far from it).
     Success means the certificate's three residuals are below the documented tolerances
     (TOL_*); the same rule for the API, the command line and the benchmarks.
     """
@@ -549,8 +591,12 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
         raise CsolverError(f"guess shapes X {X.shape}, U {U.shape} do not match N = {N}, "
                            f"nx = {ocp.nx}, nu = {ocp.nu}")
     P = np.atleast_2d(np.asarray(P, dtype=float))
+    if hessian not in ("gauss_newton", "lagrangian"):
+        raise CsolverError(f"hessian must be 'gauss_newton' or 'lagrangian', got {hessian!r}")
     sv = _Solver(ocp, N, P, np.asarray(PN, dtype=float).ravel(), x0, compile_c, rho, mu0,
                  reg0)
+    sv.curvature = hessian == "lagrangian"
+    use_curvature = sv.curvature
     t0 = time.perf_counter()
     X = np.array(X, dtype=float)
     X[0] = x0
@@ -567,7 +613,23 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             sv.mu = max(mu_min, min(0.2 * sv.mu, sv.mu ** 1.5))
             sv.filter.clear()
             kkt, bar = sv.kkt()
-        sv.direction()
+        try:
+            sv.direction()
+        except CsolverError:
+            if not sv.curvature:
+                raise CsolverError("the condensed Newton system stays indefinite") from None
+            # the Lagrangian Hessian is indefinite here: one step without the multiplier
+            # curvature (Hessian of the cost only)
+            sv.curvature = False
+            sv.d.LAM[:] = sv.d.Y[:] = sv.d.PI[:] = 0.0
+            sv.d.LAMN[:] = sv.d.YN[:] = 0.0
+            sv.riccati.dX[:], sv.riccati.dU[:] = 0.0, 0.0
+            sv.evaluate(0.0)
+            sv.keep()
+            try:
+                sv.direction()
+            finally:
+                sv.curvature = use_curvature
         alpha = sv.line_search()
         if alpha == 0.0:
             if sv.reg < _REG_MAX:           # Levenberg-Marquardt: shorter, safer step
