@@ -56,6 +56,10 @@ _TAU = 0.995
 _KAPPA_EPS = 10.0
 _MIN_ALPHA = 1e-6
 _GAMMA = 1e-5            #: filter margin
+HESSIANS = ("auto", "gauss_newton", "lagrangian")
+#: 'auto' switches from Gauss-Newton to the Lagrangian Hessian after a full step with
+#: primal infeasibility below this.
+_SWITCH_FEASIBILITY = 1e-4
 _REG_MAX = 1e8           #: largest Levenberg-Marquardt weight on |du|^2
 
 
@@ -176,7 +180,7 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
     x, u, xn, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("xn", nx), ca.SX.sym("p", n_p)
     lam = ca.SX.sym("lam", ocp.size_out("path_ineq"))
     y = ca.SX.sym("y", ocp.size_out("path_eq"))
-    pi = ca.SX.sym("pi", ndx)
+    pi, wc = ca.SX.sym("pi", ndx), ca.SX.sym("wc")
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     z = ca.vertcat(dx, du)
     xp, up = ocp.integrate(x, dx), u + du
@@ -190,6 +194,11 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
     r = ca.substitute(rp, z, ca.DM.zeros(z.shape))
     Jx, Ju = _jac_at_zero(rp, dx, z), _jac_at_zero(rp, du, z)
     Hxx, Hux, Huu = 2 * ca.mtimes(Jx.T, Jx), 2 * ca.mtimes(Ju.T, Jx), 2 * ca.mtimes(Ju.T, Ju)
+    # wc = 1: exact Hessian of the cost (adds r' d2r), wc = 0: Gauss-Newton
+    Hr = ca.substitute(ca.hessian(ca.sumsqr(rp), z)[0], z, ca.DM.zeros(z.shape))
+    Hxx = Hxx + wc * (Hr[:ndx, :ndx] - Hxx)
+    Hux = Hux + wc * (Hr[ndx:, :ndx] - Hux)
+    Huu = Huu + wc * (Hr[ndx:, ndx:] - Huu)
     for fn, mult in ((ocp.path_ineq, lam), (ocp.path_eq, y)):
         cxx, cux, cuu = _curvature(fn, (xp, up, p), mult, z, ndx)
         Hxx, Hux, Huu = Hxx + cxx, Hux + cux, Huu + cuu
@@ -205,19 +214,20 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
         cons += [ca.substitute(gp, z, ca.DM.zeros(z.shape)), _jac_at_zero(gp, dx, z),
                  _jac_at_zero(gp, du, z)]
     out = ca.vertcat(*[ca.vec(o) for o in blk + cons])
-    return ca.Function("cs_stage", [x, u, xn, p, lam, y, pi], [ca.densify(ca.cse(out))])
+    return ca.Function("cs_stage", [x, u, xn, p, lam, y, pi, wc], [ca.densify(ca.cse(out))])
 
 
 def _terminal_function(ocp: StageOcp, n_pN: int) -> ca.Function:
     nx, ndx = ocp.nx, ocp.ndx
     x, p, dx = ca.SX.sym("x", nx), ca.SX.sym("p", n_pN), ca.SX.sym("dx", ndx)
-    lam = ca.SX.sym("lam", ocp.size_out("terminal_ineq"))
+    lam, wc = ca.SX.sym("lam", ocp.size_out("terminal_ineq")), ca.SX.sym("wc")
     y = ca.SX.sym("y", ocp.size_out("terminal_eq"))
     xp = ocp.integrate(x, dx)
     rp = ocp.terminal(xp, p)
     r = ca.substitute(rp, dx, ca.DM.zeros(ndx))
     J = _jac_at_zero(rp, dx, dx)
     H = 2 * ca.mtimes(J.T, J)
+    H = H + wc * (ca.substitute(ca.hessian(ca.sumsqr(rp), dx)[0], dx, ca.DM.zeros(ndx)) - H)
     for fn, mult in ((ocp.terminal_ineq, lam), (ocp.terminal_eq, y)):
         H = H + _curvature(fn, (xp, p), mult, dx, ndx)[0]
     parts = [H, 2 * ca.mtimes(J.T, r), ca.sumsqr(r)]
@@ -227,7 +237,7 @@ def _terminal_function(ocp: StageOcp, n_pN: int) -> ca.Function:
         gp = fn(xp, p)
         parts += [ca.substitute(gp, dx, ca.DM.zeros(ndx)), _jac_at_zero(gp, dx, dx)]
     out = ca.vertcat(*[ca.vec(o) for o in parts])
-    return ca.Function("cs_term", [x, p, lam, y], [ca.densify(ca.cse(out))])
+    return ca.Function("cs_term", [x, p, lam, y, wc], [ca.densify(ca.cse(out))])
 
 
 def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
@@ -240,15 +250,15 @@ def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
     Y = ca.MX.sym("Y", ocp.size_out("path_eq"), N)
     LAMN = ca.MX.sym("LAMN", ocp.size_out("terminal_ineq"))
     YN = ca.MX.sym("YN", ocp.size_out("terminal_eq"))
-    PI = ca.MX.sym("PI", ndx, N)
+    PI, WC = ca.MX.sym("PI", ndx, N), ca.MX.sym("WC")
     xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
     retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
     Xn = retract(X, alpha * dX)
     Un = U + alpha * dU
-    stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P, LAM, Y, PI)
-    term = _terminal_function(ocp, n_pN)(Xn[:, N], PN, LAMN, YN)
+    stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P, LAM, Y, PI, WC)
+    term = _terminal_function(ocp, n_pN)(Xn[:, N], PN, LAMN, YN, WC)
     outs = [ca.densify(o) for o in (Xn, Un, stage, term)]
-    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN, LAM, Y, LAMN, YN, PI],
+    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN, LAM, Y, LAMN, YN, PI, WC],
                        outs)
 
 
@@ -296,13 +306,13 @@ class _Data:
         self.P, self.PN = np.zeros((N, n_p)), np.zeros(n_pN)
         self.LAM, self.Y = np.zeros((N, nc)), np.zeros((N, ne))
         self.LAMN, self.YN = np.zeros(ncN), np.zeros(neN)
-        self.PI = np.zeros((N, ndx))
+        self.PI, self.WC = np.zeros((N, ndx)), np.zeros(1)
         self.Xn, self.Un = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self.stage = np.zeros((N, L + Lc))
         self.term = np.zeros(Lt)
         self._buf, self._eval = f.buffer()
         for i, a in enumerate([self.X, self.U, self.dX, self.dU, self.alpha, self.P, self.PN,
-                               self.LAM, self.Y, self.LAMN, self.YN, self.PI]):
+                               self.LAM, self.Y, self.LAMN, self.YN, self.PI, self.WC]):
             self._buf.set_arg(i, memoryview(a))
         for i, a in enumerate([self.Xn, self.Un, self.stage, self.term]):
             self._buf.set_res(i, memoryview(a))
@@ -385,6 +395,9 @@ class _Solver:
         if D is not None and self.curvature:
             d.LAM[:], d.Y[:], d.LAMN[:], d.YN[:] = D.lam, D.y, D.lamN, D.yN
             d.PI[:] = self.costates
+            d.WC[0] = 1.0
+        else:
+            d.LAM[:] = d.Y[:] = d.PI[:] = d.LAMN[:] = d.YN[:] = d.WC[:] = 0.0
         d()
 
     def start(self, X: np.ndarray, U: np.ndarray) -> None:
@@ -577,12 +590,14 @@ class _Solver:
 def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
           PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
           mu0: float = 1e-2, mu_min: float = 1e-11, reg: float = 1e-9,
-          reg0: float = 1e-9, hessian: str = "gauss_newton") -> CsolverResult:
+          reg0: float = 1e-9, hessian: str = "auto") -> CsolverResult:
     """Solve ``ocp`` from the guess (X, U) (X[0] must be x0).  See the module docstring.
 
-    ``hessian``: 'gauss_newton' (2 J_r' J_r, PSD: from poor guesses) or 'lagrangian' (adds
-    the curvature of the constraints and of the dynamics times their multipliers: faster
-    near a solution, may be indefinite far from it).
+    ``hessian``: 'gauss_newton' (2 J_r' J_r, PSD: from poor guesses), 'lagrangian' (exact
+    cost Hessian plus the curvature of the constraints and of the dynamics times their
+    multipliers: fast near a solution, may be indefinite far from it; an indefinite
+    iteration falls back to Gauss-Newton) or 'auto' (Gauss-Newton until a full step leaves
+    the primal infeasibility below 1e-4, then 'lagrangian').
     Success means the certificate's three residuals are below the documented tolerances
     (TOL_*); the same rule for the API, the command line and the benchmarks.
     """
@@ -591,12 +606,11 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
         raise CsolverError(f"guess shapes X {X.shape}, U {U.shape} do not match N = {N}, "
                            f"nx = {ocp.nx}, nu = {ocp.nu}")
     P = np.atleast_2d(np.asarray(P, dtype=float))
-    if hessian not in ("gauss_newton", "lagrangian"):
-        raise CsolverError(f"hessian must be 'gauss_newton' or 'lagrangian', got {hessian!r}")
+    if hessian not in HESSIANS:
+        raise CsolverError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
     sv = _Solver(ocp, N, P, np.asarray(PN, dtype=float).ravel(), x0, compile_c, rho, mu0,
                  reg0)
-    sv.curvature = hessian == "lagrangian"
-    use_curvature = sv.curvature
+    sv.curvature = use_curvature = hessian == "lagrangian"
     t0 = time.perf_counter()
     X = np.array(X, dtype=float)
     X[0] = x0
@@ -621,8 +635,6 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             # the Lagrangian Hessian is indefinite here: one step without the multiplier
             # curvature (Hessian of the cost only)
             sv.curvature = False
-            sv.d.LAM[:] = sv.d.Y[:] = sv.d.PI[:] = 0.0
-            sv.d.LAMN[:] = sv.d.YN[:] = 0.0
             sv.riccati.dX[:], sv.riccati.dU[:] = 0.0, 0.0
             sv.evaluate(0.0)
             sv.keep()
@@ -642,6 +654,11 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             min(_REG_MAX, 10 * sv.reg) if alpha < 0.25 else sv.reg)
         it += 1
         kkt, bar = sv.kkt()
+        if (hessian == "auto" and not use_curvature and alpha == 1.0
+                and kkt.feasibility < _SWITCH_FEASIBILITY):
+            sv.curvature = use_curvature = True       # close: Newton on the Lagrangian
+            sv.evaluate(0.0)
+            sv.keep()
         history.append((sv.d.cost(), kkt.stationarity, kkt.feasibility, kkt.complementarity,
                         sv.mu, alpha))
     elapsed = time.perf_counter() - t0
