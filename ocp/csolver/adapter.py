@@ -27,7 +27,7 @@ from ..model import NDX, NQ, NU, NX, hover_controls, step_function
 from ..problem import OcpError, Problem
 from ..results import Solution
 from ..transcription import path_constraints
-from . import core
+from . import core, manifold
 
 SOLVER_NAME = "csolver"
 
@@ -60,7 +60,8 @@ def _structure_key(pb: Problem, hard_target: bool) -> str:
 
 @lru_cache(maxsize=16)
 def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
-    x, u, dx = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("dx", NDX)
+    x, y, u = ca.SX.sym("x", NX), ca.SX.sym("y", NX), ca.SX.sym("u", NU)
+    dx = ca.SX.sym("dx", NDX)
     p, pN = ca.SX.sym("p", 1 + costs.NP), ca.SX.sym("pN", costs.NP)
     dt = p[0]
     F = step_function(pb.params, pb.step)
@@ -86,7 +87,7 @@ def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
         dynamics=fn("F", [x, u, p], [F(x, u, dt)]),
         integrate=fn("integrate", [x, dx], [ca.vertcat(lie.integrate(x[:NQ], dx[:NQ - 1]),
                                                        x[NQ:] + dx[NQ - 1:])]),
-        tangent=fn("tangent", [x], [lie.tangent_map(x)]),
+        difference=fn("difference", [x, y], [manifold.difference(NQ, x, y)]),
         running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, p[1:])]),
         terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN)]),
         path_ineq=fn("c", [x, u, p], [c_path]),

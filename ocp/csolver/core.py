@@ -82,7 +82,7 @@ class StageOcp:
     nu: int
     dynamics: ca.Function            #: F(x, u, p) -> x_next
     integrate: ca.Function           #: (x, dx) -> x (+) dx
-    tangent: ca.Function             #: x -> T(x), ndx x nx, first order of (. (-) x)
+    difference: ca.Function          #: (x, y) -> y (-) x, the inverse of integrate
     running: ca.Function             #: (x, u, p) -> r
     terminal: ca.Function            #: (x, pN) -> r
     path_ineq: ca.Function | None = None      #: (x, u, p) -> c <= 0
@@ -184,12 +184,9 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
     dx, du = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu)
     z = ca.vertcat(dx, du)
     xp, up = ocp.integrate(x, dx), u + du
-    Fp = ocp.dynamics(xp, up, p)
-    F0 = ocp.dynamics(x, u, p)
-    TF = ocp.tangent(F0)
-    A = ca.mtimes(TF, _jac_at_zero(Fp, dx, z))
-    B = ca.mtimes(TF, _jac_at_zero(Fp, du, z))
-    f = ca.mtimes(ocp.tangent(xn), F0 - xn)
+    gp = ocp.difference(xn, ocp.dynamics(xp, up, p))     # gap x_{k+1} (-) F, eq. S5
+    A, B = _jac_at_zero(gp, dx, z), _jac_at_zero(gp, du, z)
+    f = ca.substitute(gp, z, ca.DM.zeros(z.shape))
     rp = ocp.running(xp, up, p)
     r = ca.substitute(rp, z, ca.DM.zeros(z.shape))
     Jx, Ju = _jac_at_zero(rp, dx, z), _jac_at_zero(rp, du, z)
@@ -202,8 +199,7 @@ def _stage_function(ocp: StageOcp, n_p: int) -> ca.Function:
     for fn, mult in ((ocp.path_ineq, lam), (ocp.path_eq, y)):
         cxx, cux, cuu = _curvature(fn, (xp, up, p), mult, z, ndx)
         Hxx, Hux, Huu = Hxx + cxx, Hux + cux, Huu + cuu
-    TF0 = ca.substitute(TF, z, ca.DM.zeros(z.shape))
-    Hd = ca.substitute(ca.hessian(ca.dot(pi, ca.mtimes(TF0, Fp)), z)[0], z, ca.DM.zeros(z.shape))
+    Hd = ca.substitute(ca.hessian(ca.dot(pi, gp), z)[0], z, ca.DM.zeros(z.shape))
     Hxx, Hux, Huu = Hxx + Hd[:ndx, :ndx], Hux + Hd[ndx:, :ndx], Huu + Hd[ndx:, ndx:]
     blk = [A, B, f, Hxx, Hux, Huu, 2 * ca.mtimes(Jx.T, r), 2 * ca.mtimes(Ju.T, r), ca.sumsqr(r)]
     cons = []
@@ -240,8 +236,29 @@ def _terminal_function(ocp: StageOcp, n_pN: int) -> ca.Function:
     return ca.Function("cs_term", [x, p, lam, y, wc], [ca.densify(ca.cse(out))])
 
 
-def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
-    """(X, U, dX, dU, alpha, P, PN) -> X (+) alpha dX, U + alpha dU, stage data, terminal data."""
+def _closed_loop_step(ocp: StageOcp, n_p: int) -> ca.Function:
+    """One stage of the nonlinear forward pass (eq. S6):
+
+    u+ = u + alpha du + K (x+ (-) x - alpha dx),   x+_{k+1} = F(x+, u+) (+) (-(1 - alpha) f)
+
+    (the gap f of the current point shrinks by (1 - alpha), as in Crocoddyl's FDDP).
+    """
+    nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
+    xp, xb, ub = ca.SX.sym("xp", nx), ca.SX.sym("xb", nx), ca.SX.sym("ub", nu)
+    dx, du, K = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu), ca.SX.sym("K", nu * ndx)
+    f, a, p = ca.SX.sym("f", ndx), ca.SX.sym("a"), ca.SX.sym("p", n_p)
+    u_new = ub + a * du + ca.mtimes(ca.reshape(K, nu, ndx), ocp.difference(xb, xp) - a * dx)
+    x_next = ocp.integrate(ocp.dynamics(xp, u_new, p), -(1 - a) * f)
+    return ca.Function("cs_closed_loop", [xp, xb, ub, dx, du, K, f, a, p], [x_next, u_new])
+
+
+def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
+                    rollout: str = "nonlinear") -> ca.Function:
+    """(X, U, dX, dU, alpha, ...) -> trial X+, U+, stage data, terminal data.
+
+    ``rollout='linear'``: X+ = X (+) alpha dX, U+ = U + alpha dU (multiple shooting);
+    ``'nonlinear'``: the closed-loop forward pass of :func:`_closed_loop_step`.
+    """
     nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
     X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
     dX, dU = ca.MX.sym("dX", ndx, N + 1), ca.MX.sym("dU", nu, N)
@@ -251,35 +268,41 @@ def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
     LAMN = ca.MX.sym("LAMN", ocp.size_out("terminal_ineq"))
     YN = ca.MX.sym("YN", ocp.size_out("terminal_eq"))
     PI, WC = ca.MX.sym("PI", ndx, N), ca.MX.sym("WC")
-    xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
-    retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
-    Xn = retract(X, alpha * dX)
-    Un = U + alpha * dU
+    Kg, FG = ca.MX.sym("K", nu * ndx, N), ca.MX.sym("FG", ndx, N)
+    if rollout == "linear":
+        xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
+        retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
+        Xn = retract(X, alpha * dX)
+        Un = U + alpha * dU
+    else:
+        acc = _closed_loop_step(ocp, n_p).mapaccum("cs_forward", N)
+        Xr, Un = acc(X[:, 0], X[:, :N], U, dX[:, :N], dU, Kg, FG, ca.repmat(alpha, 1, N), P)
+        Xn = ca.horzcat(X[:, 0], Xr)
     stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P, LAM, Y, PI, WC)
     term = _terminal_function(ocp, n_pN)(Xn[:, N], PN, LAMN, YN, WC)
     outs = [ca.densify(o) for o in (Xn, Un, stage, term)]
-    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN, LAM, Y, LAMN, YN, PI, WC],
-                       outs)
+    return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN, LAM, Y, LAMN, YN, PI, WC,
+                                    Kg, FG], outs)
 
 
-def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> str:
+def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int, rollout: str) -> str:
     h = hashlib.sha256()
-    for f in (ocp.dynamics, ocp.integrate, ocp.tangent, ocp.running, ocp.terminal,
+    for f in (ocp.dynamics, ocp.integrate, ocp.difference, ocp.running, ocp.terminal,
               ocp.path_ineq, ocp.terminal_ineq, ocp.path_eq, ocp.terminal_eq):
         h.update(b"-" if f is None else f.serialize().encode())
-    h.update(f"{N}|{n_p}|{n_pN}".encode())
+    h.update(f"{N}|{n_p}|{n_pN}|{rollout}".encode())
     return h.hexdigest()
 
 
 _CACHE: dict[str, ca.Function] = {}
 
 
-def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
-                   compile_c: bool = True) -> ca.Function:
+def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool = True,
+                   rollout: str = "nonlinear") -> ca.Function:
     """The compiled (cached on disk and in memory) trial-point Function of a structure."""
-    key = _structure_key(ocp, N, n_p, n_pN) + ("c" if compile_c else "v")
+    key = _structure_key(ocp, N, n_p, n_pN, rollout) + ("c" if compile_c else "v")
     if key not in _CACHE:
-        f = _trial_function(ocp, N, n_p, n_pN)
+        f = _trial_function(ocp, N, n_p, n_pN, rollout)
         _CACHE[key] = compiled(f, key, ("-O2",)) if compile_c else f
         if len(_CACHE) > 16:
             _CACHE.pop(next(iter(_CACHE)))
@@ -307,12 +330,14 @@ class _Data:
         self.LAM, self.Y = np.zeros((N, nc)), np.zeros((N, ne))
         self.LAMN, self.YN = np.zeros(ncN), np.zeros(neN)
         self.PI, self.WC = np.zeros((N, ndx)), np.zeros(1)
+        self.K, self.FG = np.zeros((N, nu * ndx)), np.zeros((N, ndx))
         self.Xn, self.Un = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self.stage = np.zeros((N, L + Lc))
         self.term = np.zeros(Lt)
         self._buf, self._eval = f.buffer()
         for i, a in enumerate([self.X, self.U, self.dX, self.dU, self.alpha, self.P, self.PN,
-                               self.LAM, self.Y, self.LAMN, self.YN, self.PI, self.WC]):
+                               self.LAM, self.Y, self.LAMN, self.YN, self.PI, self.WC, self.K,
+                               self.FG]):
             self._buf.set_arg(i, memoryview(a))
         for i, a in enumerate([self.Xn, self.Un, self.stage, self.term]):
             self._buf.set_res(i, memoryview(a))
@@ -368,9 +393,12 @@ class _Duals:
 
 class _Solver:
     def __init__(self, ocp: StageOcp, N: int, P: np.ndarray, PN: np.ndarray, x0: np.ndarray,
-                 compile_c: bool, rho: float, mu0: float, reg: float) -> None:
+                 compile_c: bool, rho: float, mu0: float, reg: float,
+                 rollout: str = "nonlinear") -> None:
         self.ocp, self.N = ocp, N
-        f = trial_function(ocp, N, P.shape[1], PN.size, compile_c)
+        f = trial_function(ocp, N, P.shape[1], PN.size, compile_c, rollout)
+        o = ocp.ndx * ocp.ndx + ocp.ndx * ocp.nu
+        self.f_slice = slice(o, o + ocp.ndx)
         self.d = _Data(f, ocp, N, P.shape[1], PN.size)
         self.d.P[:], self.d.PN[:] = P, PN
         self.x0 = np.asarray(x0, dtype=float)
@@ -398,6 +426,10 @@ class _Solver:
             d.WC[0] = 1.0
         else:
             d.LAM[:] = d.Y[:] = d.PI[:] = d.LAMN[:] = d.YN[:] = d.WC[:] = 0.0
+        N, m = self.N, self.ocp.nu * self.ocp.ndx
+        d.K[:] = self.riccati.work[:N * m].reshape(N, m)     # feedback gains of riccati.c
+        if self.snap is not None:
+            d.FG[:] = self.snap[:, self.f_slice]
         d()
 
     def start(self, X: np.ndarray, U: np.ndarray) -> None:
@@ -517,6 +549,7 @@ class _Solver:
         a_p = min(self._max_step(D.s, self.ds), self._max_step(D.sN, self.dsN))
         a_d = min(self._max_step(D.lam, self.dlam), self._max_step(D.lamN, self.dlamN))
         alpha = a_p
+        self.last_a_p = a_p
         while alpha >= _MIN_ALPHA:
             self.evaluate(alpha)
             s, sN = D.s + alpha * self.ds, D.sN + alpha * self.dsN
@@ -589,8 +622,9 @@ class _Solver:
 
 def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
           PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
-          mu0: float = 1e-2, mu_min: float = 1e-11, reg: float = 1e-9,
-          reg0: float = 1e-9, hessian: str = "auto") -> CsolverResult:
+          mu0: float = 1e-4, mu_min: float = 1e-11, reg: float = 1e-9,
+          reg0: float = 1e-9, hessian: str = "auto",
+          rollout: str = "nonlinear") -> CsolverResult:
     """Solve ``ocp`` from the guess (X, U) (X[0] must be x0).  See the module docstring.
 
     ``hessian``: 'gauss_newton' (2 J_r' J_r, PSD: from poor guesses), 'lagrangian' (exact
@@ -608,8 +642,10 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     P = np.atleast_2d(np.asarray(P, dtype=float))
     if hessian not in HESSIANS:
         raise CsolverError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
+    if rollout not in ("linear", "nonlinear"):
+        raise CsolverError(f"rollout must be 'linear' or 'nonlinear', got {rollout!r}")
     sv = _Solver(ocp, N, P, np.asarray(PN, dtype=float).ravel(), x0, compile_c, rho, mu0,
-                 reg0)
+                 reg0, rollout)
     sv.curvature = use_curvature = hessian == "lagrangian"
     t0 = time.perf_counter()
     X = np.array(X, dtype=float)
@@ -660,7 +696,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             sv.evaluate(0.0)
             sv.keep()
         history.append((sv.d.cost(), kkt.stationarity, kkt.feasibility, kkt.complementarity,
-                        sv.mu, alpha))
+                        sv.mu, alpha, sv.last_a_p, sv.reg, float(sv.curvature)))
     elapsed = time.perf_counter() - t0
     d, D = sv.d, sv.duals
     return CsolverResult(X=sv.X.copy(), U=sv.U.copy(), status=status,
