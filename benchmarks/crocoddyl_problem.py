@@ -20,6 +20,15 @@ activation is 0.5 ||r||^2_W, so every weight is doubled to give the README's J):
 
 IntegratedActionModelEuler (semi-implicit: v+ = v + a dt, q+ = q (+) v+ dt), SolverBoxFDDP
 warm-started at hover, control box from the problem.
+
+``problem["solver"] = "csqp"`` (benchmarks/bench_csolver.py): mim-solvers' SolverCSQP (merit
+line search) with the constraints of ``problem["constraints"]`` as Crocoddyl
+ConstraintModelManager residuals: the control box (ResidualModelControl), the end-effector
+and body floors (ResidualModelFrameTranslation of ``ee`` and ``base``, lower bound on z) and
+the tilt limit (R_IB[2, 2] >= cos(tilt_max): a small Python residual, ``TiltResidual``,
+as Crocoddyl has no such residual in C++), on every running node (x_k, u_k) and the state
+ones on the terminal node.  mim-solvers is imported only then (it needs LD_LIBRARY_PATH to
+its venv's cmeel.prefix/lib).
 """
 
 from __future__ import annotations
@@ -53,6 +62,52 @@ def actuation(state, cfg: dict):
     return crocoddyl.ActuationModelFloatingBaseThrusters(state, thrusters)
 
 
+class TiltResidual(crocoddyl.ResidualModelAbstract):
+    """r = R_IB[2, 2] = 1 - 2 (qx^2 + qy^2): the cosine of the tilt (z_B against Z)."""
+
+    def __init__(self, state, nu: int) -> None:
+        crocoddyl.ResidualModelAbstract.__init__(self, state, 1, nu, True, False, False)
+
+    def calc(self, data, x, u=None):
+        qx, qy = x[3], x[4]
+        data.r[0] = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+    def calcDiff(self, data, x, u=None):
+        # R (+) w = R exp(w): d R[2,2] = w . (e_z x R^T e_z)  (w in the tangent at x)
+        R_IB = pin.Quaternion(np.asarray(x[3:7])).toRotationMatrix()
+        zb = R_IB[2, :]                     # R^T e_z
+        Rx = data.Rx                        # a 1 x ndx row (numpy shows it 1-D)
+        Rx[:] = 0.0
+        row = np.cross([0.0, 0.0, 1.0], zb)
+        if Rx.ndim == 1:
+            Rx[3:6] = row
+        else:
+            Rx[0, 3:6] = row
+
+
+def constraint_manager(state, model: pin.Model, nu: int, cfg: dict, terminal: bool):
+    """ConstraintModelManager of one node (see the module docstring)."""
+    cons = cfg.get("constraints") or {}
+    mgr = crocoddyl.ConstraintModelManager(state, nu)
+    inf = np.inf
+    if not terminal:
+        lb = np.r_[[cfg["thrust_min"]] * 4, [-cfg["torque_max"]] * 2]
+        ub = np.r_[[cfg["thrust_max"]] * 4, [cfg["torque_max"]] * 2]
+        mgr.addConstraint("u_box", crocoddyl.ConstraintModelResidual(
+            state, crocoddyl.ResidualModelControl(state, nu), lb, ub))
+    for name, frame in (("ee_floor", "ee"), ("body_floor", "base")):
+        if cons.get(name) is not None:
+            res = crocoddyl.ResidualModelFrameTranslation(state, model.getFrameId(frame),
+                                                         np.zeros(3), nu)
+            mgr.addConstraint(name, crocoddyl.ConstraintModelResidual(
+                state, res, np.array([-inf, -inf, cons[name]]), np.array([inf, inf, inf])))
+    if cons.get("tilt_max") is not None:
+        mgr.addConstraint("tilt_max", crocoddyl.ConstraintModelResidual(
+            state, TiltResidual(state, nu), np.array([np.cos(cons["tilt_max"])]),
+            np.array([inf])))
+    return mgr
+
+
 def differential_models(model: pin.Model, cfg: dict):
     """(running, terminal) DifferentialActionModelFreeFwdDynamics of the problem."""
     state = crocoddyl.StateMultibody(model)
@@ -80,7 +135,11 @@ def differential_models(model: pin.Model, cfg: dict):
         crocoddyl.ResidualModelState(state, x_ref, nu)), 1.0)
     dams = []
     for costs in (run, term):
-        dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs)
+        if cfg.get("solver") == "csqp":
+            mgr = constraint_manager(state, model, nu, cfg, terminal=costs is term)
+            dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs, mgr)
+        else:
+            dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, act, costs)
         lb = np.r_[[cfg["thrust_min"]] * 4, [-cfg["torque_max"]] * 2]
         ub = np.r_[[cfg["thrust_max"]] * 4, [cfg["torque_max"]] * 2]
         dam.u_lb, dam.u_ub = lb, ub
@@ -127,8 +186,19 @@ class _Costs(crocoddyl.CallbackAbstract):
 def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
           record: bool) -> dict:
     problem = shooting_problem(model, cfg)
-    solver = crocoddyl.SolverBoxFDDP(problem)
-    solver.th_stop = cfg.get("th_stop", 1e-12)
+    if cfg.get("solver") == "csqp":
+        import mim_solvers
+
+        solver = mim_solvers.SolverCSQP(problem)
+        solver.use_filter_line_search = False
+        solver.termination_tolerance = cfg.get("termination_tolerance", 1e-6)
+        solver.max_qp_iters = int(cfg.get("max_qp_iters", 1000))
+        solver.eps_abs = cfg.get("eps_abs", 1e-6)
+        solver.eps_rel = cfg.get("eps_rel", 0.0)
+        solver.with_callbacks = False
+    else:
+        solver = crocoddyl.SolverBoxFDDP(problem)
+        solver.th_stop = cfg.get("th_stop", 1e-12)
     N = cfg["knots"]
     xs0 = [np.asarray(cfg["x0"], dtype=float)] * (N + 1)
     us0 = [np.asarray(cfg["u_hover"], dtype=float)] * N
@@ -149,7 +219,13 @@ def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
     xN = np.array(solver.xs[-1])
     pin.framesForwardKinematics(model, data, xN[:model.nq])
     p_ee = data.oMf[model.getFrameId("ee")].translation
-    return {"times_s": times, "iterations": int(solver.iter), "cost": float(solver.cost),
+    extra = {}
+    if cfg.get("solver") == "csqp":
+        extra = {"kkt": float(solver.KKT), "qp_iters": int(solver.qp_iters),
+                 "constraint_norm": float(solver.constraint_norm),
+                 "gap_norm": float(solver.gap_norm)}
+    return {**extra, "times_s": times, "iterations": int(solver.iter),
+            "cost": float(solver.cost),
             "costs": rec.costs if rec else [],
             "ee_final_error_m": float(np.linalg.norm(p_ee - np.asarray(cfg["target"]))),
             "X": np.array(solver.xs).tolist(), "U": np.array(solver.us).tolist()}

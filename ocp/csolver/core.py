@@ -35,15 +35,17 @@ the dynamics multipliers (costates) that zero the state rows of the Lagrangian g
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled
+from qm_pin.compile import compiled, compiled_c_library
 from qm_pin.errors import QmPinError
 
 from ..riccati import RiccatiSolver, stage_length
@@ -60,6 +62,8 @@ HESSIANS = ("auto", "gauss_newton", "lagrangian")
 #: 'auto' switches from Gauss-Newton to the Lagrangian Hessian after a full step with
 #: primal infeasibility below this.
 _SWITCH_FEASIBILITY = 1e-4
+#: ... and a relative cost change below this (Gauss-Newton has stalled: it is close).
+_SWITCH_DECREASE = 0.1
 _REG_MAX = 1e8           #: largest Levenberg-Marquardt weight on |du|^2
 
 
@@ -295,12 +299,33 @@ def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int, rollout: str) -> 
 
 
 _CACHE: dict[str, ca.Function] = {}
+_KEYS: dict[int, tuple[StageOcp, str]] = {}
+_SOURCE = Path(__file__).with_name("csolver.c")
+#: As ocp/riccati.c: reassociation for vectorised dot products, never -ffast-math.
+_C_FLAGS = ("-O3", "-march=native", "-fassociative-math", "-fno-signed-zeros",
+            "-fno-trapping-math", "-fno-math-errno")
+_DOUBLE_P = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+
+
+@lru_cache(maxsize=1)
+def _clib():
+    """csolver.c, built once (same flags as ocp/riccati.c, no -ffast-math)."""
+    lib = compiled_c_library(_SOURCE, _C_FLAGS)
+    I, P = ctypes.c_int, _DOUBLE_P
+    lib.cs_condense.restype = None
+    lib.cs_condense.argtypes = [I, I, I, I, P, I, I, P, P, P, I]
+    lib.cs_costates.restype = None
+    lib.cs_costates.argtypes = [I, I, I, P, I, P, P, P, P, P]
+    return lib
 
 
 def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool = True,
                    rollout: str = "nonlinear") -> ca.Function:
     """The compiled (cached on disk and in memory) trial-point Function of a structure."""
-    key = _structure_key(ocp, N, n_p, n_pN, rollout) + ("c" if compile_c else "v")
+    memo = _KEYS.get(id(ocp))
+    if memo is None or memo[0] is not ocp:
+        memo = _KEYS[id(ocp)] = (ocp, _structure_key(ocp, 0, 0, 0, ""))
+    key = memo[1] + f"|{N}|{n_p}|{n_pN}|{rollout}|" + ("c" if compile_c else "v")
     if key not in _CACHE:
         f = _trial_function(ocp, N, n_p, n_pN, rollout)
         _CACHE[key] = compiled(f, key, ("-O2",)) if compile_c else f
@@ -310,6 +335,16 @@ def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool =
 
 
 # --------------------------------------------------------------------------- the iterate
+
+def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N, m, n) @ (N, n) -> (N, m), stage by stage."""
+    return np.matmul(M, v[:, :, None])[:, :, 0]
+
+
+def _tmatvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N, m, n)' @ (N, m) -> (N, n), stage by stage."""
+    return np.matmul(v[:, None, :], M)[:, 0, :]
+
 
 class _Data:
     """Zero-copy buffers of the compiled trial Function and views of its blocks."""
@@ -353,8 +388,12 @@ class _Data:
         self.A, self.B, self.f = take(ndx, ndx), take(ndx, nu), take(ndx, 1)
         self.Q, self.S, self.R = take(ndx, ndx), take(nu, ndx), take(nu, nu)
         self.qx, self.qu, self.l = take(ndx, 1), take(nu, 1), take(1, 1)
-        self.c, self.Cx, self.Cu = take(nc, 1), take(nc, ndx), take(nc, nu)
-        self.e, self.Ex, self.Eu = take(ne, 1), take(ne, ndx), take(ne, nu)
+        self.c = take(nc, 1)
+        self.off_C = o
+        self.Cx, self.Cu = take(nc, ndx), take(nc, nu)
+        self.e = take(ne, 1)
+        self.off_E = o
+        self.Ex, self.Eu = take(ne, ndx), take(ne, nu)
         t = self.term
         o = 0
 
@@ -406,8 +445,11 @@ class _Solver:
         self.cond = np.zeros((N, self.d.L))
         self.term = np.zeros(ocp.ndx * ocp.ndx + ocp.ndx + 1)
         self.rho, self.mu, self.reg = rho, mu0, reg
+        self.reg_ok = reg
         self.curvature = True
         self.costates = np.zeros((N, ocp.ndx))
+        self.ru = np.zeros((N, ocp.nu))
+        self.lib = _clib()
         self.filter: list[tuple[float, float]] = []
         self.theta_max = np.inf
         self.X, self.U = np.zeros((N + 1, ocp.nx)), np.zeros((N, ocp.nu))
@@ -453,29 +495,16 @@ class _Solver:
         N, ndx, nu = self.N, self.ocp.ndx, self.ocp.nu
         cond = self.cond
         cond[:] = d.stage[:, :d.L]
-        o = ndx * ndx + ndx * nu + ndx
-        Q = cond[:, o:o + ndx * ndx].reshape(N, ndx, ndx)          # symmetric: layout-free
-        S = cond[:, o + ndx * ndx:o + ndx * ndx + nu * ndx].reshape(N, ndx, nu)  # S^T view
-        oR = o + ndx * ndx + nu * ndx
-        R = cond[:, oR:oR + nu * nu].reshape(N, nu, nu)
-        qx = cond[:, oR + nu * nu:oR + nu * nu + ndx]
-        qu = cond[:, oR + nu * nu + ndx:oR + nu * nu + ndx + nu]
+        lib, Lt = self.lib, d.stage.shape[1]
         if d.nc:
             sig = D.lam / D.s
             w = sig * (d.c + D.s) + mu / D.s                         # eq. S2
-            sCx, sCu = sig[:, :, None] * d.Cx, sig[:, :, None] * d.Cu
-            Q += np.einsum("kci,kcj->kij", d.Cx, sCx)
-            S += np.einsum("kci,kcj->kij", d.Cx, sCu)               # (S^T)_ij = Cx_i' Sig Cu_j
-            R += np.einsum("kci,kcj->kij", d.Cu, sCu)
-            qx += np.einsum("kci,kc->ki", d.Cx, w)
-            qu += np.einsum("kci,kc->ki", d.Cu, w)
+            lib.cs_condense(N, ndx, nu, d.nc, d.stage, Lt, d.off_C, np.ascontiguousarray(sig),
+                            np.ascontiguousarray(w), cond, d.L)
         if d.ne:
-            we = D.y + rho * d.e
-            Q += rho * np.einsum("kci,kcj->kij", d.Ex, d.Ex)
-            S += rho * np.einsum("kci,kcj->kij", d.Ex, d.Eu)
-            R += rho * np.einsum("kci,kcj->kij", d.Eu, d.Eu)
-            qx += np.einsum("kci,kc->ki", d.Ex, we)
-            qu += np.einsum("kci,kc->ki", d.Eu, we)
+            lib.cs_condense(N, ndx, nu, d.ne, d.stage, Lt, d.off_E,
+                            np.full((N, d.ne), rho), np.ascontiguousarray(D.y + rho * d.e),
+                            cond, d.L)
         t = self.term
         t[:] = d.term[:t.size]                                       # P_N, p_N, l_N
         PN = t[:ndx * ndx].reshape(ndx, ndx)                         # symmetric
@@ -487,15 +516,16 @@ class _Solver:
         if d.neN:
             PN += rho * d.EN.T @ d.EN
             pN += d.EN.T @ (D.yN + rho * d.eN)
-        reg = self.reg
+        reg = max(self.reg, self.reg_ok / 10)    # start near the last value that worked
         while self.riccati.solve(cond, t, reg) != 0 or not np.all(np.isfinite(self.riccati.dU)):
             reg = max(10 * reg, 1e-8)
             if reg > _REG_MAX:
                 raise CsolverError("the condensed Newton system stays indefinite (NaN data)")
+        self.reg_ok = reg
         dX, dU = self.riccati.dX, self.riccati.dU
         # eliminated variables (eq. S3, S4)
         if d.nc:
-            dc = np.einsum("kci,ki->kc", d.Cx, dX[:N]) + np.einsum("kci,ki->kc", d.Cu, dU)
+            dc = _matvec(d.Cx, dX[:N]) + _matvec(d.Cu, dU)
             self.ds = -(d.c + D.s) - dc
             self.dlam = sig * (dc + d.c + D.s) + mu / D.s - D.lam
         else:
@@ -506,8 +536,7 @@ class _Solver:
             self.dlamN = sigN * (dcN + d.cN + D.sN) + mu / D.sN - D.lamN
         else:
             self.dsN = self.dlamN = np.zeros(0)
-        self.dy = (rho * (d.e + np.einsum("kci,ki->kc", d.Ex, dX[:N])
-                          + np.einsum("kci,ki->kc", d.Eu, dU)) if d.ne
+        self.dy = (rho * (d.e + _matvec(d.Ex, dX[:N]) + _matvec(d.Eu, dU)) if d.ne
                    else np.zeros((N, 0)))
         self.dyN = rho * (d.eN + d.EN @ dX[N]) if d.neN else np.zeros(0)
 
@@ -574,15 +603,13 @@ class _Solver:
         """(certificate at the current point, barrier-problem error for the mu update)."""
         d, D, N = self.d, self.duals, self.N
         lam, lamN = D.lam, D.lamN
-        gx = d.qx + np.einsum("kci,kc->ki", d.Cx, lam) + np.einsum("kci,kc->ki", d.Ex, D.y)
-        gu = d.qu + np.einsum("kci,kc->ki", d.Cu, lam) + np.einsum("kci,kc->ki", d.Eu, D.y)
-        pi = d.pN + d.CN.T @ lamN + d.EN.T @ D.yN       # costate of the last gap
-        A, B = d.A, d.B
-        ru = np.empty_like(gu)
-        for k in range(N - 1, -1, -1):
-            ru[k] = gu[k] + B[k].T @ pi
-            self.costates[k] = pi
-            pi = gx[k] + A[k].T @ pi
+        gx = d.qx + _tmatvec(d.Cx, lam) + _tmatvec(d.Ex, D.y)
+        gu = d.qu + _tmatvec(d.Cu, lam) + _tmatvec(d.Eu, D.y)
+        piN = d.pN + d.CN.T @ lamN + d.EN.T @ D.yN       # costate of the last gap
+        ru = self.ru
+        self.lib.cs_costates(N, self.ocp.ndx, self.ocp.nu, d.stage, d.stage.shape[1],
+                             np.ascontiguousarray(gx), np.ascontiguousarray(gu),
+                             np.ascontiguousarray(piN), self.costates, ru)
         stat = float(np.abs(ru).max())
         c_all = np.concatenate([d.c.ravel(), d.cN])
         lam_all = np.concatenate([lam.ravel(), lamN])
@@ -631,7 +658,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     cost Hessian plus the curvature of the constraints and of the dynamics times their
     multipliers: fast near a solution, may be indefinite far from it; an indefinite
     iteration falls back to Gauss-Newton) or 'auto' (Gauss-Newton until a full step leaves
-    the primal infeasibility below 1e-4, then 'lagrangian').
+    the primal infeasibility below 1e-4, and change the cost by less than 10 %, then 'lagrangian').
     Success means the certificate's three residuals are below the documented tolerances
     (TOL_*); the same rule for the API, the command line and the benchmarks.
     """
@@ -653,6 +680,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     sv.start(X, U)
     status, it, history = "max_iter", 0, []
     kkt, bar = sv.kkt()
+    J_prev = sv.d.cost()
     while True:
         if kkt.ok():
             status = "converged"
@@ -690,11 +718,14 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             min(_REG_MAX, 10 * sv.reg) if alpha < 0.25 else sv.reg)
         it += 1
         kkt, bar = sv.kkt()
+        J_new = sv.d.cost()
         if (hessian == "auto" and not use_curvature and alpha == 1.0
-                and kkt.feasibility < _SWITCH_FEASIBILITY):
+                and kkt.feasibility < _SWITCH_FEASIBILITY
+                and abs(J_prev - J_new) < _SWITCH_DECREASE * abs(J_prev)):
             sv.curvature = use_curvature = True       # close: Newton on the Lagrangian
             sv.evaluate(0.0)
             sv.keep()
+        J_prev = J_new
         history.append((sv.d.cost(), kkt.stationarity, kkt.feasibility, kkt.complementarity,
                         sv.mu, alpha, sv.last_a_p, sv.reg, float(sv.curvature)))
     elapsed = time.perf_counter() - t0
