@@ -1,28 +1,25 @@
-"""The constrained Riccati interior point (ocp.csolver): certificate, IPOPT's optimum, replay.
+"""The constrained Riccati interior point (ocp.csolver): certificate, IPOPT's optimum, replay
+on the Pinocchio plant, infeasible problems.
 
 Run on the CasADi virtual machine (compile_c=False) with short horizons to stay fast.
 """
 
 import dataclasses
+import math
 
+import casadi as ca
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from ocp import canonical, demining, solve
 from ocp.csolver import (TOL_COMPLEMENTARITY, TOL_FEASIBILITY, TOL_STATIONARITY,
                          CsolverError, solve_csolver)
 from ocp.csolver.adapter import control_bounds
-from ocp.model import step_function
-from ocp.results import bound_report
-
-
-def _replay(pb, U):
-    """Roll the returned controls out from x0 through the step (not the solver's iterates)."""
-    F = step_function(pb.params, pb.step)
-    X = [np.asarray(pb.x0, dtype=float)]
-    for u in U:
-        X.append(np.array(F(X[-1], u, pb.dt)).ravel())
-    return np.array(X)
+from ocp.csolver.manifold import difference
+from ocp.lie import integrate
+from ocp.model import NQ, thrust_map
+from qm_pin.robot import load_robot
 
 
 def _certified(sol):
@@ -31,30 +28,62 @@ def _certified(sol):
             and k["complementarity"] <= TOL_COMPLEMENTARITY)
 
 
+def _replay_pinocchio(pb, U):
+    """Semi-implicit Euler of the returned controls on the Pinocchio model of the URDF
+    (pin.aba, pin.integrate): a plant independent of the solver's hand-derived model."""
+    robot = load_robot(pb.params)
+    model, data = robot.model, robot.data()
+    S = thrust_map(pb.params)
+    q, v = np.asarray(pb.x0[:NQ], dtype=float), np.asarray(pb.x0[NQ:], dtype=float)
+    X = [np.r_[q, v]]
+    for u in U:
+        v = v + pin.aba(model, data, q, v, S @ u) * pb.dt
+        q = pin.integrate(model, q, v * pb.dt)
+        X.append(np.r_[q, v])
+    ee = robot.frame_id("ee")
+    z_ee = []
+    for x in X:
+        pin.framesForwardKinematics(model, data, x[:NQ])
+        z_ee.append(data.oMf[ee].translation[2])
+    return np.array(X), np.array(z_ee)
+
+
+def test_difference_inverts_the_retraction():
+    x, d = ca.SX.sym("x", 17), ca.SX.sym("d", 16)
+    f = ca.Function("f", [x, d], [difference(NQ, x, ca.vertcat(integrate(x[:NQ], d[:8]),
+                                                                  x[NQ:] + d[8:]))])
+    rng = np.random.default_rng(3)
+    for scale in (1e-9, 1e-3, 0.5):
+        quat = rng.normal(size=4)
+        x0 = np.r_[rng.normal(size=3), quat / np.linalg.norm(quat), rng.normal(size=10)]
+        d0 = rng.normal(size=16) * scale
+        assert np.abs(np.array(f(x0, d0)).ravel() - d0).max() < 1e-13
+
+
 def test_canonical_from_hover_matches_ipopt():
     pb = canonical(knots=20)
-    sol = solve_csolver(pb, compile_c=False, max_iter=150)
+    sol = solve_csolver(pb, compile_c=False)
     assert sol.success and sol.status == "converged" and _certified(sol)
     ref = solve(pb, "ipopt")
-    # measured: equal to 5e-15 relative
-    assert abs(sol.cost() - ref.cost()) <= 1e-9 * ref.cost()
+    assert abs(sol.cost() - ref.cost()) <= 1e-9 * ref.cost()   # measured 5e-15
 
 
-def test_demining_active_thrust_cap_matches_ipopt_and_replays():
+def test_demining_from_hover_matches_ipopt_and_replays_on_pinocchio():
     pb = demining(knots=20)
-    ref = solve(pb, "ipopt")
-    sol = solve_csolver(pb, warm=ref, compile_c=False, max_iter=250, mu0=1e-4,
-                        hessian="lagrangian")
+    sol = solve_csolver(pb, compile_c=False)
     assert sol.success and _certified(sol)
-    # measured 2e-7 relative (IPOPT stops at its own tol = 1e-8)
+    ref = solve(pb, "ipopt")
     assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()
     assert "thrust_max[3]" in sol.extra["active_constraints"]
     lb, ub = control_bounds(pb)
     assert np.all(sol.U >= lb - 1e-9) and np.all(sol.U <= ub + 1e-9)
-    X = _replay(pb, sol.U)
-    assert np.abs(X - sol.X).max() < 1e-8
-    viol, _ = bound_report(pb, X, sol.U)
-    assert viol <= 1e-8
+    X, z_ee = _replay_pinocchio(pb, sol.U)
+    assert np.abs(X - sol.X).max() < 1e-7          # the two models agree along the motion
+    b = pb.bounds
+    assert z_ee.min() >= b.ee_floor - 1e-7
+    assert X[:, 2].min() >= b.body_floor - 1e-7
+    cos_tilt = 1 - 2 * (X[:, 3] ** 2 + X[:, 4] ** 2)
+    assert cos_tilt.min() >= math.cos(b.tilt_max) - 1e-7
 
 
 def test_thrust_that_cannot_hover_names_the_violated_constraint():
@@ -66,6 +95,8 @@ def test_thrust_that_cannot_hover_names_the_violated_constraint():
     assert "violated by" in sol.extra["worst_violation"]
 
 
-def test_bad_hessian_option_is_refused():
+def test_bad_options_are_refused():
     with pytest.raises(CsolverError, match="hessian"):
         solve_csolver(canonical(knots=5), compile_c=False, hessian="newton")
+    with pytest.raises(CsolverError, match="rollout"):
+        solve_csolver(canonical(knots=5), compile_c=False, rollout="single")

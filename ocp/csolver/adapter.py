@@ -10,11 +10,14 @@ least-squares residuals of :mod:`ocp.costs`, the path inequalities of
 * ``stationary_final``: ``v_N = 0``; ``hard_target=True``: ``p_ee(x_N) = p*`` of the final
   target as an equality (its soft cost term dropped).
 
-Stage parameters p_k = (dt, P_k) with P_k the target parameters of :mod:`ocp.costs`.
+Stage parameters p_k = (dt, P_k, u_min, u_max, bound values) with P_k the target parameters
+of :mod:`ocp.costs`: targets, x0 and bound values change without recompiling; the compiled
+code depends only on the model, the weights, the step and which bounds are on.
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import casadi as ca
@@ -38,41 +41,73 @@ def control_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
             np.r_[[b.thrust_max] * 4, [b.torque_max] * 2])
 
 
-def _state_rows(pb: Problem, x) -> tuple[list, list[str]]:
-    """c(x) <= 0 rows of a knot's state: tilt, floors (from transcription), joint limits."""
+_PATH_NAMES = ("tilt_max", "body_floor", "ee_floor")
+
+
+def _path_on(pb: Problem) -> list[str]:
     b = pb.bounds
-    rows = [-g for g in path_constraints(pb, x)]
-    names = [n for n, v in (("tilt_max", b.tilt_max), ("body_floor", b.body_floor),
-                            ("ee_floor", b.ee_floor)) if v is not None]
+    return [n for n in _PATH_NAMES if getattr(b, n) is not None]
+
+
+def _joint_rows(pb: Problem) -> list[tuple[str, int, int]]:
+    """(name, joint index, sign) of the joint-limit rows (sign +1: upper bound)."""
+    b, out = pb.bounds, []
     for i in range(2):
         if b.joint_max is not None:
-            rows.append(x[7 + i] - b.joint_max[i])
-            names.append(f"joint_max[{i + 1}]")
+            out.append((f"joint_max[{i + 1}]", i, 1))
         if b.joint_min is not None:
-            rows.append(b.joint_min[i] - x[7 + i])
-            names.append(f"joint_min[{i + 1}]")
+            out.append((f"joint_min[{i + 1}]", i, -1))
+    return out
+
+
+def bound_values(pb: Problem) -> np.ndarray:
+    """The bound parameters of a knot: path bounds (cos tilt_max, floors), joint limits."""
+    b = pb.bounds
+    vals = [math.cos(b.tilt_max) if n == "tilt_max" else getattr(b, n) for n in _path_on(pb)]
+    for _, i, sign in _joint_rows(pb):
+        vals.append(b.joint_max[i] if sign > 0 else b.joint_min[i])
+    return np.asarray(vals, dtype=float)
+
+
+def _state_rows(pb: Problem, x, beta) -> tuple[list, list[str]]:
+    """c(x) <= 0 rows of a knot: path bounds and joint limits; beta = bound_values(pb) as
+    symbols.  The formulas are transcription.path_constraints' g = row(x) - b0 at pb's own
+    bound b0: c = (beta - b0) - g = beta - row(x) holds for any beta, so the compiled code
+    serves every bound value."""
+    b0 = bound_values(pb)
+    names = _path_on(pb)
+    rows = [(beta[j] - b0[j]) - g for j, g in enumerate(path_constraints(pb, x))]
+    for j, (name, i, sign) in enumerate(_joint_rows(pb), start=len(names)):
+        rows.append(sign * (x[7 + i] - beta[j]))
+        names.append(name)
     return rows, names
 
 
 def _structure_key(pb: Problem, hard_target: bool) -> str:
-    return repr((pb.params, pb.weights, pb.bounds, pb.step, pb.stationary_final, hard_target))
+    """What the compiled code depends on: not the targets, x0 or the bound values."""
+    b = pb.bounds
+    on = tuple(n for n in ("joint_min", "joint_max", *_PATH_NAMES) if getattr(b, n) is not None)
+    return repr((pb.params, pb.weights, pb.step, pb.stationary_final, hard_target, on))
 
 
 @lru_cache(maxsize=16)
 def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
     x, y, u = ca.SX.sym("x", NX), ca.SX.sym("y", NX), ca.SX.sym("u", NU)
     dx = ca.SX.sym("dx", NDX)
-    p, pN = ca.SX.sym("p", 1 + costs.NP), ca.SX.sym("pN", costs.NP)
-    dt = p[0]
+    nb = bound_values(pb).size
+    # p = (dt, P_k, u_min, u_max, bounds); pN = (P_N, bounds)
+    p, pN = ca.SX.sym("p", 1 + costs.NP + 2 * NU + nb), ca.SX.sym("pN", costs.NP + nb)
+    dt, Pk = p[0], p[1:1 + costs.NP]
+    lb, ub = p[1 + costs.NP:1 + costs.NP + NU], p[1 + costs.NP + NU:1 + costs.NP + 2 * NU]
     F = step_function(pb.params, pb.step)
-    lb, ub = control_bounds(pb)
-    srows, snames = _state_rows(pb, x)
+    srows, snames = _state_rows(pb, x, p[1 + costs.NP + 2 * NU:])
+    trows, _ = _state_rows(pb, x, pN[costs.NP:])
     u_names = ([f"thrust_max[{j + 1}]" for j in range(4)]
                + [f"torque_max[{i + 1}]" for i in range(2)]
                + [f"thrust_min[{j + 1}]" for j in range(4)]
                + [f"torque_min[{i + 1}]" for i in range(2)])
-    c_path = ca.vertcat(u - ca.DM(ub), ca.DM(lb) - u, *srows)
-    c_term = ca.vertcat(*srows) if srows else None
+    c_path = ca.vertcat(u - ub, lb - u, *srows)
+    c_term = ca.vertcat(*trows) if trows else None
     eq, eq_names = [], []
     if pb.stationary_final:
         eq.append(x[NQ:])
@@ -88,8 +123,8 @@ def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
         integrate=fn("integrate", [x, dx], [ca.vertcat(lie.integrate(x[:NQ], dx[:NQ - 1]),
                                                        x[NQ:] + dx[NQ - 1:])]),
         difference=fn("difference", [x, y], [manifold.difference(NQ, x, y)]),
-        running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, p[1:])]),
-        terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN)]),
+        running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, Pk)]),
+        terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN[:costs.NP])]),
         path_ineq=fn("c", [x, u, p], [c_path]),
         terminal_ineq=None if c_term is None else fn("cN", [x, pN], [c_term]),
         terminal_eq=fn("eN", [x, pN], [ca.vertcat(*eq)]) if eq else None,
@@ -103,10 +138,14 @@ def stage_ocp(pb: Problem, hard_target: bool = False) -> core.StageOcp:
 
 
 def parameters(pb: Problem, hard_target: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """(P (N, 15) stage parameters (dt, P_k), P_N (14))."""
+    """(P (N, n_p) stage parameters (dt, P_k, u_min, u_max, bounds), P_N (P_N, bounds))."""
     Pk = costs.knot_parameters(pb)
-    P = np.hstack([np.full((pb.knots, 1), pb.dt), Pk[:-1]])
-    PN = Pk[-1].copy()
+    lb, ub = control_bounds(pb)
+    beta = bound_values(pb)
+    N = pb.knots
+    P = np.hstack([np.full((N, 1), pb.dt), Pk[:-1], np.tile(lb, (N, 1)), np.tile(ub, (N, 1)),
+                   np.tile(beta, (N, 1))])
+    PN = np.r_[Pk[-1], beta]
     if hard_target:
         PN[3] = 0.0          # the final position target is a constraint, not a cost
     return P, PN
