@@ -19,7 +19,7 @@ after a warm-up (our compiled code is loaded before timing).  Problems:
 * demining, all constraints (thrust box, tilt 30 deg, body floor, end-effector floor): ours
   vs CSQP (same constraints), N in --knots;
 * demining, box only: ours vs BoxFDDP vs CSQP (box only);
-* demining tightened (--tilt-max 5 deg, body floor -0.70 m): tilt limit and body floor both
+* demining tightened (--tilt-max 6 deg, --floor -0.74 m): tilt limit and body floor both
   active at the optimum: ours vs CSQP vs IPOPT;
 * ``--random K``: K seeded random reachable targets with the demining bounds: ours vs IPOPT.
 """
@@ -56,10 +56,11 @@ def box_only(pb):
 
 
 def tightened(knots: int = 50):
-    """Demining with tilt <= 5 deg and body floor -0.70 m: both active at the optimum."""
+    """Demining with tilt <= 6 deg and body floor -0.74 m: both active at the optimum
+    (the demining optimum tilts 7.4 deg and goes down to -0.7455 m)."""
     pb = demining(knots=knots)
-    return pb.with_(bounds=dataclasses.replace(pb.bounds, tilt_max=math.radians(5.0),
-                                               body_floor=-0.70), name="demining-tight")
+    return pb.with_(bounds=dataclasses.replace(pb.bounds, tilt_max=math.radians(6.0),
+                                               body_floor=-0.74), name="demining-tight")
 
 
 def violation(pb, X, U) -> float:

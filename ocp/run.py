@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .csolver.adapter import supports as csolver_supports
 from .gauss_newton import supports
 from .problem import OcpError, Problem
 from .results import Solution, save
@@ -29,37 +30,42 @@ class Outcome:
     notes: list[str]
 
 
-def choose_solver(pb: Problem, solver: str) -> str:
-    """'auto': the gn solver when it supports the problem, else IPOPT."""
+def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
+    """'auto': gn when it supports the problem, else csolver (shooting, fixed time), else IPOPT."""
     if solver != "auto":
         return solver
-    return "gn" if supports(pb) else "ipopt"
+    if supports(pb):
+        return "gn"
+    return "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
 
 
 def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_out",
              method: str = "shooting", max_iter: int = 300, html: bool = True,
              ee_tolerance: float = EE_TOLERANCE) -> Outcome:
     """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure."""
-    name = choose_solver(pb, solver)
+    name = choose_solver(pb, solver, method)
     kwargs = {"max_iter": max_iter}
     if name != "gn":
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)
     notes = []
     if solver == "auto" and name == "gn" and sol.status == "control_bound_active":
-        notes.append("gn ended on a control bound: solved again by IPOPT from its result")
-        sol = solve(pb, "ipopt", warm=sol, max_iter=max_iter, method=method)
+        again = "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
+        notes.append(f"gn ended on a control bound: solved again by {again} from its result")
+        sol = solve(pb, again, warm=sol, max_iter=max_iter, method=method)
+        name = again
     paths = save(sol, out_dir)
     notes.append(_export_viewer(paths["npz"], pb) if html else "viewer export skipped")
     summary = sol.summary()
     err, viol = summary["ee_final_error_m"], summary["max_constraint_violation"]
     worst = max(summary["ee_target_errors_m"])
+    why = sol.extra.get("worst_violation")        # csolver: the most violated constraint
     if not sol.success or worst > ee_tolerance or viol > FEASIBILITY_TOLERANCE:
         raise OcpError(
             f"target not reached: solver {name} ended with status '{sol.status}' after "
             f"{sol.iterations} iterations; best end-effector error {worst:.4g} m "
             f"(final {err:.4g} m, tolerance {ee_tolerance:g} m), constraint violation "
-            f"{viol:.2g}; the target may lie outside the workspace or the rotor limits "
+            f"{viol:.2g}{'; ' + why if why else ''}; the target may lie outside the workspace or the rotor limits "
             f"(partial results in {Path(out_dir)})")
     return Outcome(sol, paths, notes)
 

@@ -18,7 +18,7 @@ from .problem import OcpError, Problem
 from .results import Solution
 from .transcription import Nlp, initial_guess, transcribe
 
-SOLVERS = ("ipopt", "fatrop", "gn")
+SOLVERS = ("ipopt", "fatrop", "gn", "csolver")
 #: IPOPT return statuses that count as success.
 _SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "success", "Converged"}
 
@@ -91,5 +91,9 @@ def solve(pb: Problem, solver: str = "ipopt", **kwargs) -> Solution:
         from .gauss_newton import solve_gn
 
         return solve_gn(pb, **kwargs)
+    if solver == "csolver":        # the constrained Riccati interior point (issue 11)
+        from .csolver import solve_csolver
+
+        return solve_csolver(pb, **kwargs)
     return solve_nlp(pb, solver, **kwargs)
 

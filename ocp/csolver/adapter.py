@@ -179,12 +179,15 @@ def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
 
 def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200,
                   hard_target: bool = False, compile_c: bool = True, guess=None,
-                  **options) -> Solution:
+                  method: str = "shooting", **options) -> Solution:
     """Solve ``pb`` with the constrained Riccati interior point of :mod:`ocp.csolver.core`.
 
     ``guess=(X, U)`` overrides the warm start (hover, or ``warm``'s X, U).
     ``extra['kkt']`` holds the certificate, ``extra['active_constraints']`` the multipliers.
     """
+    if method != "shooting":
+        raise OcpError(f"the csolver solver uses multiple shooting, not '{method}' "
+                       "(use --solver ipopt for collocation)")
     _check(pb)
     ocp = stage_ocp(pb, hard_target)
     if guess is not None:

@@ -695,15 +695,19 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             sv.direction()
         except CsolverError:
             if not sv.curvature:
-                raise CsolverError("the condensed Newton system stays indefinite") from None
+                status = "indefinite_newton_system"     # NaN data: keep the current point
+                break
             # the Lagrangian Hessian is indefinite here: one step without the multiplier
-            # curvature (Hessian of the cost only)
+            # curvature (Gauss-Newton)
             sv.curvature = False
             sv.riccati.dX[:], sv.riccati.dU[:] = 0.0, 0.0
             sv.evaluate(0.0)
             sv.keep()
             try:
                 sv.direction()
+            except CsolverError:
+                status = "indefinite_newton_system"
+                break
             finally:
                 sv.curvature = use_curvature
         alpha = sv.line_search()

@@ -24,9 +24,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="via-point: end effector at (X, Y, Z) m at time T s (repeatable)")
     p.add_argument("--horizon", type=float, help="final time T, s (default 2)")
     p.add_argument("--knots", type=int, help="number of steps N (default 50)")
-    p.add_argument("--solver", choices=("auto", "gn", "ipopt", "fatrop"), default="auto",
+    p.add_argument("--solver", choices=("auto", "gn", "csolver", "ipopt", "fatrop"),
+                   default="auto",
                    help="auto: the fast Gauss-Newton Riccati solver when it supports the "
-                        "problem (control bounds only), else IPOPT")
+                        "problem (control bounds only), else csolver (constrained Riccati "
+                        "interior point: tilt, floors, --stationary), else IPOPT")
     p.add_argument("--step", choices=("euler", "rk4"), default="euler",
                    help="discretisation: semi-implicit Euler (as Crocoddyl's) or RK4")
     p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
