@@ -257,7 +257,7 @@ def _closed_loop_step(ocp: StageOcp, n_p: int) -> ca.Function:
 
 
 def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
-                    rollout: str = "nonlinear") -> ca.Function:
+                    rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> ca.Function:
     """(X, U, dX, dU, alpha, ...) -> trial X+, U+, stage data, terminal data.
 
     ``rollout='linear'``: X+ = X (+) alpha dX, U+ = U + alpha dU (multiple shooting);
@@ -299,6 +299,9 @@ def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int, rollout: str) -> 
 
 
 _CACHE: dict[str, ca.Function] = {}
+#: Measured on the demining stage data (N = 50, this machine): -O2 compiles in 77 s and
+#: evaluates in 1.04 ms, -O1 in 13 s / 1.00 ms, -O3 -march=native in 32 s / 0.71 ms.
+_CASADI_FLAGS = ("-O3", "-march=native")
 _KEYS: dict[int, tuple[StageOcp, str]] = {}
 _SOURCE = Path(__file__).with_name("csolver.c")
 #: As ocp/riccati.c: reassociation for vectorised dot products, never -ffast-math.
@@ -320,7 +323,7 @@ def _clib():
 
 
 def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool = True,
-                   rollout: str = "nonlinear") -> ca.Function:
+                   rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> ca.Function:
     """The compiled (cached on disk and in memory) trial-point Function of a structure."""
     memo = _KEYS.get(id(ocp))
     if memo is None or memo[0] is not ocp:
@@ -328,7 +331,7 @@ def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool =
     key = memo[1] + f"|{N}|{n_p}|{n_pN}|{rollout}|" + ("c" if compile_c else "v")
     if key not in _CACHE:
         f = _trial_function(ocp, N, n_p, n_pN, rollout)
-        _CACHE[key] = compiled(f, key, ("-O2",)) if compile_c else f
+        _CACHE[key] = compiled(f, key, _CASADI_FLAGS) if compile_c else f
         if len(_CACHE) > 16:
             _CACHE.pop(next(iter(_CACHE)))
     return _CACHE[key]
@@ -433,7 +436,7 @@ class _Duals:
 class _Solver:
     def __init__(self, ocp: StageOcp, N: int, P: np.ndarray, PN: np.ndarray, x0: np.ndarray,
                  compile_c: bool, rho: float, mu0: float, reg: float,
-                 rollout: str = "nonlinear") -> None:
+                 rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> None:
         self.ocp, self.N = ocp, N
         f = trial_function(ocp, N, P.shape[1], PN.size, compile_c, rollout)
         o = ocp.ndx * ocp.ndx + ocp.ndx * ocp.nu
@@ -649,9 +652,9 @@ class _Solver:
 
 def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
           PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
-          mu0: float = 1e-4, mu_min: float = 1e-11, reg: float = 1e-9,
+          mu0: float = 1e-6, mu_min: float = 1e-11, reg: float = 1e-9,
           reg0: float = 1e-9, hessian: str = "auto",
-          rollout: str = "nonlinear") -> CsolverResult:
+          rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> CsolverResult:
     """Solve ``ocp`` from the guess (X, U) (X[0] must be x0).  See the module docstring.
 
     ``hessian``: 'gauss_newton' (2 J_r' J_r, PSD: from poor guesses), 'lagrangian' (exact
@@ -687,7 +690,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             break
         if it >= max_iter:
             break
-        while bar <= _KAPPA_EPS * sv.mu and sv.mu > mu_min:
+        while bar <= kappa_eps * sv.mu and sv.mu > mu_min:
             sv.mu = max(mu_min, min(0.2 * sv.mu, sv.mu ** 1.5))
             sv.filter.clear()
             kkt, bar = sv.kkt()
