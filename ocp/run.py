@@ -41,10 +41,17 @@ def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
 
 def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_out",
              method: str = "shooting", max_iter: int = 300, html: bool = True,
-             ee_tolerance: float = EE_TOLERANCE) -> Outcome:
-    """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure."""
-    name = choose_solver(pb, solver, method)
+             ee_tolerance: float = EE_TOLERANCE, hard_target: bool = False) -> Outcome:
+    """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure.
+
+    ``hard_target``: the final end-effector target as an equality (csolver only).
+    """
+    name = "csolver" if hard_target and solver == "auto" else choose_solver(pb, solver, method)
     kwargs = {"max_iter": max_iter}
+    if hard_target:
+        if name != "csolver":
+            raise OcpError(f"--hard-target needs --solver csolver (or auto), not {name}")
+        kwargs["hard_target"] = True
     if name != "gn":
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)

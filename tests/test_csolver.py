@@ -100,3 +100,21 @@ def test_bad_options_are_refused():
         solve_csolver(canonical(knots=5), compile_c=False, hessian="newton")
     with pytest.raises(CsolverError, match="rollout"):
         solve_csolver(canonical(knots=5), compile_c=False, rollout="single")
+
+
+def test_stationary_end_matches_ipopt():
+    pb = demining(knots=20, stationary_final=True)
+    sol = solve_csolver(pb, compile_c=False)
+    assert sol.success and _certified(sol)
+    assert np.abs(sol.X[-1, NQ:]).max() <= TOL_FEASIBILITY      # v_N = 0 (measured 1.6e-10)
+    ref = solve(pb, "ipopt", tol=1e-10)
+    assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()    # measured 1.0e-8
+    assert any(n.startswith("stationary") for n in sol.extra["active_constraints"])
+
+
+def test_hard_target_is_reached_exactly():
+    pb = canonical(knots=20)
+    soft = solve_csolver(pb, compile_c=False)
+    hard = solve_csolver(pb, compile_c=False, hard_target=True)
+    assert hard.success and _certified(hard)
+    assert hard.ee_errors()[-1] < 1e-9 < soft.ee_errors()[-1]  # measured 1.4e-12 vs 6e-6

@@ -34,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
     p.add_argument("--free-time", action="store_true", help="optimise the final time too")
     p.add_argument("--stationary", action="store_true", help="impose v_N = 0")
+    p.add_argument("--hard-target", action="store_true",
+                   help="reach the final end-effector target exactly (an equality "
+                        "constraint instead of the weighted cost; solver csolver)")
     p.add_argument("--thrust-max", type=float, help="upper rotor thrust, N")
     p.add_argument("--tilt-max", type=float, help="largest tilt of z_B from Z, degrees")
     p.add_argument("--floor", type=float, help="lowest body height, m")
@@ -105,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
         return run_other_vehicle(args)
     pb = build_problem(args)
     outcome = optimize(pb, args.solver, args.out, method=args.transcription,
-                       max_iter=args.max_iter, html=not args.no_html)
+                       max_iter=args.max_iter, html=not args.no_html,
+                       hard_target=args.hard_target)
     s = outcome.solution.summary()
     paths, report = dict(outcome.paths), None
     if args.track:
@@ -139,7 +143,7 @@ def _print(args: argparse.Namespace, summary: dict, paths: dict, notes=(),
 
 
 _PAPER_ONLY = ("orientation", "via", "free_time", "stationary", "thrust_max", "tilt_max",
-               "floor", "track", "params")
+               "floor", "track", "params", "hard_target")
 
 
 def run_other_vehicle(args: argparse.Namespace) -> int:
