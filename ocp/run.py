@@ -72,7 +72,8 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
             f"target not reached: solver {name} ended with status '{sol.status}' after "
             f"{sol.iterations} iterations; best end-effector error {worst:.4g} m "
             f"(final {err:.4g} m, tolerance {ee_tolerance:g} m), constraint violation "
-            f"{viol:.2g}{'; ' + why if why else ''}; the target may lie outside the workspace or the rotor limits "
+            f"{viol:.2g}{'; ' + why if why else ''}; the target may lie outside the "
+            f"workspace or the rotor limits "
             f"(partial results in {Path(out_dir)})")
     return Outcome(sol, paths, notes)
 
