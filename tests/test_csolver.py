@@ -118,3 +118,21 @@ def test_hard_target_is_reached_exactly():
     hard = solve_csolver(pb, compile_c=False, hard_target=True)
     assert hard.success and _certified(hard)
     assert hard.ee_errors()[-1] < 1e-9 < soft.ee_errors()[-1]  # measured 1.4e-12 vs 6e-6
+
+
+def test_keep_out_sphere_on_the_end_effector_is_respected():
+    from ocp.csolver.adapter import KeepOut
+
+    pb = canonical(knots=20)
+    free = solve_csolver(pb, compile_c=False)
+    center = tuple(free.ee_position()[10])           # on the free optimum's path
+    ko = KeepOut(center=center, radius=0.1)
+    sol = solve_csolver(pb, compile_c=False, keep_out=(ko,))
+    assert sol.success and _certified(sol)
+    dist = np.linalg.norm(sol.ee_position() - np.asarray(center), axis=1)
+    assert dist.min() >= 0.1 - 1e-8                  # held at every knot
+    assert dist.min() <= 0.1 + 1e-6                  # and active
+    assert "keep_out[0] (ee)" in sol.extra["active_constraints"]
+    assert sol.cost() > free.cost()
+    with pytest.raises(Exception, match="keep-out frame"):
+        KeepOut(center=(0, 0, 0), radius=0.1, frame="arm")

@@ -18,6 +18,7 @@ code depends only on the model, the weights, the step and which bounds are on.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
@@ -83,15 +84,47 @@ def _state_rows(pb: Problem, x, beta) -> tuple[list, list[str]]:
     return rows, names
 
 
-def _structure_key(pb: Problem, hard_target: bool) -> str:
+@dataclass(frozen=True)
+class KeepOut:
+    """A sphere that a frame's origin must stay out of: |p_I - center| >= radius (m).
+
+    ``frame``: 'ee' (end effector) or 'body' (B's origin).  A user path constraint on a
+    frame position (issue 11), one row per knot: radius^2 - |p - center|^2 <= 0.
+    """
+
+    center: tuple[float, float, float]
+    radius: float
+    frame: str = "ee"
+
+    def __post_init__(self) -> None:
+        if self.frame not in ("ee", "body"):
+            raise OcpError(f"keep-out frame must be 'ee' or 'body', got {self.frame!r}")
+        if not (self.radius > 0 and len(self.center) == 3):
+            raise OcpError(f"keep-out sphere needs a 3-vector center and a radius > 0 m, got "
+                           f"{self.center}, {self.radius}")
+
+
+def _keep_out_rows(pb: Problem, x, keep_out: tuple[KeepOut, ...]) -> tuple[list, list[str]]:
+    rows, names = [], []
+    for i, ko in enumerate(keep_out):
+        p_I = x[0:3] if ko.frame == "body" else ee_pose_I_from_q(pb.params, x[:NQ])[1]
+        d = p_I - ca.DM(ko.center)
+        rows.append(ko.radius ** 2 - ca.dot(d, d))
+        names.append(f"keep_out[{i}] ({ko.frame})")
+    return rows, names
+
+
+def _structure_key(pb: Problem, hard_target: bool, keep_out: tuple = ()) -> str:
     """What the compiled code depends on: not the targets, x0 or the bound values."""
     b = pb.bounds
     on = tuple(n for n in ("joint_min", "joint_max", *_PATH_NAMES) if getattr(b, n) is not None)
-    return repr((pb.params, pb.weights, pb.step, pb.stationary_final, hard_target, on))
+    return repr((pb.params, pb.weights, pb.step, pb.stationary_final, hard_target, on,
+                 keep_out))
 
 
 @lru_cache(maxsize=16)
-def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
+def _stage_ocp(key: str, pb: Problem, hard_target: bool,
+               keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
     x, y, u = ca.SX.sym("x", NX), ca.SX.sym("y", NX), ca.SX.sym("u", NU)
     dx = ca.SX.sym("dx", NDX)
     nb = bound_values(pb).size
@@ -102,6 +135,8 @@ def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
     F = step_function(pb.params, pb.step)
     srows, snames = _state_rows(pb, x, p[1 + costs.NP + 2 * NU:])
     trows, _ = _state_rows(pb, x, pN[costs.NP:])
+    krows, knames = _keep_out_rows(pb, x, keep_out)
+    srows, snames, trows = srows + krows, snames + knames, trows + krows
     u_names = ([f"thrust_max[{j + 1}]" for j in range(4)]
                + [f"torque_max[{i + 1}]" for i in range(2)]
                + [f"thrust_min[{j + 1}]" for j in range(4)]
@@ -132,9 +167,11 @@ def _stage_ocp(key: str, pb: Problem, hard_target: bool) -> core.StageOcp:
         terminal_eq_names=tuple(eq_names))
 
 
-def stage_ocp(pb: Problem, hard_target: bool = False) -> core.StageOcp:
+def stage_ocp(pb: Problem, hard_target: bool = False,
+              keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
     """The :class:`StageOcp` of ``pb`` (cached by structure: targets are parameters)."""
-    return _stage_ocp(_structure_key(pb, hard_target), pb, hard_target)
+    keep_out = tuple(keep_out)
+    return _stage_ocp(_structure_key(pb, hard_target, keep_out), pb, hard_target, keep_out)
 
 
 def parameters(pb: Problem, hard_target: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -179,7 +216,8 @@ def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
 
 def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200,
                   hard_target: bool = False, compile_c: bool = True, guess=None,
-                  method: str = "shooting", **options) -> Solution:
+                  method: str = "shooting", keep_out: tuple[KeepOut, ...] = (),
+                  **options) -> Solution:
     """Solve ``pb`` with the constrained Riccati interior point of :mod:`ocp.csolver.core`.
 
     ``guess=(X, U)`` overrides the warm start (hover, or ``warm``'s X, U).
@@ -189,7 +227,14 @@ def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200
         raise OcpError(f"the csolver solver uses multiple shooting, not '{method}' "
                        "(use --solver ipopt for collocation)")
     _check(pb)
-    ocp = stage_ocp(pb, hard_target)
+    x0 = np.asarray(pb.x0, dtype=float)
+    for ko in keep_out:
+        p0 = x0[0:3] if ko.frame == "body" else np.array(
+            ee_pose_I_from_q(pb.params, ca.DM(x0[:NQ]))[1]).ravel()
+        if np.linalg.norm(p0 - np.asarray(ko.center)) < ko.radius:
+            raise OcpError(f"the initial {ko.frame} position lies inside the keep-out sphere "
+                           f"(center {ko.center}, radius {ko.radius} m)")
+    ocp = stage_ocp(pb, hard_target, keep_out)
     if guess is not None:
         X, U = (np.asarray(a, dtype=float) for a in guess)
     elif warm is not None and warm.problem.knots == pb.knots:
