@@ -3,17 +3,17 @@
 The problem (any vehicle: only CasADi Functions and dimensions come in, see :class:`StageOcp`)
 
     min  sum_k ||r_k(x_k, u_k, p_k)||^2 + ||r_N(x_N, p_N)||^2
-    s.t. x_{k+1} = F(x_k, u_k, p_k)     (on the state manifold: x (+) dx, tangent map T(x))
+    s.t. x_{k+1} = F(x_k, u_k, p_k)     (on the state manifold: integrate / difference)
          c_k(x_k, u_k, p_k) <= 0,  c_N(x_N, p_N) <= 0     (box bounds on u included here)
          e_k(x_k, u_k, p_k)  = 0,  e_N(x_N, p_N)  = 0
          x_0 = x0
 
 Unknowns: states X (multiple shooting), controls U, slacks s > 0 with c + s = 0, inequality
 multipliers lam > 0, equality multipliers y.  Each iteration linearises in the tangent space
-(as :mod:`ocp.gauss_newton`: A, B, gap f, Gauss-Newton Hessian 2 J_r' J_r, exact gradients),
-and takes the primal-dual Newton step of the barrier problem (barrier parameter mu).  With
-Sigma = diag(lam / s), the slack and multiplier steps are eliminated stage by stage
-(docs/solver.md, eqs. S1-S4):
+of every knot, with the gap f_k = F(x_k, u_k) (-) x_{k+1} (eq. S5: exactly linear in the
+step of x_{k+1}), and takes the primal-dual Newton step of the barrier problem (barrier
+parameter mu).  With Sigma = diag(lam / s), the slack and multiplier steps are eliminated
+stage by stage (docs/solver.md, eqs. S1-S4):
 
     Hessian  += C' Sigma C + rho E' E                                            (S1)
     gradient += C' (Sigma (c + s) + mu / s) + E' (y + rho e)                      (S2)
@@ -21,12 +21,15 @@ Sigma = diag(lam / s), the slack and multiplier steps are eliminated stage by st
     y+   = y + rho (e + E dz)                                                       (S4)
 
 so the condensed step is an unconstrained LQ problem of the same stage structure, solved by
-the Riccati recursion of ``ocp/riccati.c``.  Equalities enter as a proximal (augmented
-Lagrangian) term with a large rho and a multiplier update every iteration: the fixed point
-has e = 0 exactly.  Fraction-to-the-boundary (tau = 0.995) keeps s, lam > 0; a backtracking
-line search on the l1 merit
+the Riccati recursion of ``ocp/riccati.c`` (condensing and costate loops in csolver.c).
+Equalities enter as a proximal (augmented Lagrangian) term with a large rho and a
+multiplier update every iteration: the fixed point has e = 0 exactly.  Hessian:
+Gauss-Newton far from a solution, then the Lagrangian one (exact cost Hessian, constraint
+and dynamics curvature times their multipliers).  The forward pass is the closed-loop
+nonlinear rollout of eq. S6 (as Crocoddyl's FDDP).  Fraction-to-the-boundary (tau = 0.995)
+keeps s, lam > 0; a filter line search on (theta, phi) with
 
-    phi = J - mu sum log s + nu (sum |f_k|_1 + |c + s|_1 + |e|_1)
+    theta = sum |f_k|_1 + |c + s|_1 + |e|_1,    phi = J - mu sum log s
 
 globalises the step; mu follows IPOPT's monotone rule (decrease when the barrier problem is
 solved to 10 mu).  The KKT certificate (:class:`Kkt`) is measured at the returned point with
