@@ -12,8 +12,8 @@ Protocol.  Every solver starts at hover (x_k = x0, u_k = hover thrusts) and runs
 stopping rule: ours the KKT certificate of docs/solver.md (ocp.csolver.TOL_*), CSQP its KKT
 termination (``termination_tolerance``, merit line search), BoxFDDP ``th_stop``, IPOPT
 ``tol = 1e-10`` (the reference cost J_ipopt).  Each returned (X, U) is then checked by the same
-code (ocp.results: the dynamics defect of our model and every bound), so "violation" means
-the same for all.  Timing: median wall time of ``--repeats`` solves, interleaved in blocks,
+code (ocp.results: the cost J, the dynamics defect of our model and every bound), so "cost"
+and "violation" mean the same for all.  Timing: median wall time of ``--repeats`` solves, interleaved in blocks,
 after a warm-up (our compiled code is loaded before timing).  Problems:
 
 * demining, all constraints (thrust box, tilt 30 deg, body floor, end-effector floor): ours
@@ -46,7 +46,7 @@ from bench_ocp import DEFAULT_CROC, Croc, check_models, croc_config  # noqa: E40
 from machine import machine  # noqa: E402
 from ocp import canonical, demining  # noqa: E402
 from ocp.csolver import solve_csolver  # noqa: E402
-from ocp.results import bound_report, max_dynamics_defect  # noqa: E402
+from ocp.results import bound_report, evaluate_cost, max_dynamics_defect  # noqa: E402
 from ocp.solvers import build_nlp_solver, solve_nlp  # noqa: E402
 
 
@@ -124,8 +124,9 @@ def compare(croc: Croc, pb, repeats: int, warmup: int, blocks: int, others: dict
                        active=sorted(sol.extra["active_constraints"]))
     for label in others:
         out = row[label].pop("out")
+        J_it = evaluate_cost(pb, np.asarray(out["X"]), np.asarray(out["U"]), pb.horizon)
         row[label].update(t=statistics.median(row[label]["times"]), iters=out["iterations"],
-                          cost=out["cost"], rel=rel(out["cost"], J),
+                          cost=J_it, cost_own=out["cost"], rel=rel(J_it, J),
                           viol=violation(pb, out["X"], out["U"]),
                           kkt=out.get("kkt"), qp_iters=out.get("qp_iters"))
     return row
