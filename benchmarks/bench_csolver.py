@@ -13,8 +13,9 @@ stopping rule: ours the KKT certificate of docs/solver.md (ocp.csolver.TOL_*), C
 termination (``termination_tolerance``, merit line search), BoxFDDP ``th_stop``, IPOPT
 ``tol = 1e-10`` (the reference cost J_ipopt).  Each returned (X, U) is then checked by the same
 code (ocp.results: the cost J, the dynamics defect of our model and every bound), so "cost"
-and "violation" mean the same for all.  Timing: median wall time of ``--repeats`` solves, interleaved in blocks,
-after a warm-up (our compiled code is loaded before timing).  Problems:
+and "violation" mean the same for all.  Timing: median wall time of ``--repeats`` solves,
+interleaved in blocks, after a warm-up (our compiled code is loaded before timing).
+Problems:
 
 * demining, all constraints (thrust box, tilt 30 deg, body floor, end-effector floor): ours
   vs CSQP (same constraints), N in --knots;
