@@ -91,8 +91,10 @@ def test_thrust_that_cannot_hover_names_the_violated_constraint():
     pb = pb.with_(bounds=dataclasses.replace(pb.bounds, thrust_min=0.5, thrust_max=1.2))
     sol = solve_csolver(pb, compile_c=False, max_iter=40)
     assert not sol.success
-    assert "body_floor" in sol.extra["worst_violation"]
-    assert "violated by" in sol.extra["worst_violation"]
+    why = sol.extra["worst_violation"]
+    # the solver holds the floors and gives up the dynamics: the message says so
+    assert why.startswith("dynamics (shooting gap) at knot") and "violated by" in why
+    assert "body_floor" in why or "meets the dynamics" in why
 
 
 def test_bad_options_are_refused():

@@ -201,17 +201,12 @@ def supports(pb: Problem) -> bool:
     return not pb.free_time
 
 
-@lru_cache(maxsize=8)
-def _rollout(params, step: str, N: int) -> ca.Function:
-    F = step_function(params, step)
-    return F.mapaccum("roll", N)
-
-
 def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
-    """Hover thrusts (clipped to the box) rolled out from x0."""
+    """Every knot at x0, hover thrusts clipped to the box (gaps where they do not hover:
+    the forward pass closes them by (1 - alpha) per step instead of rolling a falling,
+    spinning vehicle out over the whole horizon)."""
     U = np.tile(np.clip(hover_controls(pb.params), *control_bounds(pb)), (pb.knots, 1))
-    Xr = np.array(_rollout(pb.params, pb.step, pb.knots)(np.asarray(pb.x0), U.T, pb.dt)).T
-    return np.vstack([np.asarray(pb.x0), Xr]), U
+    return np.tile(np.asarray(pb.x0, dtype=float), (pb.knots + 1, 1)), U
 
 
 def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200,

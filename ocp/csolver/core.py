@@ -292,6 +292,15 @@ def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
                                     Kg, FG], outs)
 
 
+@lru_cache(maxsize=16)
+def _gap_function(ocp: StageOcp, N: int, n_p: int) -> ca.Function:
+    """(X_k, U_k, X_k+1, P) -> gaps F(x_k, u_k) (-) x_{k+1} of all stages (CasADi VM)."""
+    x, u, xn, p = (ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu), ca.SX.sym("xn", ocp.nx),
+                   ca.SX.sym("p", n_p))
+    g = ca.Function("cs_gap", [x, u, xn, p], [ocp.difference(xn, ocp.dynamics(x, u, p))])
+    return g.map(N)
+
+
 def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int, rollout: str) -> str:
     h = hashlib.sha256()
     for f in (ocp.dynamics, ocp.integrate, ocp.difference, ocp.running, ocp.terminal,
@@ -481,8 +490,11 @@ class _Solver:
         d()
 
     def start(self, X: np.ndarray, U: np.ndarray) -> None:
+        """Evaluate the guess as given (its gaps too: the forward pass keeps them at 0)."""
         self.X[:], self.U[:] = X, U
         self.riccati.dX[:], self.riccati.dU[:] = 0.0, 0.0
+        self.d.FG[:] = np.array(_gap_function(self.ocp, self.N, self.d.P.shape[1])(
+            X[:-1].T, U.T, X[1:].T, self.d.P.T)).T
         self.evaluate(0.0)
         d = self.d
         s = np.maximum(-d.c, 1e-2)
@@ -650,7 +662,17 @@ class _Solver:
         if not cands:
             return ""
         v, name = max(cands)
-        return f"{name} violated by {v:.3g}" if v > 0 else ""
+        if v <= 0:
+            return ""
+        text = f"{name} violated by {v:.3g}"
+        bounds = [c for c in cands[1:] if c[0] > 0]
+        if name.startswith("dynamics") and bounds:      # say which bound it trades against
+            vb, nb = max(bounds)
+            text += f" (largest bound violation: {nb}, by {vb:.3g})"
+        elif name.startswith("dynamics"):
+            text += (" with every bound held: no motion within the bounds meets the dynamics"
+                     " (e.g. thrusts that cannot hold the vehicle up)")
+        return text
 
 
 def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
@@ -687,6 +709,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     status, it, history = "max_iter", 0, []
     kkt, bar = sv.kkt()
     J_prev = sv.d.cost()
+    best_feasibility, best = kkt.feasibility, _snapshot(sv, kkt)
     while True:
         if kkt.ok():
             status = "converged"
@@ -738,10 +761,18 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
         J_prev = J_new
         history.append((sv.d.cost(), kkt.stationarity, kkt.feasibility, kkt.complementarity,
                         sv.mu, alpha, sv.last_a_p, sv.reg, float(sv.curvature)))
+        if kkt.feasibility < best_feasibility:
+            best_feasibility, best = kkt.feasibility, _snapshot(sv, kkt)
     elapsed = time.perf_counter() - t0
+    result = _snapshot(sv, kkt)
+    if not kkt.ok() and best is not None and best_feasibility < kkt.feasibility:
+        result = best           # no certificate: return the least infeasible iterate
+    return CsolverResult(**result, status=status, success=result["kkt"].ok(), iterations=it,
+                         solve_time_s=elapsed, history=history)
+
+
+def _snapshot(sv: _Solver, kkt: Kkt) -> dict:
     d, D = sv.d, sv.duals
-    return CsolverResult(X=sv.X.copy(), U=sv.U.copy(), status=status,
-                         success=kkt.ok(), iterations=it, solve_time_s=elapsed,
-                         cost=d.cost(), kkt=kkt, lam=D.lam.copy(), lam_N=D.lamN.copy(),
-                         y=D.y.copy(), y_N=D.yN.copy(), c=d.c.copy(), c_N=d.cN.copy(),
-                         history=history)
+    return dict(X=sv.X.copy(), U=sv.U.copy(), cost=d.cost(), kkt=kkt, lam=D.lam.copy(),
+                lam_N=D.lamN.copy(), y=D.y.copy(), y_N=D.yN.copy(), c=d.c.copy(),
+                c_N=d.cN.copy())
