@@ -28,9 +28,10 @@ from qm_pin.urdf import generate_urdf
 
 ROOT = Path(__file__).resolve().parent.parent
 #: Files the package reads at run time, and where they must be in the wheel.
-WHEEL_FILES = ("ocp/riccati.c", "qm_pin/pincasadi/generator.cpp",
+WHEEL_FILES = ("ocp/riccati.c", "ocp/csolver/csolver.c", "qm_pin/pincasadi/generator.cpp",
                "qm_pin-0.1.0.data/data/share/qm-pin/urdf/qm_pin.urdf")
-SDIST_FILES = ("urdf/qm_pin.urdf", "ocp/riccati.c", "qm_pin/pincasadi/generator.cpp",
+SDIST_FILES = ("urdf/qm_pin.urdf", "ocp/riccati.c", "ocp/csolver/csolver.c",
+               "qm_pin/pincasadi/generator.cpp",
                "docs/conventions.md", "tests/test_packaging.py", "MANIFEST.in")
 
 
