@@ -138,3 +138,42 @@ def test_keep_out_sphere_on_the_end_effector_is_respected():
     assert sol.cost() > free.cost()
     with pytest.raises(Exception, match="keep-out frame"):
         KeepOut(center=(0, 0, 0), radius=0.1, frame="arm")
+
+
+def test_core_is_vehicle_agnostic_double_integrator_matches_ipopt():
+    """The core on a model of its own (1-D double integrator, force box active)."""
+    from ocp.csolver.core import StageOcp, solve as core_solve
+
+    x, y, u, p = ca.SX.sym("x", 2), ca.SX.sym("y", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    dx, pN = ca.SX.sym("dx", 2), ca.SX.sym("pN", 1)
+    dt, N, u_max = 0.1, 30, 0.6
+    F = ca.vertcat(x[0] + dt * x[1] + 0.5 * dt * dt * u[0], x[1] + dt * u[0])
+    ocp = StageOcp(
+        nx=2, ndx=2, nu=1,
+        dynamics=ca.Function("F", [x, u, p], [F]),
+        integrate=ca.Function("i", [x, dx], [x + dx]),
+        difference=ca.Function("d", [x, y], [y - x]),
+        running=ca.Function("r", [x, u, p], [ca.sqrt(dt) * u]),
+        terminal=ca.Function("rN", [x, pN], [10.0 * ca.vertcat(x[0] - pN[0], x[1])]),
+        path_ineq=ca.Function("c", [x, u, p], [ca.vertcat(u - u_max, -u - u_max)]),
+        path_ineq_names=("u_max", "u_min"))
+    x0 = np.zeros(2)
+    res = core_solve(ocp, x0, np.zeros((N + 1, 2)), np.zeros((N, 1)), np.zeros((N, 1)),
+                     np.array([1.0]), compile_c=False)
+    assert res.success and res.kkt.ok()
+    assert np.abs(res.U).max() <= u_max + 1e-9
+    assert res.active_multipliers(ocp)["u_max"]["max_multiplier"] > 0
+    # the same problem for IPOPT, written out directly
+    U = ca.SX.sym("U", N)
+    xk, J = ca.DM(x0), 0
+    Fn = ca.Function("F", [x, u], [F])
+    for k in range(N):
+        J += dt * U[k] ** 2
+        xk = Fn(xk, U[k])
+    J += 100.0 * ((xk[0] - 1.0) ** 2 + xk[1] ** 2)
+    nlp = ca.nlpsol("s", "ipopt", {"x": U, "f": J},
+                    {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes",
+                                                    "tol": 1e-12}})
+    ref = nlp(x0=np.zeros(N), lbx=-u_max, ubx=u_max)
+    J_ref = float(ref["f"])
+    assert abs(res.cost - J_ref) <= 1e-7 * J_ref

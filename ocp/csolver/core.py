@@ -395,31 +395,34 @@ class _Data:
         s = self.stage
         o = 0
 
-        def take(rows, cols):
+        def take(rows, cols=None):
+            """Next block: a (N, rows) vector view, or a (N, rows, cols) matrix view."""
             nonlocal o
-            v = s[:, o:o + rows * cols]
-            o += rows * cols
-            return v.reshape(N, cols, rows).transpose(0, 2, 1) if cols > 1 else v
-        self.A, self.B, self.f = take(ndx, ndx), take(ndx, nu), take(ndx, 1)
+            n = rows * (cols or 1)
+            v = s[:, o:o + n]
+            o += n
+            return v if cols is None else v.reshape(N, cols, rows).transpose(0, 2, 1)
+        self.A, self.B, self.f = take(ndx, ndx), take(ndx, nu), take(ndx)
         self.Q, self.S, self.R = take(ndx, ndx), take(nu, ndx), take(nu, nu)
-        self.qx, self.qu, self.l = take(ndx, 1), take(nu, 1), take(1, 1)
-        self.c = take(nc, 1)
+        self.qx, self.qu, self.l = take(ndx), take(nu), take(1)
+        self.c = take(nc)
         self.off_C = o
         self.Cx, self.Cu = take(nc, ndx), take(nc, nu)
-        self.e = take(ne, 1)
+        self.e = take(ne)
         self.off_E = o
         self.Ex, self.Eu = take(ne, ndx), take(ne, nu)
         t = self.term
         o = 0
 
-        def take_t(rows, cols):
+        def take_t(rows, cols=None):
             nonlocal o
-            v = t[o:o + rows * cols]
-            o += rows * cols
-            return v.reshape(cols, rows).T if cols > 1 else v
-        self.PNmat, self.pN, self.lN = take_t(ndx, ndx), take_t(ndx, 1), take_t(1, 1)
-        self.cN, self.CN = take_t(ncN, 1), take_t(ncN, ndx)
-        self.eN, self.EN = take_t(neN, 1), take_t(neN, ndx)
+            n = rows * (cols or 1)
+            v = t[o:o + n]
+            o += n
+            return v if cols is None else v.reshape(cols, rows).T
+        self.PNmat, self.pN, self.lN = take_t(ndx, ndx), take_t(ndx), take_t(1)
+        self.cN, self.CN = take_t(ncN), take_t(ncN, ndx)
+        self.eN, self.EN = take_t(neN), take_t(neN, ndx)
 
     def __call__(self) -> None:
         self._eval()
