@@ -260,7 +260,7 @@ def _closed_loop_step(ocp: StageOcp, n_p: int) -> ca.Function:
 
 
 def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
-                    rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> ca.Function:
+                    rollout: str = "nonlinear") -> ca.Function:
     """(X, U, dX, dU, alpha, ...) -> trial X+, U+, stage data, terminal data.
 
     ``rollout='linear'``: X+ = X (+) alpha dX, U+ = U + alpha dU (multiple shooting);
@@ -335,7 +335,7 @@ def _clib():
 
 
 def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool = True,
-                   rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> ca.Function:
+                   rollout: str = "nonlinear") -> ca.Function:
     """The compiled (cached on disk and in memory) trial-point Function of a structure."""
     memo = _KEYS.get(id(ocp))
     if memo is None or memo[0] is not ocp:
@@ -451,7 +451,7 @@ class _Duals:
 class _Solver:
     def __init__(self, ocp: StageOcp, N: int, P: np.ndarray, PN: np.ndarray, x0: np.ndarray,
                  compile_c: bool, rho: float, mu0: float, reg: float,
-                 rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> None:
+                 rollout: str = "nonlinear") -> None:
         self.ocp, self.N = ocp, N
         f = trial_function(ocp, N, P.shape[1], PN.size, compile_c, rollout)
         o = ocp.ndx * ocp.ndx + ocp.ndx * ocp.nu
@@ -689,8 +689,12 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     cost Hessian plus the curvature of the constraints and of the dynamics times their
     multipliers: fast near a solution, may be indefinite far from it; an indefinite
     iteration falls back to Gauss-Newton) or 'auto' (Gauss-Newton until a full step leaves
-    the primal infeasibility below 1e-4, and change the cost by less than 10 %, then 'lagrangian').
-    Success means the certificate's three residuals are below the documented tolerances
+    the primal infeasibility below 1e-4 and changes the cost by less than 10 %, then
+    'lagrangian').  ``rollout``: 'nonlinear' (closed-loop forward pass, eq. S6) or 'linear'
+    (X (+) alpha dX, plain multiple shooting).  ``rho``: proximal weight of the equalities;
+    ``mu0``, ``mu_min``, ``kappa_eps``: barrier start, floor and the factor of IPOPT's
+    update rule; ``reg0`` / ``reg``: first and smallest Levenberg-Marquardt weight on
+    |du|^2.  Success means the certificate's three residuals are below the documented tolerances
     (TOL_*); the same rule for the API, the command line and the benchmarks.
     """
     N = U.shape[0]
