@@ -177,3 +177,19 @@ def test_core_is_vehicle_agnostic_double_integrator_matches_ipopt():
     ref = nlp(x0=np.zeros(N), lbx=-u_max, ubx=u_max)
     J_ref = float(ref["f"])
     assert abs(res.cost - J_ref) <= 1e-7 * J_ref
+
+
+def test_joint_limits_active_match_ipopt():
+    pb = canonical(knots=20)
+    free = solve_csolver(pb, compile_c=False)
+    # half the free optimum's joint excursions: every limit binds (measured)
+    jmin, jmax = 0.5 * free.X[:, 7:9].min(axis=0), 0.5 * free.X[:, 7:9].max(axis=0)
+    pb = pb.with_(bounds=dataclasses.replace(pb.bounds, joint_min=tuple(jmin),
+                                             joint_max=tuple(jmax)))
+    sol = solve_csolver(pb, compile_c=False)
+    assert sol.success and _certified(sol)
+    assert np.all(sol.X[:, 7:9] >= jmin - 1e-9) and np.all(sol.X[:, 7:9] <= jmax + 1e-9)
+    assert {"joint_max[1]", "joint_max[2]", "joint_min[1]", "joint_min[2]"} <= set(
+        sol.extra["active_constraints"])
+    ref = solve(pb, "ipopt", tol=1e-10)
+    assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()    # measured 6.3e-8
