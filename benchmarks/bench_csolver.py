@@ -7,6 +7,7 @@ in that venv)::
     LD_LIBRARY_PATH=/tmp/qm-pin-croc/lib/python3.11/site-packages/cmeel.prefix/lib \\
     python benchmarks/bench_csolver.py [--knots 25 50 100 200] [--repeats 10] [--json f]
     python benchmarks/bench_csolver.py --random 100      # random reachable targets
+    python benchmarks/bench_csolver.py --poor 10         # from scattered guesses
 
 Protocol.  Every solver starts at hover (x_k = x0, u_k = hover thrusts) and runs to its own
 stopping rule: ours the KKT certificate of docs/solver.md (ocp.csolver.TOL_*), CSQP its KKT
@@ -22,7 +23,10 @@ Problems:
 * demining, box only: ours vs BoxFDDP vs CSQP (box only);
 * demining tightened (--tilt-max 6 deg, --floor -0.74 m): tilt limit and body floor both
   active at the optimum: ours vs CSQP vs IPOPT;
-* ``--random K``: K seeded random reachable targets with the demining bounds: ours vs IPOPT.
+* ``--random K``: K seeded random reachable targets with the demining bounds: ours vs IPOPT;
+* ``--poor K``: ours from K seeded scattered guesses (controls uniform in the box, knots
+  scattered around x0), forward pass 'auto' (multiple shooting from such a guess) against
+  the closed-loop 'nonlinear' one.
 """
 
 from __future__ import annotations
@@ -188,6 +192,43 @@ def run_random(count: int, seed: int) -> dict:
     return {"rows": rows, "ok": n_ok, "count": count}
 
 
+def scattered_guess(pb, rng) -> tuple[np.ndarray, np.ndarray]:
+    """A poor guess: controls uniform in the box, knots scattered around x0 (positions
+    0.3 m, velocities 0.5 m/s or rad/s, standard deviations): large shooting gaps."""
+    from ocp.csolver.adapter import control_bounds
+
+    lb, ub = control_bounds(pb)
+    U = rng.uniform(lb, ub, size=(pb.knots, lb.size))
+    X = np.tile(np.asarray(pb.x0, dtype=float), (pb.knots + 1, 1))
+    X[1:, 0:3] += rng.normal(scale=0.3, size=(pb.knots, 3))
+    X[1:, 9:] += rng.normal(scale=0.5, size=(pb.knots, X.shape[1] - 9))
+    return X, U
+
+
+def run_poor(count: int, seed: int) -> dict:
+    """csolver from scattered guesses, forward pass 'auto' (shooting here) vs 'nonlinear'."""
+    out = {}
+    for name, make in (("demining", demining), ("canonical", canonical)):
+        pb = make()
+        ref = ipopt_reference(pb)[0].cost()
+        rng = np.random.default_rng(seed)
+        guesses = [scattered_guess(pb, rng) for _ in range(count)]
+        for rollout in ("auto", "nonlinear"):
+            solve_csolver(pb, guess=guesses[0], rollout=rollout)        # build before timing
+            rows = []
+            for X, U in guesses:
+                sol = solve_csolver(pb, guess=(X, U), rollout=rollout, max_iter=300)
+                ok = sol.success and rel(sol.cost(), ref) <= 1e-6
+                rows.append((ok, sol.iterations, sol.solve_time_s))
+            n_ok = sum(r[0] for r in rows)
+            print(f"{name}, {count} scattered guesses (seed {seed}), rollout {rollout}: "
+                  f"{n_ok} / {count} reach IPOPT's cost (1e-6); iterations "
+                  f"{[r[1] for r in rows]}; median "
+                  f"{1e3 * statistics.median(r[2] for r in rows):.0f} ms")
+            out[f"{name}-{rollout}"] = rows
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--knots", nargs="+", type=int, default=[25, 50, 100, 200])
@@ -196,13 +237,16 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--croc-python", default=DEFAULT_CROC)
     ap.add_argument("--random", type=int, default=0, help="random targets (ours vs IPOPT)")
+    ap.add_argument("--poor", type=int, default=0, help="scattered guesses (ours only)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}; load average {os.getloadavg()[0]:.2f} (other jobs inflate "
           "every column: compare the ratios)")
     results: dict = {"machine": machine()}
-    if args.random:
+    if args.poor:
+        results["poor"] = run_poor(args.poor, args.seed)
+    elif args.random:
         results["random"] = run_random(args.random, args.seed)
     else:
         croc = Croc(args.croc_python, 1)

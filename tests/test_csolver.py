@@ -94,7 +94,7 @@ def test_thrust_that_cannot_hover_names_the_violated_constraint():
     why = sol.extra["worst_violation"]
     # the solver holds the floors and gives up the dynamics: the message says so
     assert why.startswith("dynamics (shooting gap) at knot") and "violated by" in why
-    assert "body_floor" in why or "meets the dynamics" in why
+    assert "no motion within the bounds meets the dynamics" in why
 
 
 def test_bad_options_are_refused():
@@ -193,3 +193,18 @@ def test_joint_limits_active_match_ipopt():
         sol.extra["active_constraints"])
     ref = solve(pb, "ipopt", tol=1e-10)
     assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()    # measured 6.3e-8
+
+
+def test_from_a_scattered_guess_reaches_ipopts_optimum():
+    """Globalisation from a poor guess: controls anywhere in the box, knots scattered."""
+    pb = demining(knots=20)
+    lb, ub = control_bounds(pb)
+    rng = np.random.default_rng(5)
+    U = rng.uniform(lb, ub, size=(pb.knots, 6))
+    X = np.tile(np.asarray(pb.x0), (pb.knots + 1, 1))
+    X[1:, 0:3] += rng.normal(scale=0.3, size=(pb.knots, 3))
+    X[1:, 9:] += rng.normal(scale=0.5, size=(pb.knots, 8))
+    sol = solve_csolver(pb, guess=(X, U), compile_c=False, max_iter=300)
+    assert sol.success and _certified(sol)
+    ref = solve(pb, "ipopt", tol=1e-10)
+    assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()

@@ -62,6 +62,9 @@ _KAPPA_EPS = 10.0
 _MIN_ALPHA = 1e-6
 _GAMMA = 1e-5            #: filter margin
 HESSIANS = ("auto", "gauss_newton", "lagrangian")
+ROLLOUTS = ("auto", "nonlinear", "linear")
+#: Largest shooting gap of a guess that counts as a motion (rollout 'auto').
+_FEASIBLE_GUESS = 1e-6
 #: 'auto' switches from Gauss-Newton to the Lagrangian Hessian after a full step with
 #: primal infeasibility below this.
 _SWITCH_FEASIBILITY = 1e-4
@@ -668,13 +671,12 @@ class _Solver:
         if v <= 0:
             return ""
         text = f"{name} violated by {v:.3g}"
-        bounds = [c for c in cands[1:] if c[0] > 0]
-        if name.startswith("dynamics") and bounds:      # say which bound it trades against
-            vb, nb = max(bounds)
-            text += f" (largest bound violation: {nb}, by {vb:.3g})"
-        elif name.startswith("dynamics"):
-            text += (" with every bound held: no motion within the bounds meets the dynamics"
-                     " (e.g. thrusts that cannot hold the vehicle up)")
+        if name.startswith("dynamics"):
+            bounds = [c for c in cands[1:] if c[0] > 0]
+            held = (f"largest bound violation {max(bounds)[1]}, by {max(bounds)[0]:.3g}"
+                    if bounds else "every bound held")
+            text += (f" ({held}): no motion within the bounds meets the dynamics, e.g. "
+                     "thrusts that cannot hold the vehicle up")
         return text
 
 
@@ -682,7 +684,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
           PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
           mu0: float = 1e-6, mu_min: float = 1e-11, reg: float = 1e-9,
           reg0: float = 1e-9, hessian: str = "auto",
-          rollout: str = "nonlinear", kappa_eps: float = _KAPPA_EPS) -> CsolverResult:
+          rollout: str = "auto", kappa_eps: float = _KAPPA_EPS) -> CsolverResult:
     """Solve ``ocp`` from the guess (X, U) (X[0] must be x0).  See the module docstring.
 
     ``hessian``: 'gauss_newton' (2 J_r' J_r, PSD: from poor guesses), 'lagrangian' (exact
@@ -690,11 +692,14 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     multipliers: fast near a solution, may be indefinite far from it; an indefinite
     iteration falls back to Gauss-Newton) or 'auto' (Gauss-Newton until a full step leaves
     the primal infeasibility below 1e-4 and changes the cost by less than 10 %, then
-    'lagrangian').  ``rollout``: 'nonlinear' (closed-loop forward pass, eq. S6) or 'linear'
-    (X (+) alpha dX, plain multiple shooting).  ``rho``: proximal weight of the equalities;
-    ``mu0``, ``mu_min``, ``kappa_eps``: barrier start, floor and the factor of IPOPT's
-    update rule; ``reg0`` / ``reg``: first and smallest Levenberg-Marquardt weight on
-    |du|^2.  Success means the certificate's three residuals are below the documented tolerances
+    'lagrangian').  ``rollout``: 'nonlinear' (closed-loop forward pass, eq. S6), 'linear'
+    (X (+) alpha dX, plain multiple shooting) or 'auto' (nonlinear when the guess is a
+    motion, its gaps below 1e-6; linear from a guess with gaps: measured more robust from
+    scattered guesses, 10 of 10 against 4 of 10, benchmarks/README.md).  ``rho``: proximal
+    weight of the equalities; ``mu0``, ``mu_min``, ``kappa_eps``: barrier start, floor and
+    the factor of IPOPT's update rule; ``reg0`` / ``reg``: first and smallest
+    Levenberg-Marquardt weight on |du|^2.  Success means the certificate's three residuals
+    are below the documented tolerances
     (TOL_*); the same rule for the API, the command line and the benchmarks.
     """
     N = U.shape[0]
@@ -704,14 +709,18 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     P = np.atleast_2d(np.asarray(P, dtype=float))
     if hessian not in HESSIANS:
         raise CsolverError(f"hessian must be one of {', '.join(HESSIANS)}, got {hessian!r}")
-    if rollout not in ("linear", "nonlinear"):
-        raise CsolverError(f"rollout must be 'linear' or 'nonlinear', got {rollout!r}")
-    sv = _Solver(ocp, N, P, np.asarray(PN, dtype=float).ravel(), x0, compile_c, rho, mu0,
-                 reg0, rollout)
-    sv.curvature = use_curvature = hessian == "lagrangian"
+    if rollout not in ROLLOUTS:
+        raise CsolverError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
+    gap_function = _gap_function(ocp, N, P.shape[1])      # built once per structure
     t0 = time.perf_counter()
     X = np.array(X, dtype=float)
     X[0] = x0
+    if rollout == "auto":      # closed-loop pass from a motion, shooting from a scattered guess
+        gaps = np.array(gap_function(X[:-1].T, U.T, X[1:].T, P.T))
+        rollout = "nonlinear" if np.abs(gaps).max() <= _FEASIBLE_GUESS else "linear"
+    sv = _Solver(ocp, N, P, np.asarray(PN, dtype=float).ravel(), x0, compile_c, rho, mu0,
+                 reg0, rollout)
+    sv.curvature = use_curvature = hessian == "lagrangian"
     sv.start(X, U)
     status, it, history = "max_iter", 0, []
     kkt, bar = sv.kkt()
