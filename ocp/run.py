@@ -16,6 +16,7 @@ from pathlib import Path
 from qm_pin import checks as C
 from qm_pin.errors import InputError
 
+from .csolver.adapter import supports as csolver_supports
 from .gauss_newton import supports
 from .problem import OcpError, Problem
 from .results import Solution, save
@@ -35,10 +36,12 @@ class Outcome:
 
 
 def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
-    """'auto': the gn solver when it supports the problem (shooting only), else IPOPT."""
+    """'auto': gn when it supports the problem, else csolver (shooting, fixed time), else IPOPT."""
     if solver != "auto":
         return solver
-    return "gn" if method == "shooting" and supports(pb) else "ipopt"
+    if supports(pb):
+        return "gn"
+    return "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
 
 
 #: Ceiling of the iterations of one solve.
@@ -62,21 +65,32 @@ def check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance) -> 
 
 def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_out",
              method: str = "shooting", max_iter: int = 300, html: bool = True,
-             ee_tolerance: float = EE_TOLERANCE) -> Outcome:
-    """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure."""
+             ee_tolerance: float = EE_TOLERANCE, hard_target: bool = False) -> Outcome:
+    """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure.
+
+    ``hard_target``: the final end-effector target as an equality (csolver only).
+    """
     check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance)
-    name = choose_solver(pb, solver, method)
+    C.flag("hard_target", hard_target)
+    name = "csolver" if hard_target and solver == "auto" else choose_solver(pb, solver, method)
     kwargs = {"max_iter": max_iter}
+    if hard_target:
+        if name != "csolver":
+            raise OcpError(f"--hard-target needs --solver csolver (or auto), not {name}")
+        kwargs["hard_target"] = True
     if name != "gn":
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)
     notes = []
     if solver == "auto" and name == "gn" and sol.status == "control_bound_active":
-        notes.append("gn ended on a control bound: solved again by IPOPT from its result")
-        sol = solve(pb, "ipopt", warm=sol, max_iter=max_iter, method=method)
+        again = "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
+        notes.append(f"gn ended on a control bound: solved again by {again} from its result")
+        sol = solve(pb, again, warm=sol, max_iter=max_iter, method=method)
+        name = again
     summary = sol.summary()
     err, viol = summary["ee_final_error_m"], summary["max_constraint_violation"]
     worst = max(summary["ee_target_errors_m"])
+    why = sol.extra.get("worst_violation")        # csolver: the most violated constraint
     failed = not sol.success or worst > ee_tolerance or viol > FEASIBILITY_TOLERANCE
     writer = None
     if not html:
@@ -95,8 +109,9 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
             f"target not reached: solver {name} ended with status '{sol.status}' after "
             f"{sol.iterations} iterations; best end-effector error {worst:.4g} m "
             f"(final {err:.4g} m, tolerance {ee_tolerance:g} m), constraint violation "
-            f"{viol:.2g}; the target may lie outside the workspace or the rotor limits "
-            f"(best-found motion in {paths['npz']}; earlier results kept)")
+            f"{viol:.2g}{'; ' + why if why else ''}; the target may lie outside the "
+            f"workspace or the rotor limits (best-found motion in {paths['npz']}; earlier "
+            "results kept)")
     return Outcome(sol, paths, notes)
 
 

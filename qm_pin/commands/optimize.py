@@ -27,14 +27,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="via-point: end effector at (X, Y, Z) m at time T s (repeatable)")
     p.add_argument("--horizon", type=arg_float(), help="final time T, s (default 2)")
     p.add_argument("--knots", type=arg_int(), help="number of steps N (default 50)")
-    p.add_argument("--solver", choices=("auto", "gn", "ipopt", "fatrop"), default="auto",
+    p.add_argument("--solver", choices=("auto", "gn", "csolver", "ipopt", "fatrop"),
+                   default="auto",
                    help="auto: the fast Gauss-Newton Riccati solver when it supports the "
-                        "problem (control bounds only), else IPOPT")
+                        "problem (control bounds only), else csolver (constrained Riccati "
+                        "interior point: tilt, floors, --stationary), else IPOPT")
     p.add_argument("--step", choices=("euler", "rk4"), default="euler",
                    help="discretisation: semi-implicit Euler (as Crocoddyl's) or RK4")
     p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
     p.add_argument("--free-time", action="store_true", help="optimise the final time too")
     p.add_argument("--stationary", action="store_true", help="impose v_N = 0")
+    p.add_argument("--hard-target", action="store_true",
+                   help="reach the final end-effector target exactly (an equality "
+                        "constraint instead of the weighted cost; solver csolver)")
     p.add_argument("--thrust-max", type=arg_float(), help="upper rotor thrust, N")
     p.add_argument("--tilt-max", type=arg_float(), help="largest tilt of z_B from Z, degrees")
     p.add_argument("--floor", type=arg_float(), help="lowest body height, m")
@@ -162,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
                          "collocation (use --solver ipopt or fatrop)")
     pb = build_problem(args)
     outcome = optimize(pb, args.solver, args.out, method=args.transcription,
-                       max_iter=args.max_iter, html=not args.no_html)
+                       max_iter=args.max_iter, html=not args.no_html,
+                       hard_target=args.hard_target)
     s = outcome.solution.summary()
     paths, report = dict(outcome.paths), None
     label = pb.name if pb.vehicle.params is not None else f"{pb.name} ({pb.vehicle.name})"

@@ -1,0 +1,254 @@
+"""Today's :class:`ocp.problem.Problem` as a :class:`ocp.csolver.core.StageOcp` (thin adapter).
+
+Everything physical comes from the ocp modules (one home each): the step of
+:func:`ocp.model.step_function`, the retraction and tangent map of :mod:`ocp.lie`, the
+least-squares residuals of :mod:`ocp.costs`, the path inequalities of
+:func:`ocp.transcription.path_constraints` (g >= 0, passed as c = -g <= 0).  Added here:
+
+* control box rows ``u - u_max <= 0``, ``u_min - u <= 0`` (per thruster and joint);
+* joint-angle limits as state rows;
+* ``stationary_final``: ``v_N = 0``; ``hard_target=True``: ``p_ee(x_N) = p*`` of the final
+  target as an equality (its soft cost term dropped).
+
+Stage parameters p_k = (dt, P_k, u_min, u_max, bound values) with P_k the target parameters
+of :mod:`ocp.costs`: targets, x0 and bound values change without recompiling; the compiled
+code depends only on the model, the weights, the step and which bounds are on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from qm_pin.kinematics import ee_pose_I_from_q
+
+from .. import costs, lie
+from ..model import NDX, NQ, NU, NX, hover_controls, step_function
+from ..problem import OcpError, Problem
+from ..results import Solution
+from ..transcription import path_constraints
+from . import core, manifold
+
+SOLVER_NAME = "csolver"
+
+
+def control_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
+    b = pb.bounds
+    return (np.r_[[b.thrust_min] * 4, [-b.torque_max] * 2],
+            np.r_[[b.thrust_max] * 4, [b.torque_max] * 2])
+
+
+_PATH_NAMES = ("tilt_max", "body_floor", "ee_floor")
+
+
+def _path_on(pb: Problem) -> list[str]:
+    b = pb.bounds
+    return [n for n in _PATH_NAMES if getattr(b, n) is not None]
+
+
+def _joint_rows(pb: Problem) -> list[tuple[str, int, int]]:
+    """(name, joint index, sign) of the joint-limit rows (sign +1: upper bound)."""
+    b, out = pb.bounds, []
+    for i in range(2):
+        if b.joint_max is not None:
+            out.append((f"joint_max[{i + 1}]", i, 1))
+        if b.joint_min is not None:
+            out.append((f"joint_min[{i + 1}]", i, -1))
+    return out
+
+
+def bound_values(pb: Problem) -> np.ndarray:
+    """The bound parameters of a knot: path bounds (cos tilt_max, floors), joint limits."""
+    b = pb.bounds
+    vals = [math.cos(b.tilt_max) if n == "tilt_max" else getattr(b, n) for n in _path_on(pb)]
+    for _, i, sign in _joint_rows(pb):
+        vals.append(b.joint_max[i] if sign > 0 else b.joint_min[i])
+    return np.asarray(vals, dtype=float)
+
+
+def _state_rows(pb: Problem, x, beta) -> tuple[list, list[str]]:
+    """c(x) <= 0 rows of a knot: path bounds and joint limits; beta = bound_values(pb) as
+    symbols.  The formulas are transcription.path_constraints' g = row(x) - b0 at pb's own
+    bound b0: c = (beta - b0) - g = beta - row(x) holds for any beta, so the compiled code
+    serves every bound value."""
+    b0 = bound_values(pb)
+    names = _path_on(pb)
+    rows = [(beta[j] - b0[j]) - g for j, g in enumerate(path_constraints(pb, x))]
+    for j, (name, i, sign) in enumerate(_joint_rows(pb), start=len(names)):
+        rows.append(sign * (x[7 + i] - beta[j]))
+        names.append(name)
+    return rows, names
+
+
+@dataclass(frozen=True)
+class KeepOut:
+    """A sphere that a frame's origin must stay out of: |p_I - center| >= radius (m).
+
+    ``frame``: 'ee' (end effector) or 'body' (B's origin).  A user path constraint on a
+    frame position (issue 11), one row per knot: radius^2 - |p - center|^2 <= 0.
+    """
+
+    center: tuple[float, float, float]
+    radius: float
+    frame: str = "ee"
+
+    def __post_init__(self) -> None:
+        if self.frame not in ("ee", "body"):
+            raise OcpError(f"keep-out frame must be 'ee' or 'body', got {self.frame!r}")
+        if not (self.radius > 0 and len(self.center) == 3):
+            raise OcpError(f"keep-out sphere needs a 3-vector center and a radius > 0 m, got "
+                           f"{self.center}, {self.radius}")
+
+
+def _keep_out_rows(pb: Problem, x, keep_out: tuple[KeepOut, ...]) -> tuple[list, list[str]]:
+    rows, names = [], []
+    for i, ko in enumerate(keep_out):
+        p_I = x[0:3] if ko.frame == "body" else ee_pose_I_from_q(pb.params, x[:NQ])[1]
+        d = p_I - ca.DM(ko.center)
+        rows.append(ko.radius ** 2 - ca.dot(d, d))
+        names.append(f"keep_out[{i}] ({ko.frame})")
+    return rows, names
+
+
+def _structure_key(pb: Problem, hard_target: bool, keep_out: tuple = ()) -> str:
+    """What the compiled code depends on: not the targets, x0 or the bound values."""
+    b = pb.bounds
+    on = tuple(n for n in ("joint_min", "joint_max", *_PATH_NAMES) if getattr(b, n) is not None)
+    return repr((pb.params, pb.weights, pb.step, pb.stationary_final, hard_target, on,
+                 keep_out))
+
+
+@lru_cache(maxsize=16)
+def _stage_ocp(key: str, pb: Problem, hard_target: bool,
+               keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
+    x, y, u = ca.SX.sym("x", NX), ca.SX.sym("y", NX), ca.SX.sym("u", NU)
+    dx = ca.SX.sym("dx", NDX)
+    nb = bound_values(pb).size
+    # p = (dt, P_k, u_min, u_max, bounds); pN = (P_N, bounds)
+    p, pN = ca.SX.sym("p", 1 + costs.NP + 2 * NU + nb), ca.SX.sym("pN", costs.NP + nb)
+    dt, Pk = p[0], p[1:1 + costs.NP]
+    lb, ub = p[1 + costs.NP:1 + costs.NP + NU], p[1 + costs.NP + NU:1 + costs.NP + 2 * NU]
+    F = step_function(pb.params, pb.step)
+    srows, snames = _state_rows(pb, x, p[1 + costs.NP + 2 * NU:])
+    trows, _ = _state_rows(pb, x, pN[costs.NP:])
+    krows, knames = _keep_out_rows(pb, x, keep_out)
+    srows, snames, trows = srows + krows, snames + knames, trows + krows
+    u_names = ([f"thrust_max[{j + 1}]" for j in range(4)]
+               + [f"torque_max[{i + 1}]" for i in range(2)]
+               + [f"thrust_min[{j + 1}]" for j in range(4)]
+               + [f"torque_min[{i + 1}]" for i in range(2)])
+    c_path = ca.vertcat(u - ub, lb - u, *srows)
+    c_term = ca.vertcat(*trows) if trows else None
+    eq, eq_names = [], []
+    if pb.stationary_final:
+        eq.append(x[NQ:])
+        eq_names += [f"stationary v_N[{i}]" for i in range(NX - NQ)]
+    if hard_target:
+        _, p_ee_I = ee_pose_I_from_q(pb.params, x[:NQ])
+        eq.append(p_ee_I - pN[0:3])
+        eq_names += [f"hard_target {a}" for a in "xyz"]
+    fn = ca.Function
+    return core.StageOcp(
+        nx=NX, ndx=NDX, nu=NU,
+        dynamics=fn("F", [x, u, p], [F(x, u, dt)]),
+        integrate=fn("integrate", [x, dx], [ca.vertcat(lie.integrate(x[:NQ], dx[:NQ - 1]),
+                                                       x[NQ:] + dx[NQ - 1:])]),
+        difference=fn("difference", [x, y], [manifold.difference(NQ, x, y)]),
+        running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, Pk)]),
+        terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN[:costs.NP])]),
+        path_ineq=fn("c", [x, u, p], [c_path]),
+        terminal_ineq=None if c_term is None else fn("cN", [x, pN], [c_term]),
+        terminal_eq=fn("eN", [x, pN], [ca.vertcat(*eq)]) if eq else None,
+        path_ineq_names=tuple(u_names + snames), terminal_ineq_names=tuple(snames),
+        terminal_eq_names=tuple(eq_names))
+
+
+def stage_ocp(pb: Problem, hard_target: bool = False,
+              keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
+    """The :class:`StageOcp` of ``pb`` (cached by structure: targets are parameters)."""
+    keep_out = tuple(keep_out)
+    return _stage_ocp(_structure_key(pb, hard_target, keep_out), pb, hard_target, keep_out)
+
+
+def parameters(pb: Problem, hard_target: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(P (N, n_p) stage parameters (dt, P_k, u_min, u_max, bounds), P_N (P_N, bounds))."""
+    Pk = costs.knot_parameters(pb)
+    lb, ub = control_bounds(pb)
+    beta = bound_values(pb)
+    N = pb.knots
+    P = np.hstack([np.full((N, 1), pb.dt), Pk[:-1], np.tile(lb, (N, 1)), np.tile(ub, (N, 1)),
+                   np.tile(beta, (N, 1))])
+    PN = np.r_[Pk[-1], beta]
+    if hard_target:
+        PN[3] = 0.0          # the final position target is a constraint, not a cost
+    return P, PN
+
+
+def _check(pb: Problem) -> None:
+    if pb.free_time:
+        raise OcpError("the csolver solver needs a fixed final time (use --solver ipopt)")
+    g0 = [float(g) for g in path_constraints(pb, ca.DM(np.asarray(pb.x0)))]
+    if any(g < -1e-9 for g in g0):
+        raise OcpError("the initial state violates a path bound (tilt or floor heights) by "
+                       f"{-min(g0):.3g}")
+
+
+def supports(pb: Problem) -> bool:
+    """csolver solves fixed-time problems of the paper's vehicle (its stage functions are
+    written for the paper's 9/8/6 layout; other vehicles go to IPOPT for now)."""
+    return not pb.free_time and pb.vehicle.params is not None
+
+
+def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Every knot at x0, hover thrusts clipped to the box (gaps where they do not hover:
+    the forward pass closes them by (1 - alpha) per step instead of rolling a falling,
+    spinning vehicle out over the whole horizon)."""
+    U = np.tile(np.clip(hover_controls(pb.params), *control_bounds(pb)), (pb.knots, 1))
+    return np.tile(np.asarray(pb.x0, dtype=float), (pb.knots + 1, 1)), U
+
+
+def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200,
+                  hard_target: bool = False, compile_c: bool = True, guess=None,
+                  method: str = "shooting", keep_out: tuple[KeepOut, ...] = (),
+                  **options) -> Solution:
+    """Solve ``pb`` with the constrained Riccati interior point of :mod:`ocp.csolver.core`.
+
+    ``guess=(X, U)`` overrides the warm start (hover, or ``warm``'s X, U).
+    ``extra['kkt']`` holds the certificate, ``extra['active_constraints']`` the multipliers.
+    """
+    if method != "shooting":
+        raise OcpError(f"the csolver solver uses multiple shooting, not '{method}' "
+                       "(use --solver ipopt for collocation)")
+    if pb.vehicle.params is None:
+        raise OcpError(f"the csolver solver handles the paper's vehicle only for now, not "
+                       f"'{pb.vehicle.name}' (use --solver ipopt)")
+    _check(pb)
+    x0 = np.asarray(pb.x0, dtype=float)
+    for ko in keep_out:
+        p0 = x0[0:3] if ko.frame == "body" else np.array(
+            ee_pose_I_from_q(pb.params, ca.DM(x0[:NQ]))[1]).ravel()
+        if np.linalg.norm(p0 - np.asarray(ko.center)) < ko.radius:
+            raise OcpError(f"the initial {ko.frame} position lies inside the keep-out sphere "
+                           f"(center {ko.center}, radius {ko.radius} m)")
+    ocp = stage_ocp(pb, hard_target, keep_out)
+    if guess is not None:
+        X, U = (np.asarray(a, dtype=float) for a in guess)
+    elif warm is not None and warm.problem.knots == pb.knots:
+        X, U = warm.X, warm.U
+    else:
+        X, U = hover_guess(pb)
+    P, PN = parameters(pb, hard_target)
+    res = core.solve(ocp, np.asarray(pb.x0), X, U, P, PN, max_iter=max_iter,
+                     compile_c=compile_c, **options)
+    extra = {"transcription": "shooting", "kkt": res.kkt.as_dict(),
+             "active_constraints": res.active_multipliers(ocp),
+             "cost_history": [h[0] for h in res.history]}
+    if not res.success:
+        extra["worst_violation"] = res.kkt.worst
+    return Solution(problem=pb, X=res.X, U=res.U, horizon=pb.horizon, solver=SOLVER_NAME,
+                    status=res.status, success=res.success, iterations=res.iterations,
+                    solve_time_s=res.solve_time_s, extra=extra)
