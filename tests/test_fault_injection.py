@@ -259,6 +259,9 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
         assert proc.returncode == 128 + signum, err.decode()
         assert _check_after_kill(proc, signum, err, folder, names, timing, old, None,
                                  token, f"compile kill {signum.name}") == "old"
-        stray = [p.name for p in cache.rglob("*") if p.is_file() and p.suffix != ".so"]
+        # a build's lock file (qm_pin.cache.build_lock) stays by design: removing a flock'd
+        # file races with the next process; it holds no data
+        stray = [p.name for p in cache.rglob("*")
+                 if p.is_file() and p.suffix not in (".so", ".lock")]
         assert not stray, f"partial files left in the cache: {stray}"
         assert not list(tmpdir.iterdir()), f"left in TMPDIR: {list(tmpdir.iterdir())}"

@@ -34,7 +34,7 @@ def test_optimize_unreachable_target_exits_with_one_line(tmp_path, capsys):
                str(tmp_path), "--no-html"])
     err = capsys.readouterr().err.strip()
     assert rc == 2
-    assert len(err.splitlines()) == 1 and err.startswith("qm-pin: error: target not reached")
+    assert len(err.splitlines()) == 1 and err.startswith("qm-pin: error: target not reached"), err
     assert (tmp_path / "summary.partial.json").exists()
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..checks import (MAX_HORIZON, MAX_LENGTH, arg_float, arg_int, as_option, number,
-                      output_dir)
+from ..checks import (MAX_HORIZON, MAX_KNOTS, MAX_LENGTH, arg_float, arg_int, as_option,
+                      integer, number, output_dir)
 from ..errors import InputError, QmPinError
 from ..params import TABLE_II, Params
 
@@ -94,7 +94,6 @@ def build_vehicle(args: argparse.Namespace, params: Params):
 
 def build_problem(args: argparse.Namespace):
     """The ocp.Problem described by the command-line options."""
-    from ocp import OcpError
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
     if args.tilt_max is not None:
@@ -110,12 +109,12 @@ def build_problem(args: argparse.Namespace):
         number("--via T", via[0], 0.0, MAX_HORIZON, lo_open=True, unit="s")
         for axis, value in zip("XYZ", via[1:]):
             number(f"--via {axis}", value, -MAX_LENGTH, MAX_LENGTH, unit="m")
-    chosen = build_vehicle(args, params)
+    if args.knots is not None:
+        integer("--knots", args.knots, 2, MAX_KNOTS)
+    if args.horizon is not None:
+        number("--horizon", args.horizon, 0.0, MAX_HORIZON, lo_open=True, unit="s")
+    chosen = build_vehicle(args, params)   # after every check: a URDF vehicle takes minutes
     model = {} if chosen is None else {"vehicle": chosen[0], "actuation": chosen[1]}
-    if args.knots is not None and args.knots < 2:
-        raise OcpError(f"--knots must be >= 2, got {args.knots}")
-    if args.horizon is not None and not (math.isfinite(args.horizon) and args.horizon > 0):
-        raise OcpError(f"--horizon must be a positive number of seconds, got {args.horizon}")
     try:
         return _problem(args, params, model)
     except InputError as exc:
