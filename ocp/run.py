@@ -36,12 +36,15 @@ class Outcome:
 
 
 def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
-    """'auto': gn when it supports the problem, else csolver (shooting, fixed time), else IPOPT."""
+    """'auto': gn when it supports the problem, else csolver, else IPOPT (both shooting
+    solvers need method 'shooting'; collocation goes to IPOPT)."""
     if solver != "auto":
         return solver
+    if method != "shooting":
+        return "ipopt"
     if supports(pb):
         return "gn"
-    return "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
+    return "csolver" if csolver_supports(pb) else "ipopt"
 
 
 #: Ceiling of the iterations of one solve.

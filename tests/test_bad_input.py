@@ -77,7 +77,7 @@ def install_stubs(monkeypatch) -> None:
         raise Accepted(cfg)
 
     def fake_optimize(pb, solver="auto", out_dir="optimize_out", method="shooting",
-                      max_iter=300, html=True, ee_tolerance=1e-3):
+                      max_iter=300, html=True, ee_tolerance=1e-3, hard_target=False):
         ocp.run.check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance)
         raise Accepted(pb)
 
