@@ -98,7 +98,7 @@ def test_wilson_interval_known_values():
     ("mass=normal(0,0.05)", "unknown parameter 'mass'"),
     ("m=normal(0,-0.05)", "standard deviation must be >= 0"),
     ("payload=values()", "empty grid"),
-    ("x0_position=normal(0,0.01)", "not yet supported"),
+    ("x0_position=grid(0,0.01,3)", "is a vector (x0_position.x"),
     ("m=gauss(0,1)", "unknown distribution 'gauss'"),
     ("m=normal(0)", "normal takes 2 numbers"),
     ("payload=uniform(-1,0)", "payload"),
@@ -317,3 +317,89 @@ def test_example_study_file_and_command_line_overrides():
                                          "vary": ["theta.Kp=grid(20,200,8)",
                                                   "theta.Kd=grid(0,16,8)"]}))
     assert g.n_rows == 64 and g.row_values(63) == {"theta.Kp": 200.0, "theta.Kd": 16.0}
+
+
+# ----------------------------------------------------------------------------- batch adapter
+def test_sampled_parameters_reach_the_plant_only():
+    """A row equals simulate() with the sample as plant_params (controller on Table II), and
+    differs from a controller that knows the plant: the parameters are unknown to it (this
+    changed on purpose: the former adapter gave them to the controller's model too)."""
+    from dataclasses import replace
+
+    from qm_pin.params import TABLE_II
+    from qm_pin.sim import simulate
+    from qm_pin.studies.runner import sim_config
+
+    d = StudyDefinition("robustness", (parse_factor("m=fixed(0.1)"), parse_factor("b=fixed(-0.05)"),
+                                       parse_factor("payload=fixed(0.01)")),
+                        scenario={"t_final": 0.5})
+    (rec,) = run_chunk(d.kind, d.scenario, d.rows([0]))
+    cfg = sim_config(d.scenario, d.row_values(0))
+    assert cfg.params == TABLE_II and cfg.plant.m == pytest.approx(1.1 * TABLE_II.m)
+    assert cfg.plant.b == pytest.approx(0.95 * TABLE_II.b) and cfg.payload == 0.01
+    res = simulate(cfg)
+    assert rec["track_z_max"] == pytest.approx(res.summary["tracking"]["z"]["max"], rel=1e-9)
+    assert rec["max_rotor_speed"] == pytest.approx(res.summary["max_rotor_speed"], rel=1e-9)
+    known = simulate(replace(cfg, params=cfg.plant, plant_params=None))
+    # measured: max z error 0.106 m with m, b unknown, 0.0094 m with them known (the payload
+    # unknown in both)
+    assert rec["track_z_max"] > 5 * known.summary["tracking"]["z"]["max"]
+
+
+def test_initial_state_error_offsets_the_plant_exactly():
+    import pinocchio as pin
+
+    from qm_pin.sim.batch import batch_simulator
+    from qm_pin.sim.layout import STATE
+    from qm_pin.studies.runner import base_config, plant_sample
+
+    d = StudyDefinition("robustness", (parse_factor("x0_position=normal(0,0.02)"),
+                                       parse_factor("x0_velocity=normal(0,0.1)"),
+                                       parse_factor("x0_attitude=normal(0,0.05)"),
+                                       parse_factor("x0_arm=uniform(-0.1,0.1)")),
+                        runs=3, seed=5, scenario={"t_final": 0.3})
+    v = d.row_values(2)
+    assert list(v) == [f"x0_{n}.{c}" for n in ("position", "velocity", "attitude")
+                       for c in "xyz"] + ["x0_arm.th1", "x0_arm.th2"]
+    sim = batch_simulator(base_config(d.scenario))
+    s0 = STATE.unpack(sim.x0)
+    _, x0 = sim.plant_of(plant_sample(v, s0["q"]))
+    s = STATE.unpack(x0)
+    R0 = pin.Quaternion(s0["q"][3:7]).matrix()
+    R = pin.Quaternion(s["q"][3:7]).matrix()
+    vec = lambda n, cs="xyz": np.array([v[f"x0_{n}.{c}"] for c in cs])  # noqa: E731
+    assert np.allclose(s["q"][:3] - s0["q"][:3], vec("position"), atol=1e-12)
+    assert np.allclose(pin.log3(R0.T @ R), vec("attitude"), atol=1e-12)
+    assert np.allclose(s["q"][7:] - s0["q"][7:], vec("arm", ("th1", "th2")), atol=1e-12)
+    assert np.allclose(R @ s["v"][:3] - R0 @ s0["v"][:3], vec("velocity"), atol=1e-12)
+    assert np.allclose(s["v"][3:], s0["v"][3:]) and np.allclose(s["v_prev"], s["v"])
+    # the run starts off the reference: the position error at t = 0 is the offset
+    rows = run_chunk(d.kind, d.scenario, d.rows([0, 1, 2]))
+    assert {r["status"] for r in rows} == {"ok"}
+    assert rows[2]["track_x_max"] >= abs(v["x0_position.x"]) - 1e-9
+    none = StudyDefinition("robustness", (), scenario={"t_final": 0.3})
+    (ref,) = run_chunk(none.kind, none.scenario, none.rows([0]))
+    assert min(r["ee_error_max"] for r in rows) > 10 * ref["ee_error_max"]
+
+
+def test_rows_identical_whatever_the_chunking():
+    d = StudyDefinition("robustness", (parse_factor("I_body=normal(0,0.05)"),
+                                       parse_factor("x0_attitude=normal(0,0.02)")),
+                        runs=4, seed=2, scenario={"t_final": 0.2})
+    whole = run_chunk(d.kind, d.scenario, d.rows(range(4)))
+    parts = run_chunk(d.kind, d.scenario, d.rows([2, 3])) + run_chunk(d.kind, d.scenario,
+                                                                       d.rows([0, 1]))
+    key = lambda recs: sorted(  # noqa: E731
+        [{k: v for k, v in r.items() if k not in VOLATILE} for r in recs],
+        key=lambda r: r["row"])
+    assert key(whole) == key(parts)
+
+
+def test_chunk_size_aims_at_ten_seconds_and_splits_the_tail():
+    from qm_pin.studies.engine import CHUNK_SECONDS, MAX_CHUNK, TAIL_SPLIT, chunk_size
+
+    assert chunk_size(None) == 1 and chunk_size(0.0, 100, 4) == 1
+    assert chunk_size(0.01, 10**6, 4) == int(CHUNK_SECONDS / 0.01)
+    assert chunk_size(1e-6, 10**8, 4) == MAX_CHUNK
+    assert chunk_size(0.01, 800, 4) == 800 // (TAIL_SPLIT * 4)
+    assert chunk_size(0.01, 3, 4) == 1

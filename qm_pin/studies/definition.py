@@ -15,7 +15,13 @@ Factor names and units (``docs/conventions.md`` for the parameters' meaning):
 * robustness: relative errors of the plant's parameters ``m Ix Iy Iz L0 L1 L2 m0 m1 m2 b
   Kd Ir`` (plant value = Table II value x (1 + e), e > -1), ``I_body`` (Ix, Iy, Iz
   together); ``payload`` (kg, >= 0, an
-  end-effector mass unknown to the controller); ``motor_lag`` (s, > 0).
+  end-effector mass unknown to the controller); ``motor_lag`` (s, > 0).  All of them are
+  the PLANT's: the controller keeps the scenario's nominal model (Table II).
+* robustness, initial-state error (vector factors: each component drawn in turn from the
+  distribution, one column ``NAME.COMPONENT`` each; ``normal``, ``uniform`` or ``fixed``):
+  ``x0_position`` (m, frame I: .x .y .z), ``x0_velocity`` (m/s, frame I: .x .y .z),
+  ``x0_attitude`` (rad, rotation vector in frame B applied to the initial attitude: .x .y .z),
+  ``x0_arm`` (rad: .th1 .th2), added to the scenario's initial state.
 * gains: Table III gains ``CHANNEL.K`` with CHANNEL in z phi theta psi th1 th2 and K in
   Kp Kd Ki (absolute, >= 0).
 * reach-map: end-effector target ``x y z`` (m, frame I).
@@ -44,13 +50,14 @@ PARAM_FACTORS = ("m", "Ix", "Iy", "Iz", "L0", "L1", "L2", "m0", "m1", "m2", "b",
 #: perturbing one alone breaks the triangle inequality half of the time).
 INERTIA_FACTOR = "I_body"
 PLANT_FACTORS = ("payload", "motor_lag")
-#: Initial-state error factors: not yet (simulate() takes no initial state; sim-batch adds it).
-STATE_FACTORS = ("x0_position", "x0_attitude")
+#: Initial-state error factors (vector factors): their components, one column each.
+STATE_FACTORS = {"x0_position": ("x", "y", "z"), "x0_velocity": ("x", "y", "z"),
+                 "x0_attitude": ("x", "y", "z"), "x0_arm": ("th1", "th2")}
 GAIN_CHANNELS = ("z", "phi", "theta", "psi", "th1", "th2")
 GAIN_FACTORS = tuple(f"{c}.{k}" for c in GAIN_CHANNELS for k in ("Kp", "Kd", "Ki"))
 TARGET_FACTORS = ("x", "y", "z")
-FACTORS = {"robustness": PARAM_FACTORS + (INERTIA_FACTOR,) + PLANT_FACTORS, "gains": GAIN_FACTORS,
-           "reach-map": TARGET_FACTORS}
+FACTORS = {"robustness": PARAM_FACTORS + (INERTIA_FACTOR,) + PLANT_FACTORS
+           + tuple(STATE_FACTORS), "gains": GAIN_FACTORS, "reach-map": TARGET_FACTORS}
 DISTRIBUTIONS = ("normal", "uniform", "fixed")
 GRIDS = ("grid", "values")
 #: Grid sizes above this are refused (a typo in a grid would otherwise queue millions).
@@ -72,6 +79,14 @@ class Factor:
     @property
     def is_grid(self) -> bool:
         return self.kind in GRIDS
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The table's columns of this factor: its name, or ``NAME.COMPONENT`` for a vector
+        factor (STATE_FACTORS)."""
+        if self.name in STATE_FACTORS:
+            return tuple(f"{self.name}.{c}" for c in STATE_FACTORS[self.name])
+        return (self.name,)
 
     def grid(self) -> np.ndarray:
         if self.kind == "grid":
@@ -136,7 +151,8 @@ class StudyDefinition:
             out[f.name] = float(f.grid()[k])
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(index,)))
         for f in self.sampled_factors:
-            out[f.name] = f.draw(rng)
+            for col in f.columns:  # a vector factor: its components drawn in turn
+                out[col] = f.draw(rng)
         return out
 
     def rows(self, indices) -> list[dict]:
@@ -160,9 +176,6 @@ class StudyDefinition:
 # ----------------------------------------------------------------------------- checks
 def _check_factor(kind: str, f: Factor) -> None:
     allowed = FACTORS[kind]
-    if f.name in STATE_FACTORS and kind == "robustness":
-        raise StudyError(f"factor '{f.name}': initial-state error is not yet supported "
-                         "(simulate() takes no initial state until the batch loop lands)")
     if f.name not in allowed:
         raise StudyError(f"unknown parameter '{f.name}' for a {kind} study "
                          f"(known: {', '.join(allowed)})")
@@ -185,6 +198,9 @@ def _check_factor(kind: str, f: Factor) -> None:
                          f"N >= 1, got {a}")
     if f.kind == "values" and not a:
         raise StudyError(f"factor '{f.name}': empty grid (values() lists no value)")
+    if f.name in STATE_FACTORS and f.is_grid:
+        raise StudyError(f"factor '{f.name}' is a vector ({', '.join(f.columns)}) drawn one "
+                         f"component at a time: use normal, uniform or fixed, not {f.kind}")
     # ranges of the values themselves, where a distribution cannot leave them
     lo, hi = _support(f)
     limits = {"payload": (0.0, "kg, >= 0"), "motor_lag": (1e-6, "s, > 0")}

@@ -8,7 +8,7 @@
 * Work: the missing rows, in chunks of consecutive rows, one task per chunk running
   :func:`qm_pin.studies.runner.run_chunk`; chunks are submitted as earlier ones finish
   (two per worker thread in flight), one row each until a row's cost is measured, then
-  sized to take about CHUNK_SECONDS (:func:`chunk_size`).  A worker that dies has its
+  sized to take about CHUNK_SECONDS, smaller near the end (:func:`chunk_size`).  A worker that dies has its
   chunks rerun elsewhere by the scheduler.
 * Results: as each chunk finishes, the client writes ``rows/chunk-<first row>.parquet``
   atomically (temporary name, fsync, rename), so an interrupted study keeps every finished
@@ -144,20 +144,31 @@ def read_study_json(out_dir: str | Path) -> dict | None:
 
 
 # ----------------------------------------------------------------------------- cluster
-#: Wall time aimed at per chunk once the row cost is known (s): Dask's ~ms per task and the
-#: Parquet write are then < 1 % of the work, and an interrupt loses at most this per worker.
+#: Wall time aimed at per chunk once the row cost is known (s): Dask's ~ms per task, the
+#: client's row descriptions (~35 us a row) and the Parquet write (~10 ms a chunk) are then
+#: < 1 % of the work, and an interrupt loses at most this per worker.
 CHUNK_SECONDS = 10.0
-#: Rows per chunk at most (memory of a result, progress granularity).
-MAX_CHUNK = 1000
+#: Rows per chunk at most (memory of a result: ~400 B a row).  The batch loop runs a 7 s
+#: paper run in ~10 ms, a 0.15 s one in < 1 ms: CHUNK_SECONDS of those is 1,000-10,000+ rows.
+MAX_CHUNK = 20_000
 #: Tasks kept in flight per worker thread (one running, one queued).
 IN_FLIGHT = 2
+#: The rows left are split in at least this many chunks per slot, so that the last chunks
+#: end together on every worker (no worker idle for a whole chunk at the end) and the
+#: progress bar moves at least this often per slot until the end.
+TAIL_SPLIT = 2
 
 
-def chunk_size(row_seconds: float | None) -> int:
-    """Rows for the next chunk: 1 until a row's cost is measured, then CHUNK_SECONDS' worth."""
+def chunk_size(row_seconds: float | None, remaining: int | None = None, slots: int = 1) -> int:
+    """Rows for the next chunk: 1 until a row's cost is measured, then CHUNK_SECONDS'
+    worth, at most MAX_CHUNK and at most ``remaining / (TAIL_SPLIT * slots)`` (rows left,
+    tasks in flight at once)."""
     if row_seconds is None or not row_seconds > 0:
         return 1
-    return max(1, min(MAX_CHUNK, int(CHUNK_SECONDS / row_seconds)))
+    size = min(MAX_CHUNK, int(CHUNK_SECONDS / row_seconds))
+    if remaining is not None:
+        size = min(size, -(-remaining // (TAIL_SPLIT * max(1, slots))))
+    return max(1, size)
 
 
 def start_client(scheduler: str | None, workers: int | None):
@@ -269,7 +280,8 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
         return IN_FLIGHT * max(1, sum(client.nthreads().values()))
 
     def submit() -> None:
-        size = chunk or chunk_size(median(row_times[-200:]) if row_times else None)
+        size = chunk or chunk_size(median(row_times[-200:]) if row_times else None,
+                                   len(queue), slots())
         rows = [queue.popleft() for _ in range(min(size, len(queue)))]
         pending.add(client.submit(run_chunk, defn.kind, defn.scenario, defn.rows(rows),
                                   key=f"qm-pin-study-{defn.study_id}-{rows[0]}", pure=False))
@@ -292,7 +304,7 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
                 fut.release()
                 _write_chunk(out / ROWS_DIR, records)
                 computed += len(records)
-                row_times.extend(r["wall_time_s"] for r in records)
+                row_times.extend(r["wall_time_s"] for r in records[-200:])
                 bar.update(len(records))
                 while queue and pending.count() < slots():
                     submit()

@@ -7,13 +7,13 @@ simulator or the optimiser caches (``load_robot``, compiled libraries under
 ``$QM_PIN_CACHE_DIR``) is built once per worker and reused by every chunk it runs.
 
 Simulation kinds (``robustness``, ``gains``) go through :func:`simulate_rows`, the ONE
-adapter to the simulator: today it calls the public ``qm_pin.sim.simulate`` per row on the
-``pinocchio`` engine (the compiled CasADi loop bakes the plant parameters and the gains
-into its code, so it would compile once per sample; a payload needs that engine anyway).
-Until the simulator takes the plant's parameters as inputs, ``simulate`` has one
-``Params`` for plant and controller: the sampled vehicle parameters (m, inertias, lengths,
-b, Kd, Ir, I_body) reach the controller's model too, and only ``payload`` and ``motor_lag`` are
-unknown to it.  The batch loop replaces this function, nothing else.
+adapter to the simulator: every row runs on the worker's
+:class:`qm_pin.sim.batch.BatchSimulator` of the scenario (built or loaded from
+``$QM_PIN_CACHE_DIR`` once per process by :func:`qm_pin.sim.batch.batch_simulator`: one
+compiled closed loop for every sample, no per-row compile).  The controller keeps the
+scenario's nominal model (Table II, Table III unless a gains study sets the gains); the
+sampled parameters, payload and motor lag are the PLANT's only (unknown to the controller),
+and the initial-state errors offset the plant's initial state (:func:`plant_sample`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import QmPinError
-from .definition import GAIN_CHANNELS, INERTIA_FACTOR, PARAM_FACTORS, StudyError
+from .definition import GAIN_CHANNELS, INERTIA_FACTOR, PARAM_FACTORS, STATE_FACTORS, StudyError
 
 CHANNELS = ("x", "y", "z", "psi", "th1", "th2")
 #: Metric columns of the simulation kinds (float unless noted), in table order.
@@ -65,67 +65,137 @@ def check_scenario(kind: str, scenario: dict) -> None:
         if kind == "reach-map":
             reach_problem(scenario, (0.0, 0.0, 0.0))
         else:
-            sim_config(scenario, {})
+            base_config(scenario)
     except QmPinError as exc:
         raise StudyError(f"scenario: {exc}") from None
 
 
 # ----------------------------------------------------------------------------- simulation
-def sim_config(scenario: dict, values: dict):
-    """The SimConfig of one row: the scenario with the row's factor values applied."""
-    from ..params import TABLE_II, TABLE_III, PID
+def base_config(scenario: dict):
+    """The scenario's nominal SimConfig (compiled ``casadi`` engine, Table II and III): the
+    controller's model of every row, and the plant of a row that samples nothing."""
     from ..sim import SimConfig
 
     opts = dict(scenario)
     if opts.get("xy_feedback") is not None:
         opts["xy_feedback"] = tuple(opts["xy_feedback"])
-    rel = {k: getattr(TABLE_II, k) * (1.0 + v) for k, v in values.items() if k in PARAM_FACTORS}
+    return SimConfig(engine="casadi", integrator="rk4", **opts)
+
+
+def plant_values(values: dict) -> dict:
+    """The row's plant parameters (Params fields: Table II value x (1 + e)), plant options
+    (payload, motor_lag) and gains (``<channel>_<K>``) as a batch sample's keys; the
+    initial-state factors are left to :func:`plant_sample`."""
+    from ..params import TABLE_II
+
+    out = {k: getattr(TABLE_II, k) * (1.0 + v) for k, v in values.items() if k in PARAM_FACTORS}
     if INERTIA_FACTOR in values:
         for k in ("Ix", "Iy", "Iz"):
-            rel[k] = rel.get(k, getattr(TABLE_II, k)) * (1.0 + values[INERTIA_FACTOR])
-    params = replace(TABLE_II, **rel) if rel else TABLE_II
-    gains = TABLE_III
-    for c in GAIN_CHANNELS:
-        new = {k.split(".")[1]: v for k, v in values.items() if k.startswith(c + ".")}
-        if new:
-            old = getattr(gains, c)
-            gains = replace(gains, **{c: PID(**{**old.__dict__, **new})})
+            out[k] = out.get(k, getattr(TABLE_II, k)) * (1.0 + values[INERTIA_FACTOR])
     for k in ("payload", "motor_lag"):
         if k in values:
-            opts[k] = values[k]
-    return SimConfig(engine="pinocchio", params=params, gains=gains, **opts)
+            out[k] = values[k]
+    for k, v in values.items():
+        if k.split(".")[0] in GAIN_CHANNELS:
+            out[k.replace(".", "_")] = v
+    return out
 
 
-def _nan(x) -> float:
-    return float("nan") if x is None else float(x)
+def _vector(values: dict, name: str) -> np.ndarray:
+    return np.array([values.get(f"{name}.{c}", 0.0) for c in STATE_FACTORS[name]])
 
 
-def _sim_metrics(result) -> tuple[dict, str, str]:
-    s, a = result.summary, result.arrays
-    m = {f"track_{c}_{k}": _nan(s["tracking"][c][k]) for c in CHANNELS for k in ("max", "rms")}
-    keep = a["t"] >= result.config.settle
-    e = np.linalg.norm(a["ee_position"] - a["ee_desired"], axis=1)[keep]
-    m["ee_error_max"] = float(np.max(e)) if e.size else math.nan
-    m["ee_error_rms"] = float(np.sqrt(np.mean(e ** 2))) if e.size else math.nan
-    m["max_rotor_speed"] = _nan(s["max_rotor_speed"])
-    m["saturated_time_s"] = float(s["saturated_time_s"])
-    m["sim_time_s"] = float(s["sim_time_s"])
-    if s["status"] != "ok":
-        return m, "diverged", s["status"]
-    if s["saturated_time_s"] > 0:
-        return m, "saturated", f"rotor command clipped for {s['saturated_time_s']:.4g} s"
+def initial_offsets(values: dict, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(dq0, dv0) of the batch loop (tangent offsets, pin.integrate) that move the initial
+    state ``q0`` by the row's initial-state errors, or None if it has none:
+    ``x0_position`` (m, frame I) exactly, ``x0_attitude`` (rotation vector in B: R_IB0 exp(w)),
+    ``x0_arm`` (th1, th2), ``x0_velocity`` (m/s, frame I, added to v_B as R_IB^T dv_I with
+    the perturbed attitude)."""
+    import pinocchio as pin
+
+    if not any(c.split(".")[0] in STATE_FACTORS for c in values):
+        return None
+    dp_I, dv_I = _vector(values, "x0_position"), _vector(values, "x0_velocity")
+    w_B, d_arm = _vector(values, "x0_attitude"), _vector(values, "x0_arm")
+    R_IB0 = pin.Quaternion(np.asarray(q0[3:7], dtype=float)).matrix()
+    # free-flyer pin.integrate: p = p0 + R_IB0 V(w) v, R = R_IB0 exp(w); V(w) from exp6
+    V = np.column_stack([pin.exp6(pin.Motion(e, w_B)).translation for e in np.eye(3)])
+    dq = np.concatenate([np.linalg.solve(V, R_IB0.T @ dp_I), w_B, d_arm])
+    R_IB = R_IB0 @ pin.exp3(w_B)
+    dv = np.concatenate([R_IB.T @ dv_I, np.zeros(5)])
+    return dq, dv
+
+
+def plant_sample(values: dict, q0: np.ndarray) -> dict:
+    """The :mod:`qm_pin.sim.batch` sample of a row (plant, gains, initial-state offsets)."""
+    sample = plant_values(values)
+    offsets = initial_offsets(values, q0)
+    if offsets is not None:
+        sample["dq0"], sample["dv0"] = offsets
+    return sample
+
+
+def sim_config(scenario: dict, values: dict):
+    """The SimConfig with which one ``qm_pin.sim.simulate`` call reproduces the row (plant
+    parameters as ``plant_params``, the controller on the nominal model); rows with an
+    initial-state error have none (simulate() starts on the reference)."""
+    if any(c.split(".")[0] in STATE_FACTORS for c in values):
+        raise StudyError("a row with an initial-state error has no simulate() equivalent")
+    base = base_config(scenario)
+    sample = plant_values(values)
+    changes = {k: sample[k] for k in sample if k in base.params.__dataclass_fields__}
+    opts = {k: sample[k] for k in ("payload", "motor_lag") if k in sample}
+    plant = base.params.replace(**changes) if changes else None
+    cfg = replace(base, plant_params=plant, **opts)
+    gain_keys = {k: v for k, v in sample.items() if k.split("_")[0] in GAIN_CHANNELS
+                 and k not in changes}
+    if gain_keys:
+        from ..params import PID, Gains
+
+        g = {c: getattr(cfg.gains, c) for c in GAIN_CHANNELS}
+        for k, v in gain_keys.items():
+            c, K = k.split("_")
+            g[c] = PID(**{**g[c].__dict__, K: v})
+        cfg = replace(cfg, gains=Gains(**g))
+    return cfg
+
+
+#: Batch metric names -> the study table's.
+_BATCH_NAMES = {**{f"err_{c}_{k}": f"track_{c}_{k}" for c in CHANNELS for k in ("max", "rms")},
+                "ee_err_max": "ee_error_max", "ee_err_rms": "ee_error_rms",
+                "max_rotor_speed": "max_rotor_speed", "saturated_time_s": "saturated_time_s",
+                "sim_time_s": "sim_time_s"}
+
+
+def _batch_metrics(r: dict) -> tuple[dict, str, str]:
+    m = {new: float(r[old]) for old, new in _BATCH_NAMES.items()}
+    if r["status"] == "diverged":
+        return m, "diverged", r["reason"]
+    if r["status"] == "saturated":
+        return m, "saturated", (f"rotor command clipped (or W^2 < 0 demanded) for "
+                                f"{r['saturated_time_s']:.4g} s")
     return m, "ok", "ok"
 
 
 def simulate_rows(scenario: dict, rows: list[dict]) -> list[dict]:
-    """THE adapter to the simulator (see the module docstring): metrics of each row."""
-    from ..sim import simulate
+    """THE adapter to the simulator (see the module docstring): metrics of each row, each
+    run alone on the process's BatchSimulator (one thread: a Dask worker is one core)."""
+    from ..sim.batch import batch_simulator
+    from ..sim.layout import STATE
 
+    try:
+        sim = batch_simulator(base_config(scenario))  # once per process (memoised)
+        q0 = STATE.part(sim.x0, "q")
+    except Exception as exc:  # noqa: BLE001 - no simulator: every row says why
+        sim, why = None, _one_line(exc)
     out = []
     for row in rows:
         tic, cpu = time.perf_counter(), time.process_time()
         try:
-            m, status, detail = _sim_metrics(simulate(sim_config(scenario, row["values"])))
+            if sim is None:
+                raise QmPinError(why)
+            (r,) = sim.run([plant_sample(row["values"], q0)], threads=1)
+            m, status, detail = _batch_metrics(r)
         except Exception as exc:  # noqa: BLE001 - a failed run is a row, never a crash
             m, status, detail = {k: math.nan for k in SIM_METRICS}, "error", _one_line(exc)
         out.append({**m, "status": status, "status_detail": detail,
