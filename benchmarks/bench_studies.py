@@ -1,23 +1,32 @@
 """Studies on Dask: per-run overhead inside a study and throughput with 2 workers vs 1.
 
-Side by side in one run, on the paper scenario (--t-final s simulated per run) with a
-plant-only uncertainty (payload, motor lag: the controller's model, and so its reference,
-is the same for every row, as on sim-batch's loop):
+Side by side in one run, on the paper scenario (--t-final s simulated per run) under the
+default robustness uncertainty (m, I_body, m2, b, Kd relative errors and a payload up to
+20 g, all unknown to the controller), --rows rows:
 
-1. ``single``: the mean wall time of one ``qm_pin.sim.simulate`` call of the same
-   configurations, in this process (warm: model and reference cached), one after another;
-2. ``study, 1 worker`` and ``study, 2 workers``: ``run_study`` of --rows rows on the
-   embedded cluster; the compute time is the study's wall time minus the cluster's start
-   and stop (measured alone, just before, best of 2).
+1. ``simulate()``: the mean wall time of single ``qm_pin.sim.simulate`` calls of the first
+   --singles rows' configurations (``runner.sim_config``: same plant, nominal controller),
+   in this process, warm;
+2. ``in-process batch``: every row of the study, one after another, each one
+   ``BatchSimulator.run([sample], threads=1)`` in this process (warm): the study's own work
+   with no Dask, no chunks, no Parquet;
+3. ``study, 1 worker`` and ``study, 2 workers``: ``run_study`` of the same rows on the
+   embedded cluster; compute time = the study's wall time minus the cluster's start and
+   stop (measured alone just before, best of 2).  It includes each worker's one-off build
+   of its BatchSimulator (reference, compiled loop loaded from ``$QM_PIN_CACHE_DIR``).
 
-Per-run time in the study = compute time x workers / rows; overhead = per-run / single - 1
-(goal <= 10 %; it includes each worker's warm-up, so it falls with more rows); the CPU time
-per run inside the worker against a single call's CPU time (insensitive to other load);
-speed-up = compute time (1 worker) / compute time (2 workers) (goal >= 1.8x;
-needs two idle cores: the script prints, before and after, the speed-up of two plain busy
-loops in two processes, what the machine's other load leaves).
+Per-run time in the study = compute time x workers / rows; its overhead against (2) is the
+price of Dask, chunking, Parquet and each worker's warm-up (goal <= 10 %).  The workers'
+time not in a row = 1 - (sum of the rows' wall times) / (workers x compute time); the
+scheduling share takes out the warm-up too (a fresh process importing the runner and
+building its BatchSimulator, timed alone: best of 2) (goal < 5 %).  These two shares and
+the CPU time per row (worker against in-process) are measured inside one study, so the
+other users' load moves them little; the wall-time ratios between steps taken at different
+moments are only as steady as that load.  Speed-up = compute time (1 worker) / compute time (2 workers) (goal
+>= 1.8x; needs two idle cores: the script prints, before and after, the speed-up of two
+plain busy loops in two processes, what the machine's other load leaves).
 
-    python benchmarks/bench_studies.py [--rows 8] [--t-final 7]
+    python benchmarks/bench_studies.py [--rows 3000] [--t-final 7]
 """
 
 from __future__ import annotations
@@ -27,9 +36,11 @@ import tempfile
 import time
 
 from qm_pin.sim import simulate
-from qm_pin.studies import StudyDefinition, load_results, parse_factor, run_study
+from qm_pin.sim.batch import batch_simulator
+from qm_pin.sim.layout import STATE
+from qm_pin.studies import StudyDefinition, default_factors, load_results, run_study
 from qm_pin.studies.engine import start_client
-from qm_pin.studies.runner import sim_config
+from qm_pin.studies.runner import base_config, plant_sample, sim_config
 
 from machine import machine  # benchmarks/machine.py
 
@@ -69,42 +80,83 @@ def cluster_overhead(workers: int) -> float:
     return best
 
 
+def worker_warmup(scenario: dict) -> float:
+    """Wall time a fresh process takes to import the study runner and build its
+    BatchSimulator (what each Dask worker pays once, on its first chunk), best of 2."""
+    import subprocess
+    import sys
+
+    code = ("import time; t = time.perf_counter(); from qm_pin.studies.runner import "
+            f"simulate_rows; simulate_rows({scenario!r}, []); print(time.perf_counter() - t)")
+    return min(float(subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                    text=True, check=True).stdout.split()[-1])
+               for _ in range(2))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rows", type=int, default=8)
+    ap.add_argument("--rows", type=int, default=3000)
     ap.add_argument("--t-final", type=float, default=7.0)
     ap.add_argument("--singles", type=int, default=3, help="simulate() calls timed")
     args = ap.parse_args()
-    defn = StudyDefinition("robustness", (parse_factor("payload=uniform(0,0.02)"),
-                                          parse_factor("motor_lag=uniform(0.005,0.02)")),
-                           runs=args.rows, seed=1, scenario={"t_final": args.t_final})
+    defn = StudyDefinition("robustness", default_factors("robustness"), runs=args.rows,
+                           seed=1, scenario={"t_final": args.t_final})
     print(f"machine: {machine()}")
     print(f"control, the machine's own 2-process speed-up now: {machine_parallelism():.2f}x")
+    print(f"study: {args.rows} rows, {', '.join(f.text() for f in defn.factors)}, "
+          f"t_final {args.t_final} s")
     rows = defn.rows(range(args.rows))
+
     simulate(sim_config(defn.scenario, rows[0]["values"]))  # warm-up (model, reference)
-    tic, cpu = time.perf_counter(), time.process_time()
+    tic = time.perf_counter()
     for r in rows[:args.singles]:
         simulate(sim_config(defn.scenario, r["values"]))
     single = (time.perf_counter() - tic) / args.singles
-    single_cpu = (time.process_time() - cpu) / args.singles
+
+    sim = batch_simulator(base_config(defn.scenario))
+    q0 = STATE.part(sim.x0, "q")
+    samples = [plant_sample(r["values"], q0) for r in rows]
+    sim.run(samples[:1], threads=1)  # warm-up
+    tic, cpu = time.perf_counter(), time.process_time()
+    for s in samples:
+        sim.run([s], threads=1)
+    inproc_total = time.perf_counter() - tic
+    inproc = inproc_total / args.rows
+    inproc_cpu = (time.process_time() - cpu) / args.rows
+    first = sim.run(samples[:args.singles], threads=1)
+    loop_ms = ", ".join(f"{1e3 * r['wall_time_s']:.1f}" for r in first)
+    print(f"single simulate() of the first {args.singles} rows: {single:.4f} s a call; "
+          f"in-process batch runs of all {args.rows} rows: {inproc_total:.2f} s, "
+          f"{inproc * 1e3:.2f} ms a run, CPU {inproc_cpu * 1e3:.2f} ms (first {args.singles}: "
+          f"{loop_ms} ms in the loop)")
+
+    warm = worker_warmup(defn.scenario)
+    print(f"a worker's warm-up (imports, BatchSimulator of the scenario): {warm:.2f} s")
     results = {}
     for workers in (1, 2):
         start = cluster_overhead(workers)
         with tempfile.TemporaryDirectory() as out:
             run = run_study(defn, out, workers=workers, progress=False, figures=False)
-            row_cpu = load_results(out)["cpu_time_s"].mean()
+            df = load_results(out)
         compute = run.wall_time_s - start
         results[workers] = compute
         per_run = compute * workers / args.rows
+        busy = df["wall_time_s"].sum() / (workers * compute)
+        sched = 1 - (df["wall_time_s"].sum() + workers * warm) / (workers * compute)
+        counts = df["status"].value_counts().to_dict()
+        row_cpu = df["cpu_time_s"].mean()
         print(f"study, {workers} worker(s): {args.rows} rows in {run.wall_time_s:.2f} s "
-              f"(cluster start+stop {start:.2f} s, compute {compute:.2f} s); per-run "
-              f"{per_run:.3f} s vs single simulate() {single:.3f} s: overhead "
-              f"{100 * (per_run / single - 1):+.1f} %; CPU per run in the worker "
-              f"{row_cpu:.3f} s vs single {single_cpu:.3f} s: "
-              f"{100 * (row_cpu / single_cpu - 1):+.1f} %")
+              f"(cluster start+stop {start:.2f} s, compute {compute:.2f} s); per run "
+              f"{per_run * 1e3:.2f} ms: {100 * (per_run / inproc - 1):+.1f} % against the "
+              f"in-process batch run, {100 * (per_run / single - 1):+.1f} % against "
+              f"simulate(); not in a row {100 * (1 - busy):.1f} % of the "
+              f"workers' time, of which scheduling (warm-up taken out) {100 * sched:.1f} %; "
+              f"CPU per row in the worker {row_cpu * 1e3:.2f} ms "
+              f"({100 * (row_cpu / inproc_cpu - 1):+.1f} % against in-process); "
+              f"statuses {counts}")
     print(f"throughput 2 workers / 1 worker: {results[1] / results[2]:.2f}x "
-          f"({args.rows / results[1]:.3f} vs {args.rows / results[2]:.3f} runs/s; "
-          f"{args.t_final} s simulated per run)")
+          f"({args.rows / results[1]:.1f} vs {args.rows / results[2]:.1f} runs/s; "
+          f"{args.t_final} s simulated per run, at most)")
     print(f"control, the machine's own 2-process speed-up now: {machine_parallelism():.2f}x")
     print(f"machine after: {machine()}")
 
