@@ -4,8 +4,10 @@ Kinds: robustness (the paper scenario under sampled plant uncertainty), reach-ma
 end-effector targets solved with qm-pin optimize's problem), gains (Table III gains).
 Factors: --vary NAME=KIND(args), KIND one of normal(MEAN,STD), uniform(LO,HI), fixed(V),
 grid(LO,HI,N), values(a,b,...); robustness factors m Ix Iy Iz I_body L0 L1 L2 m0 m1 m2 b Kd Ir are
-relative errors (0.05 = +5 %), payload in kg, motor_lag in s; gains CHANNEL.Kp|Kd|Ki;
-reach-map x y z in m.  Without factors, the defaults of qm_pin.studies.default_factors.
+relative errors (0.05 = +5 %), payload in kg, motor_lag in s (all of the plant only: the
+controller keeps the nominal model), initial-state errors x0_position (m, frame I),
+x0_velocity (m/s, frame I), x0_attitude (rad, rotation vector in B), x0_arm (rad), each
+component drawn in turn; gains CHANNEL.Kp|Kd|Ki; reach-map x y z in m.  Without factors, the defaults of qm_pin.studies.default_factors.
 Writes OUT/rows/chunk-*.parquet (one row per run), OUT/study.json and the figures.
 """
 

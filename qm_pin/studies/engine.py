@@ -1,7 +1,8 @@
 """Running a study on Dask distributed: cluster, chunks, incremental Parquet, resume.
 
 * Cluster: by default an embedded ``LocalCluster`` (one single-threaded worker process per
-  core) whose scheduler, workers, nannies and dashboard listen on 127.0.0.1 only (Dask's
+  core, the workers' statistical profiler off) whose scheduler, workers, nannies and
+  dashboard listen on 127.0.0.1 only (Dask's
   defaults listen on every interface).  ``scheduler="tcp://HOST:PORT"`` (or the
   ``DASK_SCHEDULER_ADDRESS`` environment variable) connects to an existing cluster as given,
   with Dask's TLS settings (``distributed.comm.tls.*`` in the Dask config) passed through.
@@ -182,8 +183,12 @@ def start_client(scheduler: str | None, workers: int | None):
             return Client(address, security=Security(), timeout="20s"), None
         except (OSError, TimeoutError) as exc:
             raise QmPinError(f"cannot connect to the Dask scheduler {address}: {exc}") from None
+    import dask
+
     n = workers or os.cpu_count() or 1
-    with _sigint_ignored():  # inherited by the worker processes: Ctrl-C stops the client
+    # the workers' statistical profiler (the dashboard's Profile page) wakes every 10 ms and
+    # takes the GIL: measured 22-28 s against 31 s for 1,500 paper runs on one worker
+    with _sigint_ignored(), dask.config.set({"distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                host=LOOPBACK, dashboard_address=f"{LOOPBACK}:0",
                                worker_dashboard_address=f"{LOOPBACK}:0", silence_logs=40)
