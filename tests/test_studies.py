@@ -403,3 +403,8 @@ def test_chunk_size_aims_at_ten_seconds_and_splits_the_tail():
     assert chunk_size(1e-6, 10**8, 4) == MAX_CHUNK
     assert chunk_size(0.01, 800, 4) == 800 // (TAIL_SPLIT * 4)
     assert chunk_size(0.01, 3, 4) == 1
+    from qm_pin.studies.engine import RAMP_SECONDS, chunk_seconds
+
+    assert chunk_seconds(0) == RAMP_SECONDS and chunk_seconds(1) == 2 * RAMP_SECONDS
+    assert chunk_seconds(100) == CHUNK_SECONDS
+    assert chunk_size(0.01, 10**6, 4, chunk_seconds(0)) == int(RAMP_SECONDS / 0.01)

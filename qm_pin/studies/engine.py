@@ -9,7 +9,8 @@
 * Work: the missing rows, in chunks of consecutive rows, one task per chunk running
   :func:`qm_pin.studies.runner.run_chunk`; chunks are submitted as earlier ones finish
   (two per worker thread in flight), one row each until a row's cost is measured, then
-  sized to take about CHUNK_SECONDS, smaller near the end (:func:`chunk_size`).  A worker that dies has its
+  sized to take about CHUNK_SECONDS (from 1 s, doubling, at the start; smaller near the
+  end: :func:`chunk_size`).  A worker that dies has its
   chunks rerun elsewhere by the scheduler.
 * Results: as each chunk finishes, the client writes ``rows/chunk-<first row>.parquet``
   atomically (temporary name, fsync, rename), so an interrupted study keeps every finished
@@ -160,13 +161,25 @@ IN_FLIGHT = 2
 TAIL_SPLIT = 2
 
 
-def chunk_size(row_seconds: float | None, remaining: int | None = None, slots: int = 1) -> int:
-    """Rows for the next chunk: 1 until a row's cost is measured, then CHUNK_SECONDS'
-    worth, at most MAX_CHUNK and at most ``remaining / (TAIL_SPLIT * slots)`` (rows left,
-    tasks in flight at once)."""
+#: The first sized chunks aim at this many seconds, doubling with each chunk written up to
+#: CHUNK_SECONDS: the progress bar moves within seconds of the start.
+RAMP_SECONDS = 1.0
+
+
+def chunk_seconds(chunks_done: int) -> float:
+    """Seconds of work aimed at by the next chunk: RAMP_SECONDS x 2^chunks_done, at most
+    CHUNK_SECONDS."""
+    return min(CHUNK_SECONDS, RAMP_SECONDS * 2.0 ** min(chunks_done, 60))
+
+
+def chunk_size(row_seconds: float | None, remaining: int | None = None, slots: int = 1,
+               seconds: float = CHUNK_SECONDS) -> int:
+    """Rows for the next chunk: 1 until a row's cost is measured, then ``seconds``' worth,
+    at most MAX_CHUNK and at most ``remaining / (TAIL_SPLIT * slots)`` (rows left, tasks in
+    flight at once)."""
     if row_seconds is None or not row_seconds > 0:
         return 1
-    size = min(MAX_CHUNK, int(CHUNK_SECONDS / row_seconds))
+    size = min(MAX_CHUNK, int(seconds / row_seconds))
     if remaining is not None:
         size = min(size, -(-remaining // (TAIL_SPLIT * max(1, slots))))
     return max(1, size)
@@ -280,13 +293,14 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
     pending = as_completed()
     queue = deque(missing)
     row_times: list[float] = []
+    written = [0]  # chunks written so far
 
     def slots() -> int:
         return IN_FLIGHT * max(1, sum(client.nthreads().values()))
 
     def submit() -> None:
         size = chunk or chunk_size(median(row_times[-200:]) if row_times else None,
-                                   len(queue), slots())
+                                   len(queue), slots(), chunk_seconds(written[0]))
         rows = [queue.popleft() for _ in range(min(size, len(queue)))]
         pending.add(client.submit(run_chunk, defn.kind, defn.scenario, defn.rows(rows),
                                   key=f"qm-pin-study-{defn.study_id}-{rows[0]}", pure=False))
@@ -310,6 +324,7 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
                 _write_chunk(out / ROWS_DIR, records)
                 computed += len(records)
                 row_times.extend(r["wall_time_s"] for r in records[-200:])
+                written[0] += 1
                 bar.update(len(records))
                 while queue and pending.count() < slots():
                     submit()
