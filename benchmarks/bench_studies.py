@@ -22,9 +22,10 @@ scheduling share takes out the warm-up too (a fresh process importing the runner
 building its BatchSimulator, timed alone: best of 2) (goal < 5 %).  These two shares and
 the CPU time per row (worker against in-process) are measured inside one study, so the
 other users' load moves them little; the wall-time ratios between steps taken at different
-moments are only as steady as that load.  Speed-up = compute time (1 worker) / compute time (2 workers) (goal
->= 1.8x; needs two idle cores: the script prints, before and after, the speed-up of two
-plain busy loops in two processes, what the machine's other load leaves).
+moments are only as steady as that load.  Speed-up = compute time (1 worker) / compute
+time (2 workers) (goal >= 1.8x; needs two idle cores: the script prints, before and after,
+the speed-up of two plain busy loops in two processes, what the machine's other load
+leaves).
 
     python benchmarks/bench_studies.py [--rows 3000] [--t-final 7]
 """

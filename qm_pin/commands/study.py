@@ -7,7 +7,8 @@ grid(LO,HI,N), values(a,b,...); robustness factors m Ix Iy Iz I_body L0 L1 L2 m0
 relative errors (0.05 = +5 %), payload in kg, motor_lag in s (all of the plant only: the
 controller keeps the nominal model), initial-state errors x0_position (m, frame I),
 x0_velocity (m/s, frame I), x0_attitude (rad, rotation vector in B), x0_arm (rad), each
-component drawn in turn; gains CHANNEL.Kp|Kd|Ki; reach-map x y z in m.  Without factors, the defaults of qm_pin.studies.default_factors.
+component drawn in turn; gains CHANNEL.Kp|Kd|Ki; reach-map x y z in m.  Without factors,
+the defaults of qm_pin.studies.default_factors.
 Writes OUT/rows/chunk-*.parquet (one row per run), OUT/study.json and the figures.
 """
 
