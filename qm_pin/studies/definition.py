@@ -18,7 +18,8 @@ Factor names and units (``docs/conventions.md`` for the parameters' meaning):
   end-effector mass unknown to the controller); ``motor_lag`` (s, > 0).  All of them are
   the PLANT's: the controller keeps the scenario's nominal model (Table II).
 * robustness, initial-state error (vector factors: each component drawn in turn from the
-  distribution, one column ``NAME.COMPONENT`` each; ``normal``, ``uniform`` or ``fixed``):
+  distribution, one column ``NAME.COMPONENT`` each; ``normal``, ``uniform`` or ``fixed``,
+  which sets every component to its value):
   ``x0_position`` (m, frame I: .x .y .z), ``x0_velocity`` (m/s, frame I: .x .y .z),
   ``x0_attitude`` (rad, rotation vector in frame B applied to the initial attitude: .x .y .z),
   ``x0_arm`` (rad: .th1 .th2), added to the scenario's initial state.
