@@ -1,14 +1,16 @@
 """Running a study on Dask distributed: cluster, chunks, incremental Parquet, resume.
 
 * Cluster: by default an embedded ``LocalCluster`` (one single-threaded worker process per
-  core) whose scheduler, workers, nannies and dashboard listen on 127.0.0.1 only (Dask's
+  core, the workers' statistical profiler off) whose scheduler, workers, nannies and
+  dashboard listen on 127.0.0.1 only (Dask's
   defaults listen on every interface).  ``scheduler="tcp://HOST:PORT"`` (or the
   ``DASK_SCHEDULER_ADDRESS`` environment variable) connects to an existing cluster as given,
   with Dask's TLS settings (``distributed.comm.tls.*`` in the Dask config) passed through.
 * Work: the missing rows, in chunks of consecutive rows, one task per chunk running
   :func:`qm_pin.studies.runner.run_chunk`; chunks are submitted as earlier ones finish
   (two per worker thread in flight), one row each until a row's cost is measured, then
-  sized to take about CHUNK_SECONDS (:func:`chunk_size`).  A worker that dies has its
+  sized to take about CHUNK_SECONDS (from 1 s, doubling, at the start; smaller near the
+  end: :func:`chunk_size`).  A worker that dies has its
   chunks rerun elsewhere by the scheduler.
 * Results: as each chunk finishes, the client writes ``rows/chunk-<first row>.parquet``
   atomically (temporary name, fsync, rename), so an interrupted study keeps every finished
@@ -146,20 +148,43 @@ def read_study_json(out_dir: str | Path) -> dict | None:
 
 
 # ----------------------------------------------------------------------------- cluster
-#: Wall time aimed at per chunk once the row cost is known (s): Dask's ~ms per task and the
-#: Parquet write are then < 1 % of the work, and an interrupt loses at most this per worker.
+#: Wall time aimed at per chunk once the row cost is known (s): Dask's ~ms per task, the
+#: client's row descriptions (~35 us a row) and the Parquet write (~10 ms a chunk) are then
+#: < 1 % of the work, and an interrupt loses at most this per worker.
 CHUNK_SECONDS = 10.0
-#: Rows per chunk at most (memory of a result, progress granularity).
-MAX_CHUNK = 1000
+#: Rows per chunk at most (memory of a result: ~400 B a row).  The batch loop runs a 7 s
+#: paper run in ~10 ms, a 0.15 s one in < 1 ms: CHUNK_SECONDS of those is 1,000-10,000+ rows.
+MAX_CHUNK = 20_000
 #: Tasks kept in flight per worker thread (one running, one queued).
 IN_FLIGHT = 2
+#: The rows left are split in at least this many chunks per slot, so that the last chunks
+#: end together on every worker (no worker idle for a whole chunk at the end) and the
+#: progress bar moves at least this often per slot until the end.
+TAIL_SPLIT = 2
 
 
-def chunk_size(row_seconds: float | None) -> int:
-    """Rows for the next chunk: 1 until a row's cost is measured, then CHUNK_SECONDS' worth."""
+#: The first sized chunks aim at this many seconds, doubling with each chunk written up to
+#: CHUNK_SECONDS: the progress bar moves within seconds of the start.
+RAMP_SECONDS = 1.0
+
+
+def chunk_seconds(chunks_done: int) -> float:
+    """Seconds of work aimed at by the next chunk: RAMP_SECONDS x 2^chunks_done, at most
+    CHUNK_SECONDS."""
+    return min(CHUNK_SECONDS, RAMP_SECONDS * 2.0 ** min(chunks_done, 60))
+
+
+def chunk_size(row_seconds: float | None, remaining: int | None = None, slots: int = 1,
+               seconds: float = CHUNK_SECONDS) -> int:
+    """Rows for the next chunk: 1 until a row's cost is measured, then ``seconds``' worth,
+    at most MAX_CHUNK and at most ``remaining / (TAIL_SPLIT * slots)`` (rows left, tasks in
+    flight at once)."""
     if row_seconds is None or not row_seconds > 0:
         return 1
-    return max(1, min(MAX_CHUNK, int(CHUNK_SECONDS / row_seconds)))
+    size = min(MAX_CHUNK, int(seconds / row_seconds))
+    if remaining is not None:
+        size = min(size, -(-remaining // (TAIL_SPLIT * max(1, slots))))
+    return max(1, size)
 
 
 def start_client(scheduler: str | None, workers: int | None):
@@ -173,8 +198,12 @@ def start_client(scheduler: str | None, workers: int | None):
             return Client(address, security=Security(), timeout="20s"), None
         except (OSError, TimeoutError) as exc:
             raise QmPinError(f"cannot connect to the Dask scheduler {address}: {exc}") from None
+    import dask
+
     n = workers or os.cpu_count() or 1
-    with _sigint_ignored():  # inherited by the worker processes: Ctrl-C stops the client
+    # the workers' statistical profiler (the dashboard's Profile page) wakes every 10 ms and
+    # takes the GIL: measured 22-28 s against 31 s for 1,500 paper runs on one worker
+    with _sigint_ignored(), dask.config.set({"distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                host=LOOPBACK, dashboard_address=f"{LOOPBACK}:0",
                                worker_dashboard_address=f"{LOOPBACK}:0", silence_logs=40)
@@ -266,12 +295,14 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
     pending = as_completed()
     queue = deque(missing)
     row_times: list[float] = []
+    written = [0]  # chunks written so far
 
     def slots() -> int:
         return IN_FLIGHT * max(1, sum(client.nthreads().values()))
 
     def submit() -> None:
-        size = chunk or chunk_size(median(row_times[-200:]) if row_times else None)
+        size = chunk or chunk_size(median(row_times[-200:]) if row_times else None,
+                                   len(queue), slots(), chunk_seconds(written[0]))
         rows = [queue.popleft() for _ in range(min(size, len(queue)))]
         pending.add(client.submit(run_chunk, defn.kind, defn.scenario, defn.rows(rows),
                                   key=f"qm-pin-study-{defn.study_id}-{rows[0]}", pure=False))
@@ -294,7 +325,8 @@ def _compute(defn, out, missing, scheduler, workers, chunk, progress, log, meta)
                 fut.release()
                 _write_chunk(out / ROWS_DIR, records)
                 computed += len(records)
-                row_times.extend(r["wall_time_s"] for r in records)
+                row_times.extend(r["wall_time_s"] for r in records[-200:])
+                written[0] += 1
                 bar.update(len(records))
                 while queue and pending.count() < slots():
                     submit()
