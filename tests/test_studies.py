@@ -157,7 +157,7 @@ def test_reach_rows_report_success_bounds_and_failure(tmp_path):
                                       parse_factor("z=values(-1.0,-1.5)")),
                         scenario={"problem": "demining", "knots": 10})
     ground, below = run_chunk(d.kind, d.scenario, d.rows([0, 1]))
-    assert ground["success"] and ground["status"] == "ok" and ground["solver"] == "ipopt"
+    assert ground["success"] and ground["status"] == "ok" and ground["solver"] == "csolver"
     assert ground["ee_final_error_m"] < 1e-3 and ground["cost"] > 0
     assert "ee_floor" in ground["active_bounds"].split(",")
     assert ground["iterations"] > 0 and ground["solve_time_s"] > 0
