@@ -46,17 +46,21 @@ def cache_dir() -> Path:
 
 
 @lru_cache(maxsize=1)
-def machine_key() -> str:
-    """CPU, platform and CasADi version: part of every cache key (-march=native code)."""
-    cpu = platform.processor()
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else ``platform.processor()``."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return f"{platform.machine()}|{cpu}|{ca.__version__}|{CACHE_VERSION}"
+    return platform.processor()
+
+
+@lru_cache(maxsize=1)
+def machine_key() -> str:
+    """CPU, platform and CasADi version: part of every cache key (-march=native code)."""
+    return f"{platform.machine()}|{cpu_model()}|{ca.__version__}|{CACHE_VERSION}"
 
 
 def compiler() -> str | None:
