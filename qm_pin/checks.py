@@ -28,9 +28,9 @@ from .errors import InputError, InputTypeError, QmPinError
 
 #: A run may allocate at most this fraction of the memory available when it starts.
 MEMORY_FRACTION = 0.5
-#: Ceilings of an optimal control problem (ocp.Problem and qm_pin.pincasadi's reach
-#: problem): steps N, horizon T (s), magnitude of positions and heights (m), of forces (N)
-#: and torques (N m) it may name.
+#: Ceilings of an optimal control problem (ocp.Problem, for every vehicle): steps N,
+#: horizon T (s), magnitude of positions and heights (m), of forces (N) and torques (N m)
+#: it may name.
 MAX_KNOTS = 1000
 MAX_HORIZON = 100.0
 MAX_LENGTH = 1e3
