@@ -53,6 +53,7 @@ from ocp import canonical, demining  # noqa: E402
 from ocp.csolver import solve_csolver  # noqa: E402
 from ocp.results import bound_report, evaluate_cost, max_dynamics_defect  # noqa: E402
 from ocp.solvers import build_nlp_solver, solve_nlp  # noqa: E402
+from qm_pin.atomic import write_text  # noqa: E402
 
 
 def box_only(pb):
@@ -273,13 +274,7 @@ def main(argv=None) -> int:
         finally:
             croc.close()
     if args.json:
-        path = Path(args.json)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(json.dumps(results, indent=2, default=float) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        write_text(args.json, json.dumps(results, indent=2, default=float) + "\n")
     return 0
 
 

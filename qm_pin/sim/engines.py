@@ -181,25 +181,25 @@ class CompiledLoop:
         return out
 
 
+def _layout_vector(name: str, value, layout) -> np.ndarray:
+    """``value`` as a float vector of ``layout``'s size (ValueError naming it otherwise)."""
+    value = np.asarray(value, dtype=float)
+    if value.shape != (layout.size,):
+        raise ValueError(f"{name} must be a {layout.name.upper()} vector of {layout.size}, "
+                         f"got {value.shape}")
+    return value
+
+
 def _plant_vector(theta) -> np.ndarray:
-    theta = np.asarray(theta, dtype=float)
-    if theta.shape != (PLANT.size,):
-        raise ValueError(f"theta must be a PLANT vector of {PLANT.size}, got {theta.shape}")
-    return theta
+    return _layout_vector("theta", theta, PLANT)
 
 
 def _gain_vector(k) -> np.ndarray:
-    k = np.asarray(k, dtype=float)
-    if k.shape != (GAINS.size,):
-        raise ValueError(f"gains must be a GAINS vector of {GAINS.size}, got {k.shape}")
-    return k
+    return _layout_vector("gains", k, GAINS)
 
 
 def _state_vector(x0) -> np.ndarray:
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (STATE.size,):
-        raise ValueError(f"x0 must be a STATE vector of {STATE.size}, got {x0.shape}")
-    return x0
+    return _layout_vector("x0", x0, STATE)
 
 
 def compiled_loop(spec: LoopSpec) -> CompiledLoop | None:
