@@ -64,9 +64,10 @@ class OptimalReference:
 
 def _inertial_velocity(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """p_dot_I = R_IB v_B at every knot (m/s)."""
-    from qm_pin._math import quat_to_R
+    from qm_pin.lie import quat_to_R
 
-    return np.array([quat_to_R(*qq[3:7]) @ vv[:3] for qq, vv in zip(q, v, strict=True)])
+    return np.array([np.asarray(quat_to_R(qq[3:7]), dtype=float) @ vv[:3]
+                     for qq, vv in zip(q, v, strict=True)])
 
 
 def _yaw_rate(psi: np.ndarray, h: float) -> np.ndarray:

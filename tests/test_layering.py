@@ -19,12 +19,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("qm_pin", "ocp")
 
-#: Left to the ocp/ rewrite of issue 10 (branch ocp-layer), which replaces these modules; listed
-#: so that this test covers ocp/ too.  Each entry must still occur (the list only shrinks).
-KNOWN_PRIVATE_IMPORTS = {
-    ("ocp.tracking", "qm_pin._math"),
-}
-KNOWN_OUTSIDE_REFERENCES = {"ocp/model.py", "ocp/problem.py", "ocp/lie.py"}
+#: Known exceptions (none left): an entry must still occur, so the lists only shrink.
+KNOWN_PRIVATE_IMPORTS: set[tuple[str, str]] = set()
+KNOWN_OUTSIDE_REFERENCES: set[str] = set()
 
 
 def project_modules() -> dict[str, Path]:
@@ -204,6 +201,7 @@ def test_references_point_inside_the_repository():
         if lines:
             hits[str(path.relative_to(REPO))] = lines
     assert set(hits) - KNOWN_OUTSIDE_REFERENCES == set(), hits
+    assert KNOWN_OUTSIDE_REFERENCES <= set(hits), "fixed: remove it from KNOWN_OUTSIDE_REFERENCES"
     assert (REPO / "docs" / "conventions.md").is_file()
 
 
