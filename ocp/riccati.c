@@ -143,3 +143,34 @@ int gn_riccati(int N, int nx, int nu, const double *stage, const double *term, d
   (void)spare;
   return 0;
 }
+
+/* Stationarity residual of the multiple-shooting problem at the linearisation point (the
+ * KKT certificate of ocp/gauss_newton.py): the costate pi_k of gap k (x_k -> x_{k+1}) is
+ * chosen so that every state row of the Lagrangian gradient vanishes,
+ *     pi_{N-1} = p_N,   pi_{k-1} = qx_k + A_k' pi_k,
+ * and the control rows are then  ru_k = qu_k + B_k' pi_k  (N x nu, stage-major).
+ * pi: N * nx doubles (out).  Same stage / term layout as gn_riccati. */
+void gn_stationarity(int N, int nx, int nu, const double *stage, const double *term,
+                     double *ru, double *pi) {
+  const int L = 2 * nx * nx + 2 * nx * nu + nu * nu + 2 * nx + nu + 1;
+  const int oqx = 2 * nx * nx + nx * nu + nx + nu * nx + nu * nu;
+  memcpy(pi + (size_t)(N - 1) * nx, term + nx * nx, sizeof(double) * nx);
+  for (int k = N - 1; k >= 0; --k) {
+    const double *A = stage + (size_t)k * L, *B = A + nx * nx;
+    const double *qx = stage + (size_t)k * L + oqx, *qu = qx + nx;
+    const double *p = pi + (size_t)k * nx;
+    for (int j = 0; j < nu; ++j) {
+      double s = qu[j];
+      for (int i = 0; i < nx; ++i) s += B[IDX(i, j, nx)] * p[i];
+      ru[(size_t)k * nu + j] = s;
+    }
+    if (k > 0) {
+      double *pn = pi + (size_t)(k - 1) * nx;
+      for (int j = 0; j < nx; ++j) {
+        double s = qx[j];
+        for (int i = 0; i < nx; ++i) s += A[IDX(i, j, nx)] * p[i];
+        pn[j] = s;
+      }
+    }
+  }
+}

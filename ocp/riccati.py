@@ -35,7 +35,11 @@ def _library():
     fn.restype = ctypes.c_int
     fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, _DOUBLE_P, _DOUBLE_P,
                    ctypes.c_double, _DOUBLE_P, _DOUBLE_P, _DOUBLE_P]
-    return fn
+    st = lib.gn_stationarity
+    st.restype = None
+    st.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, _DOUBLE_P, _DOUBLE_P,
+                   _DOUBLE_P, _DOUBLE_P]
+    return fn, st
 
 
 class RiccatiSolver:
@@ -47,9 +51,17 @@ class RiccatiSolver:
         self.dU = np.zeros((N, nu))
         self.work = np.zeros(N * (nu * nx + nu) + 4 * nx * nx + 4 * nx * nu + 2 * nu * nu
                              + 8 * nx)
-        self._fn = _library()
+        self._fn, self._stationarity = _library()
+        self.ru = np.zeros((N, nu))          #: control rows of the Lagrangian gradient
+        self.costates = np.zeros((N, nx))    #: multipliers of the N gaps
 
     def solve(self, stage: np.ndarray, term: np.ndarray, mu: float) -> int:
         """Fill dX, dU; returns 0 or k+1 if Q_uu of stage k is not positive definite."""
         return int(self._fn(self.N, self.nx, self.nu, stage, term, mu, self.dX, self.dU,
                             self.work))
+
+    def stationarity(self, stage: np.ndarray, term: np.ndarray) -> np.ndarray:
+        """Fill and return ``ru`` (N x nu): the control rows of the Lagrangian gradient at
+        the linearisation point, with the costates that zero its state rows."""
+        self._stationarity(self.N, self.nx, self.nu, stage, term, self.ru, self.costates)
+        return self.ru
