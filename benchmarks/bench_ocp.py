@@ -9,16 +9,23 @@ Protocol, all in one run, interleaved per horizon N:
 
 1. Model check: Crocoddyl's forward dynamics and ours (ocp.model) must give the same
    acceleration at hover and at seeded random states (else the run stops).
-2. Reference: each solver solves to its tightest tolerance; J* = the lower of the two costs.
-3. Same accuracy: each solver's iteration count is the first at which its cost lies within
-   1e-6 relative of J* (from per-iteration cost records); the timed solves then run exactly
-   that many iterations (Crocoddyl: maxiter; ours: max_iter with tol = 0), warm-started
-   at hover.
-4. Timing: after a warm-up, the median wall time of ``--repeats`` solves of each, both in
-   this run, alternating in ``--blocks`` blocks (Crocoddyl in its own venv via
+2. One stopping rule (the one ``qm-pin optimize`` and the API use, ocp.gauss_newton): our
+   gn runs ``solve_gn(pb)`` as the command line does and stops at its KKT certificate
+   (stationarity <= 1e-6, gaps <= 1e-8, docs/solver.md).  Crocoddyl BoxFDDP, from the same
+   start (X = x0 at every knot, U = hover; our rollout of hover is that same X), is run
+   long once with its iterates recorded; the same certificate (ocp.gauss_newton.certificate,
+   valid since the two models are equal) is evaluated at each of them, and Crocoddyl is
+   timed for exactly the first iteration count that passes it (its own th_stop off: it
+   never stops before).  Equal accuracy therefore means the same KKT residual bound; the
+   costs' distance to the better optimum J* is printed beside it.
+3. Timing: after a warm-up, the median of ``--repeats`` solves of each, both in this run,
+   alternating in ``--blocks`` blocks (Crocoddyl in its own venv via
    benchmarks/crocoddyl_problem.py, single-threaded like ours unless --croc-threads).
-   Our compiled code is built (or loaded from the cache) before timing: a timed solve
-   compiles nothing.
+   Ours is ``solve_time_s`` of the Solution (the figure summary.json reports); our
+   compiled code is built (or loaded from the cache) before timing.
+4. The command line (``--cli N...``, default 50): ``python -m qm_pin.cli optimize --knots N``
+   in a subprocess per block, its summary.json's ``solve_time_s`` beside the in-process
+   median (same rule, so the same iteration count).
 
 Printed: the machine (CPU model, cores), a table per problem (time, iterations, cost, final
 end-effector error) and the time ratio ours / Crocoddyl.
@@ -46,6 +53,10 @@ from ocp.model import acceleration, hover  # noqa: E402
 from machine import machine  # noqa: E402  (benchmarks/machine.py)
 
 ACCURACY = 1e-6
+#: Crocoddyl iterations recorded to find the first one that passes our certificate.
+RECORD_ITERS = 300
+#: Cap on our iterations (the command line's default --max-iter).
+MAX_ITER = 300
 #: Threads of Crocoddyl's ShootingProblem (set from --croc-threads).
 CROC_THREADS = [1]
 DEFAULT_CROC = os.environ.get("QM_PIN_CROC_PYTHON", "/tmp/qm-pin-croc/bin/python")
@@ -162,27 +173,44 @@ def iterations_to_accuracy(costs: list[float], J_star: float) -> int | None:
     return None
 
 
-def ours_record(pb, max_iter: int = 200) -> tuple[list[float], object]:
-    """Our fast solver run long (tol 0): per-iteration costs and the final solution."""
+def time_ours(pb, repeats: int, warmup: int) -> tuple[list[float], object]:
+    """``solve_gn(pb)`` with its one stopping rule: solve_time_s of each repeat."""
     from ocp.gauss_newton import gn_functions, solve_gn
 
     fns = gn_functions(pb)
-    sol = solve_gn(pb, fns=fns, max_iter=max_iter, tol=1e-13)
-    return sol.extra["cost_history"], sol
-
-
-def time_ours(pb, iters: int, repeats: int, warmup: int) -> tuple[list[float], object]:
-    from ocp.gauss_newton import gn_functions, solve_gn
-
-    fns = gn_functions(pb)
-    times, sol = [], None
+    times, sol, iters = [], None, set()
     for i in range(warmup + repeats):
-        t0 = time.perf_counter()
-        sol = solve_gn(pb, fns=fns, max_iter=iters, tol=0.0)
-        elapsed = time.perf_counter() - t0
+        sol = solve_gn(pb, fns=fns, max_iter=MAX_ITER)
+        iters.add(sol.iterations)
         if i >= warmup:
-            times.append(elapsed)
+            times.append(sol.solve_time_s)
+    if len(iters) != 1 or sol.status != "converged":
+        raise SystemExit(f"gn is not deterministic here: iterations {iters}, {sol.status}")
     return times, sol
+
+
+def croc_certified(pb, rec: dict) -> tuple[int | None, list[float]]:
+    """First Crocoddyl iteration (1-based) whose iterate passes our certificate, and the
+    stationarity of every recorded iterate."""
+    from ocp.gauss_newton import certificate, gn_functions
+
+    fns, first, stat = gn_functions(pb), None, []
+    for k, it in enumerate(rec["iterates"], start=1):
+        kkt, _ = certificate(pb, np.asarray(it["X"]), np.asarray(it["U"]), fns)
+        stat.append(kkt.stationarity)
+        if first is None and kkt.ok():
+            first = k
+    return first, stat
+
+
+def time_cli(N: int, out: Path) -> dict:
+    """One ``python -m qm_pin.cli optimize --knots N`` in a fresh interpreter: summary.json."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH",
+                                                                              ""))
+    subprocess.run([sys.executable, "-m", "qm_pin.cli", "optimize", "--knots", str(N),
+                    "--out", str(out), "--no-html", "--quiet"], check=True, env=env,
+                   cwd=ROOT)
+    return json.loads((out / "summary.json").read_text(encoding="utf-8"))
 
 
 def time_ipopt(pb, repeats: int, warmup: int) -> tuple[list[float], object]:
@@ -201,60 +229,77 @@ def time_ipopt(pb, repeats: int, warmup: int) -> tuple[list[float], object]:
 
 
 def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
-                  ours: str = "gn", own_optima: bool = False) -> dict:
-    """Both solvers on one problem, same accuracy, interleaved timing blocks.
+                  ours: str = "gn", cli: bool = False) -> dict:
+    """Both solvers on one problem, one stopping rule, interleaved timing blocks.
 
-    ``own_optima``: when the two end in different local optima, time each to within
-    ACCURACY of its own final cost (the row says so) instead of giving up.
-
-    ``ours = 'gn'``: iterations to the common accuracy from per-iteration costs;
-    ``ours = 'ipopt'``: IPOPT solved to tol 1e-10 (its iterates are not monotone), and its
-    cost checked against the common accuracy.
+    ``ours = 'gn'``: the certificate of ocp.gauss_newton for both (module docstring);
+    ``ours = 'ipopt'``: IPOPT solved to tol 1e-10, Crocoddyl timed to the first iteration
+    within ACCURACY of the better cost.  ``cli``: also the command line's solve_time_s.
     """
-    cfg = croc_config(pb)
-    rec = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": 1000, "repeats": 0,
-                    "warmup": 0, "record": True})
+    import tempfile
+
+    cfg = dict(croc_config(pb), th_stop=1e-300)   # Crocoddyl's own stop: never first
+    rec = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": RECORD_ITERS, "repeats": 0,
+                    "warmup": 0, "record": True, "iterates": ours == "gn"})
+    row = {"N": pb.knots, "solver": ours, "times_ours": [], "times_croc": [],
+           "times_cli": [], "iters_cli": [], "costs_cli": []}
     if ours == "gn":
-        costs_ours, _ = ours_record(pb, max_iter=1000)
+        _, ref = time_ours(pb, 1, 0)
+        k_croc, stat_croc = croc_certified(pb, rec)
+        row.update(rule="KKT certificate (stationarity <= 1e-6, gaps <= 1e-8)",
+                   iters_ours=ref.iterations, stationarity_croc=stat_croc)
+        if k_croc is None:
+            row["note"] = (f"Crocoddyl does not pass the certificate in {RECORD_ITERS} "
+                           f"iterations (best stationarity {min(stat_croc):.2g})")
+            return row
     else:
         _, ref = time_ipopt(pb, 1, 0)
-        costs_ours = [ref.cost()]
-    J_star = min(min(costs_ours), min(rec["costs"]))
-    k_ours = iterations_to_accuracy(costs_ours, J_star)
-    k_croc = iterations_to_accuracy(rec["costs"], J_star)
-    row = {"N": pb.knots, "solver": ours, "J_star": J_star, "iters_ours": k_ours,
-           "iters_croc": k_croc, "times_ours": [], "times_croc": []}
-    if (k_ours is None or k_croc is None) and not own_optima:
-        row["note"] = (f"no common accuracy: best costs ours {min(costs_ours):.7g}, "
-                       f"Crocoddyl {min(rec['costs']):.7g}")
-        return row
-    if k_ours is None or k_croc is None:    # two local optima: each timed to its own
-        best_ours, best_croc = min(costs_ours), min(rec["costs"])
-        k_ours = iterations_to_accuracy(costs_ours, best_ours)
-        k_croc = iterations_to_accuracy(rec["costs"], best_croc)
-        row.update(iters_ours=k_ours, iters_croc=k_croc,
-                   note=f"different local optima (ours {best_ours:.7g}, Crocoddyl "
-                        f"{best_croc:.7g}): each timed to within {ACCURACY:g} of its own")
+        J_star = min(ref.cost(), min(rec["costs"]))
+        k_croc = iterations_to_accuracy(rec["costs"], J_star)
+        row.update(rule=f"cost within {ACCURACY:g} of the better one",
+                   iters_ours=ref.iterations)
+        if k_croc is None:
+            row["note"] = f"no common accuracy: ours {ref.cost():.7g}, Crocoddyl {min(rec['costs']):.7g}"
+            return row
+    J_star = min(ref.cost(), min(rec["costs"]))
+    row.update(J_star=J_star, iters_croc=k_croc)
     per_block = max(1, repeats // blocks)
     croc_out = sol = None
-    for _ in range(blocks):
-        if ours == "gn":
-            t, sol = time_ours(pb, k_ours, per_block, warmup)
-        else:
-            t, sol = time_ipopt(pb, per_block, warmup)
-        row["times_ours"] += t
-        croc_out = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": k_croc,
-                             "repeats": per_block, "warmup": warmup})
-        row["times_croc"] += croc_out["times_s"]
+    with tempfile.TemporaryDirectory(prefix="qm_pin_bench_cli_") as tmp:
+        for _ in range(blocks):
+            if ours == "gn":
+                t, sol = time_ours(pb, per_block, warmup)
+            else:
+                t, sol = time_ipopt(pb, per_block, warmup)
+            row["times_ours"] += t
+            croc_out = croc.ask({"cmd": "solve", "problem": cfg, "maxiter": k_croc,
+                                 "repeats": per_block, "warmup": warmup})
+            row["times_croc"] += croc_out["times_s"]
+            if croc_out["iterations"] != k_croc:
+                raise SystemExit(f"Crocoddyl stopped after {croc_out['iterations']} "
+                                 f"iterations, not {k_croc}")
+            if cli:
+                s = time_cli(pb.knots, Path(tmp))
+                row["times_cli"].append(s["solve_time_s"])
+                row["iters_cli"].append(s["iterations"])
+                row["costs_cli"].append(s["cost"])
     s = sol.summary()
-    if ours != "gn":
-        row["iters_ours"] = s["iterations"]
-    row.update(cost_ours=s["cost"], cost_croc=croc_out["cost"],
+    row.update(iters_ours=s["iterations"], cost_ours=s["cost"], cost_croc=croc_out["cost"],
                ee_ours=s["ee_final_error_m"], ee_croc=croc_out["ee_final_error_m"],
                defect_ours=s["max_dynamics_defect"], active_ours=s["active_bounds"],
-               active_croc=_active_croc(pb, np.asarray(croc_out["U"])))
+               active_croc=_active_croc(pb, np.asarray(croc_out["U"])),
+               acc_ours=abs(s["cost"] - J_star) / J_star,
+               acc_croc=abs(croc_out["cost"] - J_star) / J_star)
+    if ours == "gn":
+        row["stat_ours"] = s["kkt"]["stationarity"]
+        row["stat_croc"] = row["stationarity_croc"][k_croc - 1]
+        if abs(s["cost"] - croc_out["cost"]) > ACCURACY * J_star:
+            row["note"] = (f"different local optima (ours {s['cost']:.7g}, Crocoddyl "
+                           f"{croc_out['cost']:.7g}): each certified at its own")
     row["t_ours"] = statistics.median(row["times_ours"])
     row["t_croc"] = statistics.median(row["times_croc"])
+    if row["times_cli"]:
+        row["t_cli"] = statistics.median(row["times_cli"])
     return row
 
 
@@ -274,9 +319,11 @@ def _active_croc(pb, U: np.ndarray) -> list[str]:
 def format_rows(title: str, rows: list[dict]) -> str:
     head = (f"\n{title}\n"
             "|   N | ours (ms) | Crocoddyl BoxFDDP (ms) | ratio | iterations ours / croc |"
-            " cost ours | cost croc | EE error ours (m) | EE error croc (m) |\n"
+            " cost ours | cost croc | cost - J* ours / croc (rel.) | stationarity ours / croc |"
+            " EE error ours / croc (m) |\n"
             "|----:|----------:|-----------------------:|------:|:----------------------:|"
-            "----------:|----------:|------------------:|------------------:|")
+            "----------:|----------:|:----------------------------:|:------------------------:|"
+            ":------------------------:|")
     lines = [head]
     for r in rows:
         if "t_ours" not in r:
@@ -284,11 +331,34 @@ def format_rows(title: str, rows: list[dict]) -> str:
             continue
         if "note" in r:
             lines.append(f"| {r['N']:3d} | {r['note']} |")
+        stat = (f"{r['stat_ours']:.1e} / {r['stat_croc']:.1e}" if "stat_ours" in r
+                else "n/a")
         lines.append(
             f"| {r['N']:3d} | {1e3 * r['t_ours']:9.2f} | {1e3 * r['t_croc']:22.2f} | "
             f"{r['t_ours'] / r['t_croc']:5.2f} | {r['iters_ours']:>10d} / {r['iters_croc']:<9d} |"
-            f" {r['cost_ours']:.7g} | {r['cost_croc']:.7g} | {r['ee_ours']:.2e} | "
-            f"{r['ee_croc']:.2e} |")
+            f" {r['cost_ours']:.7g} | {r['cost_croc']:.7g} | "
+            f"{r['acc_ours']:.1e} / {r['acc_croc']:.1e} | {stat} | "
+            f"{r['ee_ours']:.2e} / {r['ee_croc']:.2e} |")
+    return "\n".join(lines)
+
+
+def format_cli(rows: list[dict]) -> str:
+    """The command line's solve_time_s beside the in-process figure (same rule)."""
+    lines = ["\nqm-pin optimize (python -m qm_pin.cli optimize --knots N, a fresh process per "
+             "run) against the in-process solve_gn: solve_time_s, medians\n"
+             "|   N | CLI (ms) | runs | in-process (ms) | CLI / in-process | CLI / BoxFDDP |"
+             " iterations CLI / in-process | cost CLI |\n"
+             "|----:|---------:|-----:|----------------:|-----------------:|--------------:|"
+             ":---------------------------:|---------:|"]
+    for r in rows:
+        if "t_cli" not in r:
+            continue
+        iters = "/".join(str(i) for i in sorted(set(r["iters_cli"])))
+        costs = sorted(set(f"{c:.10g}" for c in r["costs_cli"]))
+        lines.append(f"| {r['N']:3d} | {1e3 * r['t_cli']:8.2f} | {len(r['times_cli']):4d} | "
+                     f"{1e3 * r['t_ours']:15.2f} | {r['t_cli'] / r['t_ours']:16.2f} | "
+                     f"{r['t_cli'] / r['t_croc']:13.2f} | {iters:>13} / {r['iters_ours']:<13d} |"
+                     f" {', '.join(costs)} |")
     return "\n".join(lines)
 
 
@@ -315,6 +385,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--borinot", nargs="*", type=int, metavar="N",
                     help="also the canonical reach on Borinot (six rotors) at these N "
                          "(default 50; builds the Pinocchio-CasADi generator on first use)")
+    ap.add_argument("--cli", nargs="*", type=int, default=[50], metavar="N",
+                    help="canonical N at which to time `python -m qm_pin.cli optimize` too, "
+                         "one run per block (default 50; none: --cli with no N)")
     ap.add_argument("--json", help="also write every figure as JSON")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
@@ -333,11 +406,13 @@ def main(argv: list[str] | None = None) -> int:
             check_models(croc, canonical())
         for N in args.knots:
             results["canonical"].append(bench_problem(croc, canonical(knots=N), args.repeats,
-                                                      args.warmup, args.blocks))
+                                                      args.warmup, args.blocks,
+                                                      cli=N in args.cli))
         if args.knots:
-            print(format_rows("canonical problem (README): median wall time of a solve at the "
-                              "same accuracy (cost within 1e-6 of the best)",
-                              results["canonical"]))
+            print(format_rows("canonical problem (README): median time of a solve, both "
+                              "stopped by the same KKT certificate (stationarity <= 1e-6, "
+                              "gaps <= 1e-8)", results["canonical"]))
+            print(format_cli(results["canonical"]))
         rows = results["canonical"]
         if rows:
             print(f"time growth exponent in N (1 = linear): ours gn {growth(rows, 't_ours')}, "
@@ -347,7 +422,8 @@ def main(argv: list[str] | None = None) -> int:
             results["box"].append(bench_problem(croc, pb, max(2, args.repeats // 4),
                                                 args.warmup, min(2, args.blocks), "ipopt"))
             print(format_rows("active-bounds problem (demining reach, control box only), ours "
-                              "= IPOPT (gn does not certify active bounds)", results["box"]))
+                              "= IPOPT to tol 1e-10, Crocoddyl to the first cost within 1e-6 "
+                              "of the better (csolver: bench_csolver.py)", results["box"]))
             r = results["box"][0]
             print(f"active bounds: ours {r.get('active_ours')}, Crocoddyl {r.get('active_croc')}")
     finally:
@@ -368,9 +444,9 @@ def bench_borinot(croc: Croc, args, results: dict) -> None:
     for N in args.borinot or [50]:
         pb = canonical(knots=N, vehicle=vehicle, actuation=actuation)
         results["borinot"].append(bench_problem(croc, pb, args.repeats, args.warmup,
-                                                args.blocks, own_optima=True))
-    print(format_rows("Borinot canonical reach (six rotors, 2-joint arm): median wall time at "
-                      "the same accuracy", results["borinot"]))
+                                                args.blocks))
+    print(format_rows("Borinot canonical reach (six rotors, 2-joint arm): median time, both "
+                      "stopped by the same KKT certificate", results["borinot"]))
 
 
 def box_reach(knots: int = 50):

@@ -4,8 +4,10 @@ Never imported by qm-pin: bench_ocp.py starts this file as a subprocess in the C
 environment and talks to it by JSON lines on stdin/stdout:
 
     {"cmd": "check", "x": [[17]...], "u": [[6]...]}          -> {"a": [[8]...], "versions": ...}
-    {"cmd": "solve", "problem": {...}, "maxiter": k, "repeats": r, "warmup": w}
+    {"cmd": "solve", "problem": {...}, "maxiter": k, "repeats": r, "warmup": w,
+     "record": bool, "iterates": bool}
         -> {"times_s": [...], "iterations": n, "cost": J, "costs": [J_1..J_n],
+            "iterates": [{"X", "U"} after iteration 1..n] (record and iterates only),
             "ee_final_error_m": e, "X": ..., "U": ...}
     {"cmd": "quit"}
 
@@ -189,18 +191,23 @@ def check(model: pin.Model, cfg: dict, xs: list, us: list) -> dict:
 
 
 class _Costs(crocoddyl.CallbackAbstract):
-    """Records the cost after every iteration (probing runs only, not timed)."""
+    """Records the cost (and, if asked, the iterate X, U) after every iteration (probing
+    runs only, not timed)."""
 
-    def __init__(self) -> None:
+    def __init__(self, iterates: bool = False) -> None:
         crocoddyl.CallbackAbstract.__init__(self)
         self.costs: list[float] = []
+        self.iterates: list[dict] | None = [] if iterates else None
 
     def __call__(self, solver) -> None:
         self.costs.append(float(solver.cost))
+        if self.iterates is not None:
+            self.iterates.append({"X": np.array(solver.xs).tolist(),
+                                  "U": np.array(solver.us).tolist()})
 
 
 def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
-          record: bool) -> dict:
+          record: bool, iterates: bool = False) -> dict:
     problem = shooting_problem(model, cfg)
     if cfg.get("solver") == "csqp":
         import mim_solvers
@@ -220,7 +227,7 @@ def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
     us0 = [np.asarray(cfg["u_hover"], dtype=float)] * N
     rec = None
     if record:
-        rec = _Costs()
+        rec = _Costs(iterates)
         solver.setCallbacks([rec])
         solver.solve(xs0, us0, maxiter, False)
         solver.setCallbacks([])
@@ -243,6 +250,7 @@ def solve(model: pin.Model, cfg: dict, maxiter: int, repeats: int, warmup: int,
     return {**extra, "times_s": times, "iterations": int(solver.iter),
             "cost": float(solver.cost),
             "costs": rec.costs if rec else [],
+            **({"iterates": rec.iterates} if rec and rec.iterates is not None else {}),
             "ee_final_error_m": float(np.linalg.norm(p_ee - np.asarray(cfg["target"]))),
             "X": np.array(solver.xs).tolist(), "U": np.array(solver.us).tolist()}
 
@@ -257,7 +265,8 @@ def main() -> int:
             out = check(model, msg["problem"], msg["x"], msg["u"])
         else:
             out = solve(model, msg["problem"], int(msg["maxiter"]), int(msg.get("repeats", 1)),
-                        int(msg.get("warmup", 0)), bool(msg.get("record", False)))
+                        int(msg.get("warmup", 0)), bool(msg.get("record", False)),
+                        bool(msg.get("iterates", False)))
         sys.stdout.write(json.dumps(out) + "\n")
         sys.stdout.flush()
     return 0

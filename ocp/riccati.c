@@ -43,7 +43,8 @@ static void chol_solve(int n, const double *L, double *b) { /* b <- (L L')^-1 b 
 }
 
 /* C (m x n) = A' (k x m)' * B (k x n), column-major */
-static void gemm_tn(int m, int n, int k, const double *A, const double *B, double *C) {
+static void gemm_tn(int m, int n, int k, const double *restrict A, const double *restrict B,
+                    double *restrict C) {
   for (int j = 0; j < n; ++j)
     for (int i = 0; i < m; ++i) {
       double s = 0.0;
@@ -54,7 +55,8 @@ static void gemm_tn(int m, int n, int k, const double *A, const double *B, doubl
 }
 
 /* C (m x n) = A (m x k) * B (k x n) */
-static void gemm_nn(int m, int n, int k, const double *A, const double *B, double *C) {
+static void gemm_nn(int m, int n, int k, const double *restrict A, const double *restrict B,
+                    double *restrict C) {
   for (int j = 0; j < n; ++j) {
     double *c = C + j * m;
     for (int i = 0; i < m; ++i) c[i] = 0.0;
@@ -77,50 +79,95 @@ int gn_riccati(int N, int nx, int nu, const double *stage, const double *term, d
   double *p = col + nu * nu, *h = p + nx, *Qx = h + nx, *Qu = Qx + nx, *rhs = Qu + nx;
   memcpy(P, term, sizeof(double) * nx * nx);
   memcpy(p, term + nx * nx, sizeof(double) * nx);
+  double *At = tmp, *QxuT = spare, *KT = KQ;   /* A'; Qux' = S' + A'PB; K' (nx x nu) */
   for (int k = N - 1; k >= 0; --k) {
     const double *A = stage + (size_t)k * L, *B = A + nx * nx, *f = B + nx * nu;
     const double *Q = f + nx, *S = Q + nx * nx, *R = S + nu * nx, *qx = R + nu * nu;
     const double *qu = qx + nx;
+    /* the products run their innermost loop down a contiguous column of length nx
+     * (vectorised by gcc): A' is formed once per stage, Qux and K are kept transposed
+     * (measured 0.28 -> 0.18-0.25 ms per recursion at N = 50, nx = 16, nu = 6) */
+    for (int j = 0; j < nx; ++j)
+      for (int i = 0; i < nx; ++i) At[IDX(j, i, nx)] = A[IDX(i, j, nx)];
     gemm_nn(nx, nx, nx, P, A, PA);
     gemm_nn(nx, nu, nx, P, B, PB);
-    gemm_tn(nx, nx, nx, A, PA, Qxx);
-    gemm_tn(nu, nx, nx, B, PA, Qux);
+    gemm_nn(nx, nx, nx, At, PA, Qxx);          /* A'PA */
+    gemm_nn(nx, nu, nx, At, PB, QxuT);         /* A'PB */
     gemm_tn(nu, nu, nx, B, PB, Quu);
     for (int i = 0; i < nx * nx; ++i) Qxx[i] += Q[i];
-    for (int i = 0; i < nu * nx; ++i) Qux[i] += S[i];
+    for (int j = 0; j < nu; ++j)
+      for (int i = 0; i < nx; ++i) {
+        QxuT[IDX(i, j, nx)] += S[IDX(j, i, nu)];
+        Qux[IDX(j, i, nu)] = QxuT[IDX(i, j, nx)];
+      }
     for (int i = 0; i < nu * nu; ++i) Quu[i] += R[i];
     for (int i = 0; i < nu; ++i) Quu[IDX(i, i, nu)] += mu;
-    for (int i = 0; i < nx; ++i) {
-      double s = p[i];
-      for (int j = 0; j < nx; ++j) s += P[IDX(i, j, nx)] * f[j];
-      h[i] = s;
+    for (int i = 0; i < nx; ++i) h[i] = p[i];
+    for (int j = 0; j < nx; ++j) {
+      const double fj = f[j];
+      const double *Pc = P + j * nx;
+      for (int i = 0; i < nx; ++i) h[i] += Pc[i] * fj;
     }
-    gemm_tn(nx, 1, nx, A, h, Qx);
+    for (int i = 0; i < nx; ++i) Qx[i] = qx[i];
+    for (int j = 0; j < nx; ++j) {
+      const double hj = h[j];
+      const double *a = At + j * nx;
+      for (int i = 0; i < nx; ++i) Qx[i] += a[i] * hj;
+    }
     gemm_tn(nu, 1, nx, B, h, Qu);
-    for (int i = 0; i < nx; ++i) Qx[i] += qx[i];
     for (int i = 0; i < nu; ++i) Qu[i] += qu[i];
     if (cholesky(nu, Quu)) return k + 1;
     double *K = Ks + (size_t)k * nu * nx, *kk = ks + (size_t)k * nu;
-    for (int j = 0; j < nx; ++j) {
-      for (int i = 0; i < nu; ++i) rhs[i] = Qux[IDX(i, j, nu)];
-      chol_solve(nu, Quu, rhs);
-      for (int i = 0; i < nu; ++i) K[IDX(i, j, nu)] = -rhs[i];
+    /* K' = -Qux' Quu^-1 = -QxuT (L L')^-1, column by column of K' (contiguous, length nx):
+     * Z L' = -QxuT forward, then K' L = Z backward (Z and K' share KT) */
+    for (int j = 0; j < nu; ++j) {
+      double *z = KT + j * nx;
+      const double *c = QxuT + j * nx;
+      for (int r = 0; r < nx; ++r) z[r] = -c[r];
+      for (int i = 0; i < j; ++i) {
+        const double l = Quu[IDX(j, i, nu)];
+        const double *zi = KT + i * nx;
+        for (int r = 0; r < nx; ++r) z[r] -= zi[r] * l;
+      }
+      const double d = 1.0 / Quu[IDX(j, j, nu)];
+      for (int r = 0; r < nx; ++r) z[r] *= d;
     }
+    for (int j = nu - 1; j >= 0; --j) {
+      double *z = KT + j * nx;
+      for (int i = j + 1; i < nu; ++i) {
+        const double l = Quu[IDX(i, j, nu)];
+        const double *zi = KT + i * nx;
+        for (int r = 0; r < nx; ++r) z[r] -= zi[r] * l;
+      }
+      const double d = 1.0 / Quu[IDX(j, j, nu)];
+      for (int r = 0; r < nx; ++r) z[r] *= d;
+    }
+    for (int j = 0; j < nu; ++j)               /* K (nu x nx), the layout of the output */
+      for (int r = 0; r < nx; ++r) K[IDX(j, r, nu)] = KT[IDX(r, j, nx)];
     for (int i = 0; i < nu; ++i) rhs[i] = Qu[i];
     chol_solve(nu, Quu, rhs);
     for (int i = 0; i < nu; ++i) kk[i] = -rhs[i];
-    gemm_tn(nx, nx, nu, Qux, K, tmp);          /* Qux' K */
-    for (int j = 0; j < nx; ++j)
-      for (int i = 0; i < nx; ++i)
-        P[IDX(i, j, nx)] = Qxx[IDX(i, j, nx)] +
-                           0.5 * (tmp[IDX(i, j, nx)] + tmp[IDX(j, i, nx)]);
-    for (int j = 0; j < nx; ++j)             /* symmetrise Qxx part too */
+    for (int j = 0; j < nx; ++j) {             /* P = Qxx + Qux' K */
+      double *pc = P + j * nx;
+      const double *qc = Qxx + j * nx;
+      for (int r = 0; r < nx; ++r) pc[r] = qc[r];
+      for (int l = 0; l < nu; ++l) {
+        const double kl = K[IDX(l, j, nu)];
+        const double *c = QxuT + l * nx;
+        for (int r = 0; r < nx; ++r) pc[r] += c[r] * kl;
+      }
+    }
+    for (int j = 0; j < nx; ++j)             /* symmetrise */
       for (int i = j + 1; i < nx; ++i) {
         double s = 0.5 * (P[IDX(i, j, nx)] + P[IDX(j, i, nx)]);
         P[IDX(i, j, nx)] = P[IDX(j, i, nx)] = s;
       }
-    gemm_tn(nx, 1, nu, Qux, kk, p);
-    for (int i = 0; i < nx; ++i) p[i] += Qx[i];
+    for (int i = 0; i < nx; ++i) p[i] = Qx[i];
+    for (int j = 0; j < nu; ++j) {
+      const double kj = kk[j];
+      const double *c = QxuT + j * nx;
+      for (int i = 0; i < nx; ++i) p[i] += c[i] * kj;
+    }
   }
   memset(dX, 0, sizeof(double) * nx);
   for (int k = 0; k < N; ++k) {

@@ -162,3 +162,19 @@ def test_thrust_limits_too_tight_to_hover_are_reported(tmp_path):
     pb = pb.with_(bounds=replace(pb.bounds, thrust_max=1.2))   # 4 x 1.2 N < m g
     with pytest.raises(OcpError, match="target not reached"):
         optimize(pb, "ipopt", tmp_path, html=False, max_iter=100)
+
+
+def test_gn_certificate_is_its_stopping_rule_and_evaluates_any_point(canonical_solution):
+    """ocp.gauss_newton.certificate gives, at the returned point, the residuals that
+    stopped the solver; at hover (the start) it is far from passing; 'tol' is refused."""
+    from ocp.gauss_newton import certificate, solve_gn
+
+    sol = canonical_solution
+    kkt, J = certificate(sol.problem, sol.X, sol.U)
+    assert kkt.ok() and J == pytest.approx(sol.cost(), rel=1e-12)
+    assert kkt.stationarity == pytest.approx(sol.extra["kkt"]["stationarity"], rel=1e-9)
+    X0 = np.tile(np.asarray(sol.problem.x0), (sol.problem.knots + 1, 1))
+    U0 = np.tile(sol.U.mean(axis=0), (sol.problem.knots, 1))
+    assert certificate(sol.problem, X0, U0)[0].stationarity > 1.0
+    with pytest.raises(TypeError, match="one stopping rule"):
+        solve_gn(sol.problem, tol=1e-9)

@@ -57,3 +57,32 @@ def test_optimize_track_reports_closed_loop_end_effector_error(tmp_path, capsys)
     assert 0.0 < report["ee_error_max_m"] < 0.2
     assert "closed-loop tracking" in out
     assert (tmp_path / "track" / "results.npz").exists()
+
+
+def test_command_line_api_and_benchmark_share_one_stopping_rule(tmp_path):
+    """`qm-pin optimize`, ocp.solve(..., "gn") and benchmarks/bench_ocp.py's timed solve stop
+    at the same iterate of the canonical problem: the first that passes the KKT certificate
+    (stationarity <= 1e-6, gaps <= 1e-8), with the README's cost 0.0514705."""
+    import sys
+    from pathlib import Path
+
+    from ocp import canonical, solve
+    from ocp.csolver import TOL_FEASIBILITY, TOL_STATIONARITY
+
+    assert main(["optimize", "--out", str(tmp_path), "--no-html", "--quiet"]) == 0
+    cli = json.loads((tmp_path / "summary.json").read_text())
+    api = solve(canonical(), "gn", max_iter=300)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        import bench_ocp
+    finally:
+        sys.path.pop(0)
+    _, bench = bench_ocp.time_ours(canonical(), 1, 0)
+    assert cli["solver"] == "gn" and cli["status"] == "converged" and api.success
+    assert cli["iterations"] == api.iterations == bench.iterations
+    assert cli["cost"] == api.cost() == bench.cost()
+    assert abs(cli["cost"] - 0.0514705) < 5e-8                  # the README's figure
+    kkt = cli["kkt"]
+    assert kkt["stationarity"] <= TOL_STATIONARITY and kkt["primal_feasibility"] <= TOL_FEASIBILITY
+    # a certificate, not a fixed count: the iterate before the last one did not pass it
+    assert api.extra["stationarity_history"][-2] > TOL_STATIONARITY
