@@ -250,7 +250,9 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
                    iters_ours=ref.iterations, stationarity_croc=stat_croc)
         if k_croc is None:
             row["note"] = (f"Crocoddyl does not pass the certificate in {RECORD_ITERS} "
-                           f"iterations (best stationarity {min(stat_croc):.2g})")
+                           f"iterations (best stationarity {min(stat_croc):.2g}, cost "
+                           f"{rec['costs'][-1]:.7g}; ours {ref.cost():.7g} certified in "
+                           f"{ref.iterations})")
             return row
     else:
         _, ref = time_ipopt(pb, 1, 0)
@@ -326,15 +328,16 @@ def format_rows(title: str, rows: list[dict]) -> str:
             ":------------------------:|")
     lines = [head]
     for r in rows:
+        name = r.get("label", f"{r['N']:3d}")
         if "t_ours" not in r:
-            lines.append(f"| {r['N']:3d} | {r.get('note', 'n/a')} |")
+            lines.append(f"| {name} | {r.get('note', 'n/a')} |")
             continue
         if "note" in r:
-            lines.append(f"| {r['N']:3d} | {r['note']} |")
+            lines.append(f"| {name} | {r['note']} |")
         stat = (f"{r['stat_ours']:.1e} / {r['stat_croc']:.1e}" if "stat_ours" in r
                 else "n/a")
         lines.append(
-            f"| {r['N']:3d} | {1e3 * r['t_ours']:9.2f} | {1e3 * r['t_croc']:22.2f} | "
+            f"| {name} | {1e3 * r['t_ours']:9.2f} | {1e3 * r['t_croc']:22.2f} | "
             f"{r['t_ours'] / r['t_croc']:5.2f} | {r['iters_ours']:>10d} / {r['iters_croc']:<9d} |"
             f" {r['cost_ours']:.7g} | {r['cost_croc']:.7g} | "
             f"{r['acc_ours']:.1e} / {r['acc_croc']:.1e} | {stat} | "
@@ -383,8 +386,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-box", action="store_true", help="skip the active-bounds problem")
     ap.add_argument("--skip-canonical", action="store_true", help="skip the canonical problem")
     ap.add_argument("--borinot", nargs="*", type=int, metavar="N",
-                    help="also the canonical reach on Borinot (six rotors) at these N "
-                         "(default 50; builds the Pinocchio-CasADi generator on first use)")
+                    help="also Borinot (six rotors): the reaches of BORINOT_TARGETS at these "
+                         "N (default 50; builds the Pinocchio-CasADi generator on first use)")
     ap.add_argument("--cli", nargs="*", type=int, default=[50], metavar="N",
                     help="canonical N at which to time `python -m qm_pin.cli optimize` too, "
                          "one run per block (default 50; none: --cli with no N)")
@@ -435,18 +438,40 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+#: Borinot reaches of the benchmark: the canonical target and five more spread over the
+#: workspace, fixed before any timing (from the start, the end effector is at
+#: (0.065, -0.059, -0.341) m).  Every one is reported; a row is timed only where both solvers
+#: pass the certificate at the same optimum (cost within 1e-6), else it says why not.
+BORINOT_TARGETS = ((0.6, -0.3, 0.4), (0.3, 0.0, 0.2), (0.6, 0.0, 0.0), (0.0, 0.0, 0.5),
+                   (0.3, -0.3, 0.0), (-0.3, 0.3, 0.3))
+
+
 def bench_borinot(croc: Croc, args, results: dict) -> None:
-    """gn against BoxFDDP on Borinot's canonical reach (same Problem as the paper's)."""
+    """gn against BoxFDDP on Borinot's reaches (same Problem as the paper's, other target)."""
+    from ocp.gauss_newton import solve_gn
     from ocp.vehicles import vehicle_named
 
     vehicle, actuation = vehicle_named("borinot")
     check_models(croc, canonical(vehicle=vehicle, actuation=actuation))
     for N in args.borinot or [50]:
-        pb = canonical(knots=N, vehicle=vehicle, actuation=actuation)
-        results["borinot"].append(bench_problem(croc, pb, args.repeats, args.warmup,
-                                                args.blocks))
-    print(format_rows("Borinot canonical reach (six rotors, 2-joint arm): median time, both "
-                      "stopped by the same KKT certificate", results["borinot"]))
+        for target in BORINOT_TARGETS:
+            pb = canonical(knots=N, vehicle=vehicle, actuation=actuation, target=target)
+            label = f"{N} {target}"
+            ref = solve_gn(pb, max_iter=MAX_ITER)
+            if ref.status != "converged":
+                results["borinot"].append({"N": N, "label": label, "note": (
+                    f"gn does not pass its certificate in {MAX_ITER} iterations "
+                    f"({ref.status}, stationarity {ref.extra['kkt']['stationarity']:.1e}, "
+                    f"cost {ref.cost():.7g})")})
+                continue
+            row = bench_problem(croc, pb, args.repeats, args.warmup, args.blocks)
+            row["label"] = label
+            if "t_ours" in row and abs(row["cost_ours"] - row["cost_croc"]) > (
+                    ACCURACY * row["J_star"]):
+                row.pop("t_ours")            # different optima: no common accuracy
+            results["borinot"].append(row)
+    print(format_rows("Borinot reaches (six rotors, 2-joint arm; N and target in m): median "
+                      "time, both stopped by the same KKT certificate", results["borinot"]))
 
 
 def box_reach(knots: int = 50):

@@ -54,9 +54,51 @@ static void gemm_tn(int m, int n, int k, const double *restrict A, const double 
     }
 }
 
+/* C (16 x n) = A (16 x k) * B (k x n): four columns of C at a time in registers (the
+ * tangent dimension of a free flyer with two joints is 16). */
+static void gemm_nn16(int n, int k, const double *restrict A, const double *restrict B,
+                      double *restrict C) {
+  int j = 0;
+  for (; j + 4 <= n; j += 4) {
+    double c0[16] = {0}, c1[16] = {0}, c2[16] = {0}, c3[16] = {0};
+    const double *b = B + (size_t)j * k;
+    for (int l = 0; l < k; ++l) {
+      const double *a = A + l * 16;
+      const double b0 = b[l], b1 = b[k + l], b2 = b[2 * k + l], b3 = b[3 * k + l];
+      for (int i = 0; i < 16; ++i) {
+        c0[i] += a[i] * b0;
+        c1[i] += a[i] * b1;
+        c2[i] += a[i] * b2;
+        c3[i] += a[i] * b3;
+      }
+    }
+    double *c = C + (size_t)j * 16;
+    for (int i = 0; i < 16; ++i) {
+      c[i] = c0[i];
+      c[16 + i] = c1[i];
+      c[32 + i] = c2[i];
+      c[48 + i] = c3[i];
+    }
+  }
+  for (; j < n; ++j) {
+    double c0[16] = {0};
+    const double *b = B + (size_t)j * k;
+    for (int l = 0; l < k; ++l) {
+      const double *a = A + l * 16;
+      const double b0 = b[l];
+      for (int i = 0; i < 16; ++i) c0[i] += a[i] * b0;
+    }
+    for (int i = 0; i < 16; ++i) C[(size_t)j * 16 + i] = c0[i];
+  }
+}
+
 /* C (m x n) = A (m x k) * B (k x n) */
 static void gemm_nn(int m, int n, int k, const double *restrict A, const double *restrict B,
                     double *restrict C) {
+  if (m == 16) {
+    gemm_nn16(n, k, A, B, C);
+    return;
+  }
   for (int j = 0; j < n; ++j) {
     double *c = C + j * m;
     for (int i = 0; i < m; ++i) c[i] = 0.0;
@@ -86,7 +128,8 @@ int gn_riccati(int N, int nx, int nu, const double *stage, const double *term, d
     const double *qu = qx + nx;
     /* the products run their innermost loop down a contiguous column of length nx
      * (vectorised by gcc): A' is formed once per stage, Qux and K are kept transposed
-     * (measured 0.28 -> 0.18-0.25 ms per recursion at N = 50, nx = 16, nu = 6) */
+     * (with gemm_nn16: 0.19-0.23 -> 0.11 ms per recursion at N = 50, nx = 16, nu = 6,
+     * measured side by side) */
     for (int j = 0; j < nx; ++j)
       for (int i = 0; i < nx; ++i) At[IDX(j, i, nx)] = A[IDX(i, j, nx)];
     gemm_nn(nx, nx, nx, P, A, PA);
@@ -147,16 +190,8 @@ int gn_riccati(int N, int nx, int nu, const double *stage, const double *term, d
     for (int i = 0; i < nu; ++i) rhs[i] = Qu[i];
     chol_solve(nu, Quu, rhs);
     for (int i = 0; i < nu; ++i) kk[i] = -rhs[i];
-    for (int j = 0; j < nx; ++j) {             /* P = Qxx + Qux' K */
-      double *pc = P + j * nx;
-      const double *qc = Qxx + j * nx;
-      for (int r = 0; r < nx; ++r) pc[r] = qc[r];
-      for (int l = 0; l < nu; ++l) {
-        const double kl = K[IDX(l, j, nu)];
-        const double *c = QxuT + l * nx;
-        for (int r = 0; r < nx; ++r) pc[r] += c[r] * kl;
-      }
-    }
+    gemm_nn(nx, nx, nu, QxuT, K, PA);          /* P = Qxx + Qux' K (PA is free again) */
+    for (int i = 0; i < nx * nx; ++i) P[i] = Qxx[i] + PA[i];
     for (int j = 0; j < nx; ++j)             /* symmetrise */
       for (int i = j + 1; i < nx; ++i) {
         double s = 0.5 * (P[IDX(i, j, nx)] + P[IDX(j, i, nx)]);
