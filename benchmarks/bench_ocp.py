@@ -24,8 +24,8 @@ Protocol, all in one run, interleaved per horizon N:
    Ours is ``solve_time_s`` of the Solution (the figure summary.json reports); our
    compiled code is built (or loaded from the cache) before timing.
 4. The command line (``--cli N...``, default 50): ``python -m qm_pin.cli optimize --knots N``
-   in a subprocess per block, its summary.json's ``solve_time_s`` beside the in-process
-   median (same rule, so the same iteration count).
+   in fresh subprocesses (``--cli-runs`` per block), its summary.json's ``solve_time_s``
+   beside the in-process median (same rule, so the same iteration count).
 
 Printed: the machine (CPU model, cores), a table per problem (time, iterations, cost, final
 end-effector error) and the time ratio ours / Crocoddyl.
@@ -229,12 +229,13 @@ def time_ipopt(pb, repeats: int, warmup: int) -> tuple[list[float], object]:
 
 
 def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
-                  ours: str = "gn", cli: bool = False) -> dict:
+                  ours: str = "gn", cli: int = 0) -> dict:
     """Both solvers on one problem, one stopping rule, interleaved timing blocks.
 
     ``ours = 'gn'``: the certificate of ocp.gauss_newton for both (module docstring);
     ``ours = 'ipopt'``: IPOPT solved to tol 1e-10, Crocoddyl timed to the first iteration
-    within ACCURACY of the better cost.  ``cli``: also the command line's solve_time_s.
+    within ACCURACY of the better cost.  ``cli``: also the command line's solve_time_s, that
+    many fresh processes per block.
     """
     import tempfile
 
@@ -280,7 +281,7 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
             if croc_out["iterations"] != k_croc:
                 raise SystemExit(f"Crocoddyl stopped after {croc_out['iterations']} "
                                  f"iterations, not {k_croc}")
-            if cli:
+            for _ in range(cli):
                 s = time_cli(pb.knots, Path(tmp))
                 row["times_cli"].append(s["solve_time_s"])
                 row["iters_cli"].append(s["iterations"])
@@ -389,8 +390,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="also Borinot (six rotors): the reaches of BORINOT_TARGETS at these "
                          "N (default 50; builds the Pinocchio-CasADi generator on first use)")
     ap.add_argument("--cli", nargs="*", type=int, default=[50], metavar="N",
-                    help="canonical N at which to time `python -m qm_pin.cli optimize` too, "
-                         "one run per block (default 50; none: --cli with no N)")
+                    help="canonical N at which to time `python -m qm_pin.cli optimize` too "
+                         "(default 50; none: --cli with no N)")
+    ap.add_argument("--cli-runs", type=int, default=3,
+                    help="command-line runs per timing block (default 3)")
     ap.add_argument("--json", help="also write every figure as JSON")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
@@ -410,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
         for N in args.knots:
             results["canonical"].append(bench_problem(croc, canonical(knots=N), args.repeats,
                                                       args.warmup, args.blocks,
-                                                      cli=N in args.cli))
+                                                      cli=args.cli_runs * (N in args.cli)))
         if args.knots:
             print(format_rows("canonical problem (README): median time of a solve, both "
                               "stopped by the same KKT certificate (stationarity <= 1e-6, "
