@@ -223,7 +223,8 @@ def reach_problem(scenario: dict, target):
 
 
 def _solve_reach(scenario: dict, target) -> tuple[dict, str, str]:
-    """Solve as ``qm-pin optimize`` does (auto: gn, IPOPT after a control bound)."""
+    """Solve as ``qm-pin optimize`` does (auto: gn, IPOPT after gn ends on a control bound
+    or without its certificate)."""
     from ocp import solve
     from ocp.run import EE_TOLERANCE, FEASIBILITY_TOLERANCE, choose_solver
 
@@ -232,7 +233,7 @@ def _solve_reach(scenario: dict, target) -> tuple[dict, str, str]:
     max_iter = int(scenario.get("max_iter", 300))
     name = choose_solver(pb, asked)
     sol = solve(pb, name, max_iter=max_iter)
-    if asked == "auto" and name == "gn" and sol.status == "control_bound_active":
+    if asked == "auto" and name == "gn" and not sol.success:
         sol = solve(pb, "ipopt", warm=sol, max_iter=max_iter)
         name = "ipopt"
     s = sol.summary()
