@@ -58,8 +58,14 @@ from .problem import OcpError, Problem
 from .results import Solution
 from .riccati import RiccatiSolver, stage_length
 
-#: Merit weight nu on the l1 norm of the gaps.
-_GAP_WEIGHT = 1e3
+#: Merit weight nu on the l1 norm of the gaps.  Measured on 21 problems (the canonical one at
+#: N = 10..200, 8 seeded random targets of the paper's vehicle, Borinot with a via-point, with
+#: and without the orientation target, and 6 seeded random Borinot targets): nu = 0.1 gives the
+#: same certified optima as the former 1e3 with fewer or as many iterations on every one
+#: (Borinot: 33 instead of 57 on the canonical reach, 45 / 61 with via-point and orientation)
+#: and no new failure; 0.01-1 behave alike.  The Gauss-Newton step closes the linearised gaps
+#: itself, a large nu only rejected full steps; the certificate, not the merit, decides success.
+_GAP_WEIGHT = 0.1
 #: Smallest line-search step before giving up.
 _MIN_ALPHA = 1e-4
 #: gcc flags of the compiled step: -march=native (FMA) measured 12-14 % faster than -O2

@@ -85,11 +85,10 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)
     notes = []
-    if solver == "auto" and name == "gn" and not sol.success:    # on a bound, or no certificate
+    if solver == "auto" and name == "gn" and not sol.success:
         again = "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
-        why = ("on a control bound" if sol.status == "control_bound_active" else
-               f"without its certificate ({sol.status}, stationarity "
-               f"{sol.extra['kkt']['stationarity']:.1e})")
+        why = ("on a control bound" if sol.status == "control_bound_active"
+               else f"with status '{sol.status}'")
         notes.append(f"gn ended {why}: solved again by {again} from its result")
         sol = solve(pb, again, warm=sol, max_iter=max_iter, method=method)
         name = again

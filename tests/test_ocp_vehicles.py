@@ -110,11 +110,8 @@ def test_generated_vehicle_reach_with_active_thrust_bounds(tilthex, step):
     assert fatrop.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
 
 
-@pytest.mark.parametrize("step", [
-    pytest.param("euler", marks=pytest.mark.xfail(
-        strict=True, reason="measured: gn with semi-implicit Euler on this vehicle creeps "
-                            "(cost 0.35677 after 3000 iterations, IPOPT from there 0.35168)")),
-    "rk4"])
+@pytest.mark.parametrize("step", ["euler", "rk4"])   # Euler: converges since the merit's
+                                                     # gap weight is 0.1 (was 1e3: it crept)
 def test_generated_vehicle_reach_with_gn(tilthex, step):
     """gn (no active bound): converges to a point that IPOPT, started there, keeps.
 
