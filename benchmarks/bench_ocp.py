@@ -262,7 +262,8 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
         row.update(rule=f"cost within {ACCURACY:g} of the better one",
                    iters_ours=ref.iterations)
         if k_croc is None:
-            row["note"] = f"no common accuracy: ours {ref.cost():.7g}, Crocoddyl {min(rec['costs']):.7g}"
+            row["note"] = (f"no common accuracy: ours {ref.cost():.7g}, Crocoddyl "
+                           f"{min(rec['costs']):.7g}")
             return row
     J_star = min(ref.cost(), min(rec["costs"]))
     row.update(J_star=J_star, iters_croc=k_croc)
