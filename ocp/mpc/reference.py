@@ -1,0 +1,162 @@
+"""References of the MPC: an optimal trajectory, or an end-effector target alone.
+
+A reference gives, at any time t >= 0, a state x_ref (q, v), a control u_ref and an
+end-effector position p_ee_ref (m, in I):
+
+* :class:`TrajectoryReference` (an ``ocp`` optimum or its ``trajectory.npz``): states
+  interpolated linearly between the knots (quaternion normalised), controls piecewise
+  constant as the OCP holds them, the end effector linearly between the optimal knots (the
+  optimal path as a polyline); after the final time the final state at rest, the last
+  control, the final end-effector point.
+* :class:`RegulationReference`: the start configuration moved so that its end effector is
+  at the target, at rest, the hover controls; the end effector at the target.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from qm_pin.errors import InputError
+
+from ..model import hover
+from ..problem import Problem
+from ..results import Solution
+
+
+class TrajectoryReference:
+    """An optimal motion as a reference (see module docstring)."""
+
+    kind = "trajectory"
+
+    def __init__(self, t: np.ndarray, X: np.ndarray, U: np.ndarray, ee: np.ndarray,
+                 problem: Problem) -> None:
+        self.t = np.asarray(t, dtype=float)
+        self.X = np.asarray(X, dtype=float).copy()
+        quat = self.X[:, 3:7]
+        for k in range(1, len(quat)):          # one hemisphere (for the interpolation)
+            if quat[k] @ quat[k - 1] < 0:
+                quat[k] *= -1
+        self.U = np.asarray(U, dtype=float)
+        self.ee = np.asarray(ee, dtype=float)
+        self.problem = problem
+        self.t_end = float(self.t[-1])
+        self.knot_dt = float(self.t[1] - self.t[0])
+        self.x_final, self.u_final = _rest_at(problem, self.X[-1], self.ee[-1])
+
+    @classmethod
+    def from_solution(cls, sol: Solution) -> "TrajectoryReference":
+        return cls(sol.t, sol.X, sol.U, sol.ee_position(), sol.problem)
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x_ref (K, nx), u_ref (K, nu), p_ee_ref (K, 3)) at ``times`` (s)."""
+        times = np.asarray(times, dtype=float).ravel()
+        nq = self.problem.vehicle.nq
+        h, N = self.knot_dt, len(self.U)
+        s = np.clip(times / h, 0.0, N)
+        k = np.minimum(np.floor(s).astype(int), N - 1)
+        a = (s - k)[:, None]
+        X = (1 - a) * self.X[k] + a * self.X[k + 1]
+        X[:, 3:7] /= np.linalg.norm(X[:, 3:7], axis=1, keepdims=True)
+        ee = (1 - a) * self.ee[k] + a * self.ee[k + 1]
+        U = self.U[np.minimum(np.floor(times / h + 1e-9).astype(int), N - 1)]
+        after = times >= self.t_end
+        if np.any(after):
+            X[after] = self.x_final
+            U[after] = self.u_final
+            ee[after] = self.ee[-1]
+        del nq
+        return X, U, ee
+
+
+def _rest_at(pb: Problem, x_end: np.ndarray, ee_end: np.ndarray):
+    """A static equilibrium with the end effector at ``ee_end``: level, the final yaw and
+    joint angles, at rest, base placed under the end effector; its hover controls."""
+    from qm_pin.kinematics import R_IB_from_euler
+    from qm_pin.lie import euler_zyx_deg
+
+    import pinocchio as pin
+
+    veh = pb.vehicle
+    x = np.asarray(x_end, dtype=float).copy()
+    yaw = np.radians(euler_zyx_deg(x[None, :veh.nq])[0, 2])
+    R = np.asarray(R_IB_from_euler(0.0, 0.0, yaw), dtype=float)
+    x[3:7] = pin.Quaternion(R).coeffs()
+    x[veh.nq:] = 0.0
+    ee = np.array(veh.ee_position(x[:veh.nq])).ravel()
+    x[0:3] += np.asarray(ee_end) - ee
+    return x, hover_at(pb, x[:veh.nq])
+
+
+def hover_at(pb: Problem, q: np.ndarray) -> np.ndarray:
+    """Controls that hold the vehicle at rest at a level configuration q."""
+    return pb.actuation.hover(pb.vehicle.gravity(q))
+
+
+class RegulationReference:
+    """Hold the end effector at a target (see module docstring)."""
+
+    kind = "regulation"
+
+    def __init__(self, problem: Problem, target) -> None:
+        veh = problem.vehicle
+        self.problem = problem
+        self.target = np.asarray(target, dtype=float).ravel()
+        x = np.asarray(problem.x0, dtype=float).copy()
+        x[veh.nq:] = 0.0
+        ee0 = np.array(veh.ee_position(x[:veh.nq])).ravel()
+        x[0:3] += self.target - ee0
+        self.x_goal = x
+        self.u_goal = hover(veh, problem.actuation)
+        self.t_end = 0.0
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = np.asarray(times).size
+        return (np.tile(self.x_goal, (n, 1)), np.tile(self.u_goal, (n, 1)),
+                np.tile(self.target, (n, 1)))
+
+
+def load_trajectory(path: str | Path, problem: Problem) -> TrajectoryReference:
+    """A ``trajectory.npz`` of ``qm-pin optimize`` as a reference for ``problem``'s vehicle.
+
+    :class:`InputError` (one line) for a missing or unreadable file, a file of another
+    vehicle, or arrays of the wrong shape.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"trajectory file {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read the trajectory file {path}: {exc}") from None
+    need = ("t", "q", "v", "thrust", "joint_torque", "ee_position")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise InputError(f"{path} is not a trajectory of qm-pin optimize: it lacks "
+                         f"{', '.join(missing)}")
+    veh, act = problem.vehicle, problem.actuation
+    name = str(data.get("vehicle", veh.name))
+    sha = str(data.get("urdf_sha256", veh.urdf_sha256))
+    if name != veh.name or sha != veh.urdf_sha256 or "urdf_xml" in data:
+        raise InputError(f"{path} is a trajectory of vehicle '{name}', not of "
+                         f"'{veh.name}' (the MPC runs the paper's vehicle)")
+    t, q, v = data["t"], data["q"], data["v"]
+    K = len(t)
+    if K < 2 or q.shape != (K, veh.nq) or v.shape != (K, veh.nv) or \
+            data["thrust"].shape != (K - 1, act.n_thrusters) or \
+            data["joint_torque"].shape != (K - 1, act.n_joints) or \
+            data["ee_position"].shape != (K, 3):
+        raise InputError(f"{path}: arrays of the wrong shape for vehicle '{veh.name}' (need "
+                         f"t (K,), q (K, {veh.nq}), v (K, {veh.nv}), thrust (K-1, "
+                         f"{act.n_thrusters}), joint_torque (K-1, {act.n_joints}))")
+    arrays = [t, q, v, data["thrust"], data["joint_torque"], data["ee_position"]]
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        raise InputError(f"{path}: the trajectory has non-finite values")
+    dt = np.diff(t)
+    if np.any(dt <= 0) or np.ptp(dt) > 1e-9 * max(1.0, t[-1]) or abs(t[0]) > 1e-12:
+        raise InputError(f"{path}: the times must start at 0 and be evenly spaced")
+    X = np.hstack([q, v])
+    U = np.hstack([data["thrust"], data["joint_torque"]])
+    return TrajectoryReference(t, X, U, data["ee_position"], problem)

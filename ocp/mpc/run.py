@@ -1,0 +1,449 @@
+"""One closed-loop MPC episode on the Pinocchio plant: :func:`run_mpc` (what ``qm-pin mpc`` runs).
+
+Every control period: measure the plant's state (plus seeded noise), update the disturbance
+estimate (:mod:`ocp.mpc.estimator`), shift the plan, one or two Gauss-Newton Riccati
+iterations (:class:`ocp.mpc.solver.RecedingHorizon`), apply u_0 to the plant as rotor speeds
+held over the period (:mod:`ocp.mpc.plant`).  The wall time of each controller step (all of
+it: estimate, shift, reference window, iterations) is recorded; a step slower than the period
+is a deadline miss.  A failed step is logged and the previous plan's control is applied.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from qm_pin import checks as C
+from qm_pin.errors import InfeasibleReferenceError, InputError
+from qm_pin.lie import euler_zyx_deg
+
+from ..problem import Problem
+from . import model as Mo
+from .estimator import DisturbanceEstimator
+from .plant import Noise, Plant, PlantError
+from .reference import RegulationReference, TrajectoryReference
+from .solver import RecedingHorizon
+
+#: Finest plant step and coarsest control period (s).
+MIN_PLANT_DT, MAX_PERIOD = 1e-4, 0.1
+#: Instants (fractions of the episode) whose predicted end-effector horizons are saved.
+SNAPSHOTS = (0.0, 0.25, 0.5, 0.75)
+CONTROL_BOXES = ("actuator", "problem")
+#: A plant state beyond this (m, m/s, rad/s) counts as diverged.
+BLOWUP = 1e3
+
+
+@dataclass(frozen=True)
+class MpcWeights:
+    """Tracking weights (per knot; the terminal ones on x_N).  State error e = (p_I, R, th,
+    v_B, w_B, th_dot) of :func:`ocp.mpc.model.state_error`."""
+
+    position: float = 1e2
+    attitude: float = 10.0
+    joints: float = 10.0
+    linear_velocity: float = 1.0
+    angular_velocity: float = 0.1
+    joint_velocity: float = 0.1
+    thrust: float = 1.0
+    torque: float = 10.0
+    ee: float = 1e4
+    terminal_scale: float = 10.0   #: terminal state weights = this x the running ones
+    ee_terminal: float = 1e5
+
+    def __post_init__(self) -> None:
+        for f in self.__dataclass_fields__:
+            C.number(f, getattr(self, f), 0.0, 1e9)
+
+    def state_vector(self, n_joints: int) -> np.ndarray:
+        return np.r_[[self.position] * 3, [self.attitude] * 3, [self.joints] * n_joints,
+                     [self.linear_velocity] * 3, [self.angular_velocity] * 3,
+                     [self.joint_velocity] * n_joints]
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Options of an episode (times in s).
+
+    period: control period; horizon, knots: the prediction horizon and its knots; step,
+    substeps: the prediction model's integrator per knot ('euler' or 'rk4');
+    iterations: Gauss-Newton iterations per control step; duration: simulated time (None:
+    the reference's final time + ``hold``); plant_dt: the plant's RK4 step; estimator_gain:
+    fraction of the prediction error fed to the disturbance estimate per period (0: off);
+    barrier_mu, barrier_delta: the relaxed log barrier; floor_margin: the MPC keeps the end
+    effector (and the body) this far above their floors; control_box: 'actuator' (the
+    thrusters' and joints' own limits, what the plant saturates at) or 'problem' (the
+    reference problem's bounds, e.g. the demining problem's 1.0-1.8 N planning box).
+    """
+
+    period: float = 0.01
+    horizon: float = 0.5
+    knots: int = 25
+    step: str = "rk4"
+    substeps: int = 1
+    iterations: int = 1
+    duration: float | None = None
+    hold: float = 1.0
+    plant_dt: float = 1e-3
+    estimator_gain: float = 0.3
+    barrier_mu: float = 1e-3
+    barrier_delta: float = 0.005
+    floor_margin: float = 0.003
+    control_box: str = "actuator"
+    weights: MpcWeights = field(default_factory=MpcWeights)
+    compile_c: bool = True
+
+    def __post_init__(self) -> None:
+        C.number("plant_dt", self.plant_dt, MIN_PLANT_DT, 0.01, unit="s")
+        if not (isinstance(self.period, (int, float)) and self.period >= self.plant_dt - 1e-12):
+            raise InputError(f"period must be at least the plant step {self.plant_dt:g} s, "
+                             f"got {self.period}")
+        C.number("period", self.period, self.plant_dt, MAX_PERIOD, unit="s")
+        n_sub = self.period / self.plant_dt
+        if abs(n_sub - round(n_sub)) > 1e-6:
+            raise InputError(f"period must be a whole number of plant steps of "
+                             f"{self.plant_dt:g} s, got {self.period:g} s")
+        C.integer("knots", self.knots, 2, 400)
+        C.number("horizon", self.horizon, 0.0, 10.0, lo_open=True, unit="s")
+        if self.horizon / self.knots < self.period - 1e-12:
+            raise InputError(f"the knot step horizon/knots = {self.horizon / self.knots:g} s "
+                             f"must be at least the period {self.period:g} s")
+        C.choice("step", self.step, ("euler", "rk4"))
+        C.integer("iterations", self.iterations, 1, 20)
+        C.integer("substeps", self.substeps, 1, 10)
+        if self.duration is not None:
+            C.number("duration", self.duration, 0.0, 600.0, lo_open=True, unit="s")
+        C.number("hold", self.hold, 0.0, 600.0, unit="s")
+        C.number("estimator_gain", self.estimator_gain, 0.0, 1.0)
+        C.number("barrier_mu", self.barrier_mu, 0.0, 1e3, lo_open=True)
+        C.number("barrier_delta", self.barrier_delta, 0.0, 1.0, lo_open=True)
+        C.number("floor_margin", self.floor_margin, 0.0, 1.0, unit="m")
+        C.instance("weights", self.weights, MpcWeights)
+        C.choice("control_box", self.control_box, CONTROL_BOXES)
+
+    @property
+    def knot_dt(self) -> float:
+        return self.horizon / self.knots
+
+    @property
+    def n_sub(self) -> int:
+        return int(round(self.period / self.plant_dt))
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("compile_c")
+        return d
+
+
+@dataclass
+class MpcResult:
+    arrays: dict
+    summary: dict
+    log: list[str]
+
+
+def _kinds(pb: Problem) -> tuple[str, ...]:
+    return tuple(k for k in Mo.PATH_KINDS if getattr(pb.bounds, k) is not None)
+
+
+def control_box(cfg: MpcConfig, pb: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """(u_min, u_max) of the MPC (see MpcConfig.control_box)."""
+    return pb.actuation.bounds() if cfg.control_box == "actuator" else pb.control_bounds()
+
+
+def _global(cfg: MpcConfig, pb: Problem, kinds) -> np.ndarray:
+    veh, act = pb.vehicle, pb.actuation
+    GL = Mo.global_layout(veh, act, kinds)
+    w = cfg.weights
+    lb, ub = control_box(cfg, pb)
+    b = pb.bounds
+    beta = {"tilt_max": None if b.tilt_max is None else math.cos(b.tilt_max),
+            "body_floor": None if b.body_floor is None else b.body_floor + cfg.floor_margin,
+            "ee_floor": None if b.ee_floor is None else b.ee_floor + cfg.floor_margin}
+    wx = w.state_vector(veh.n_joints)
+    wu = np.r_[[w.thrust] * act.n_thrusters, [w.torque] * act.n_joints]
+    return GL.pack(dt=cfg.knot_dt, d=np.zeros(Mo.disturbance_size(veh)), w_x=wx, w_u=wu,
+                   w_ee=w.ee, w_x_N=wx * w.terminal_scale, w_ee_N=w.ee_terminal,
+                   u_min=lb, u_max=ub, beta=np.array([beta[k] for k in kinds]),
+                   mu=cfg.barrier_mu, delta=cfg.barrier_delta)
+
+
+def check_reference(reference, pb: Problem, kinds, G: np.ndarray, st,
+                    box: tuple[np.ndarray, np.ndarray]) -> None:
+    """Refuse a reference the controller cannot follow: controls outside the box, a start
+    or a path that violates the problem's tilt or floors (one line, before the run)."""
+    if isinstance(reference, RegulationReference):
+        b = pb.bounds
+        if b.ee_floor is not None and reference.target[2] < b.ee_floor:
+            raise InfeasibleReferenceError(
+                f"end-effector target z = {reference.target[2]:.3f} m is below the floor "
+                f"{b.ee_floor:.3f} m: infeasible reference")
+        return
+    lb, ub = box
+    tol = 1e-6
+    bad = np.argwhere((reference.U < lb - tol) | (reference.U > ub + tol))
+    if bad.size:
+        k, j = bad[0]
+        raise InfeasibleReferenceError(
+            f"reference control {j + 1} = {reference.U[k, j]:.4g} at t = "
+            f"{reference.t[k]:.3f} s is outside the actuator box [{lb[j]:.4g}, {ub[j]:.4g}]: "
+            f"infeasible reference")
+    if kinds:
+        rows = Mo.rows_function(st)
+        G0 = G.copy()
+        GL = Mo.global_layout(pb.vehicle, pb.actuation, kinds)
+        b = pb.bounds
+        G0[GL.slices["beta"]] = [math.cos(b.tilt_max) if k == "tilt_max" else getattr(b, k)
+                                 for k in kinds]
+        for k, x in enumerate(reference.X):
+            g = np.array(rows(x, G0)).ravel()
+            if np.any(g < -1e-6):
+                j = int(np.argmin(g))
+                raise InfeasibleReferenceError(
+                    f"the reference violates {kinds[j]} by {-g[j]:.3g} at t = "
+                    f"{reference.t[k]:.3f} s: infeasible reference")
+
+
+def run_mpc(reference, problem: Problem | None = None, config: MpcConfig = MpcConfig(),
+            plant_error: PlantError = PlantError(), noise: Noise = Noise(),
+            progress=None) -> MpcResult:
+    """Run one episode (see module docstring).
+
+    ``reference``: a :class:`TrajectoryReference`, a :class:`RegulationReference`, an
+    ``ocp`` :class:`~ocp.results.Solution`, or an end-effector target (3 numbers, m, in I:
+    regulation).  ``problem``: the vehicle and the bounds (thrust box, tilt, floors);
+    default the reference's problem (the canonical problem for a target).
+    """
+    from ..canonical import canonical
+    from ..results import Solution
+
+    C.instance("config", config, MpcConfig)
+    C.instance("plant_error", plant_error, PlantError)
+    C.instance("noise", noise, Noise)
+    if isinstance(reference, Solution):
+        reference = TrajectoryReference.from_solution(reference)
+    if not isinstance(reference, (TrajectoryReference, RegulationReference)):
+        target = C.vector("reference", reference, 3)
+        reference = RegulationReference(problem or canonical(), target)
+    pb = problem or reference.problem
+    if pb.vehicle.params is None:
+        raise InputError(f"the MPC plant is the paper's vehicle; '{pb.vehicle.name}' has no "
+                         f"plant in qm_pin.sim")
+    kinds = _kinds(pb)
+    st = Mo.MpcStructure(pb.with_(targets=pb.targets), config.knots, config.step, kinds,
+                         config.substeps)
+    G = _global(config, pb, kinds)
+    check_reference(reference, pb, kinds, G, st, control_box(config, pb))
+    duration = config.duration if config.duration is not None else \
+        max(reference.t_end + config.hold, config.period)
+    n_steps = max(1, int(round(duration / config.period)))
+    return _Episode(reference, pb, config, plant_error, noise, st, G, n_steps).run(progress)
+
+
+class _Episode:
+    def __init__(self, reference, pb, cfg, err, noise, st, G, n_steps) -> None:
+        self.ref, self.pb, self.cfg, self.err, self.noise = reference, pb, cfg, err, noise
+        self.st, self.n_steps = st, n_steps
+        veh, act = pb.vehicle, pb.actuation
+        self.veh, self.act = veh, act
+        self.solver = RecedingHorizon(st, G, cfg.compile_c)
+        self.estimator = DisturbanceEstimator(veh, act, cfg.period, cfg.estimator_gain,
+                                              compile_c=cfg.compile_c)
+        self.plant = Plant(veh.params, err, cfg.n_sub, cfg.plant_dt, cfg.compile_c)
+        self.b_nominal = veh.params.b
+        self.rng = np.random.default_rng(noise.seed)
+        self.rows = Mo.rows_function(st)
+
+    def _window(self, t: float) -> None:
+        N, h = self.cfg.knots, self.cfg.knot_dt
+        X, U, ee = self.ref.sample(t + h * np.arange(N + 1))
+        RL, R = self.solver.RL, self.solver.R
+        R[:, RL.slices["x"]] = X
+        R[:, RL.slices["u"]] = U
+        R[:, RL.slices["ee"]] = ee
+
+    def _measure(self, s: np.ndarray) -> np.ndarray:
+        nq = self.veh.nq
+        x = s[:self.veh.nx].copy()
+        n = self.noise
+        if n.on:
+            from scipy.spatial.transform import Rotation
+
+            x[0:3] += n.position * self.rng.standard_normal(3)
+            dR = Rotation.from_rotvec(n.attitude * self.rng.standard_normal(3))
+            x[3:7] = (Rotation.from_quat(x[3:7]) * dR).as_quat()
+            x[7:nq] += n.joints * self.rng.standard_normal(nq - 7)
+            x[nq:] += n.velocity * self.rng.standard_normal(self.veh.nv)
+        return x
+
+    def _speeds(self, u: np.ndarray) -> np.ndarray:
+        F = np.maximum(u[self.act.thrust], 0.0)
+        return np.sqrt(F / self.b_nominal)
+
+    def run(self, progress=None) -> MpcResult:
+        cfg, veh, act = self.cfg, self.veh, self.act
+        N, n_sub = cfg.knots, cfg.n_sub
+        x_start, u_start, _ = self.ref.sample(np.array([0.0]))
+        X0, U0, _ = self.ref.sample(cfg.knot_dt * np.arange(N + 1))
+        self.solver.initialise(X0, U0[:N])
+        self.plant.reset(x_start[0][:veh.nq], x_start[0][veh.nq:], self._speeds(u_start[0]))
+        K = self.n_steps
+        states = np.zeros((K * n_sub + 1, self.plant.s.size))
+        states[0] = self.plant.s
+        W_rec, tau_rec = np.zeros((K * n_sub, 4)), np.zeros((K * n_sub, act.n_joints))
+        u_rec = np.zeros((K, act.nu))
+        d_rec = np.zeros((K, Mo.disturbance_size(veh)))
+        solve_t, ok_rec, cost = np.zeros(K), np.zeros(K, bool), np.zeros(K)
+        snap_at = sorted({min(K - 1, int(round(f * K))) for f in SNAPSHOTS})
+        snaps_ee, snaps_t = [], []
+        ee_fn = Mo.ee_function(veh).map(N + 1)
+        log: list[str] = []
+        x_prev = u_prev = None
+        status, k_done = "ok", 0
+        fraction = cfg.period / cfg.knot_dt
+        for k in range(K):
+            t = k * cfg.period
+            x_meas = self._measure(self.plant.s)
+            t0 = time.perf_counter()
+            if x_prev is not None:
+                self.solver.set_disturbance(self.estimator.update(x_prev, u_prev, x_meas))
+                self.solver.shift(fraction)
+            self._window(t)
+            info = self.solver.iterate(x_meas, cfg.iterations)
+            u = np.clip(self.solver.U[0], self.solver.lb, self.solver.ub)
+            solve_t[k] = time.perf_counter() - t0
+            ok_rec[k], cost[k] = info.ok, self.solver.cost
+            if not info.ok:
+                log.append(f"t = {t:.3f} s: solver step failed ({info.message}); the previous "
+                           f"plan's control applied")
+            if k in snap_at:
+                snaps_ee.append(np.array(ee_fn(self.solver.X[:, :veh.nq].T)).T)
+                snaps_t.append(t)
+            W = self._speeds(u)
+            traj = self.plant.advance(W, u[act.torque])
+            rows = slice(k * n_sub, (k + 1) * n_sub)
+            states[k * n_sub + 1:(k + 1) * n_sub + 1] = traj
+            W_applied = np.minimum(W, self.plant.W_max)
+            if self.err.motor_lag is not None:
+                W_rec[rows] = np.vstack([states[k * n_sub, 17:21], traj[:-1, 17:21]])
+            else:
+                W_rec[rows] = W_applied
+            tau_rec[rows] = u[act.torque]
+            u_rec[k], d_rec[k] = u, self.estimator.d
+            x_prev, u_prev = x_meas, u
+            k_done = k + 1
+            s = self.plant.s
+            if not np.all(np.isfinite(s)) or np.max(np.abs(s[:veh.nx])) > BLOWUP:
+                status = f"diverged at t = {t + cfg.period:.3f} s"
+                break
+            if progress is not None:
+                progress((k + 1) / K)
+        return self._result(states[:k_done * n_sub + 1], W_rec[:k_done * n_sub],
+                            tau_rec[:k_done * n_sub], u_rec[:k_done], d_rec[:k_done],
+                            solve_t[:k_done], ok_rec[:k_done], cost[:k_done],
+                            snaps_t, snaps_ee, log, status)
+
+    def _result(self, states, W, tau, u, d, solve_t, ok, cost, snaps_t, snaps_ee, log,
+                status) -> MpcResult:
+        cfg, veh = self.cfg, self.veh
+        nq, nx = veh.nq, veh.nx
+        n = len(W)
+        t = np.arange(n) * cfg.plant_dt
+        q, v = states[:n, :nq], states[:n, nq:nx]
+        Xr, _, ee_ref = self.ref.sample(t)
+        ee_fn = Mo.ee_function(veh).map(n) if n else None
+        ee = np.array(ee_fn(q.T)).T if n else np.zeros((0, 3))
+        euler = np.radians(euler_zyx_deg(q)) if n else np.zeros((0, 3))
+        euler_r = np.radians(euler_zyx_deg(Xr)) if n else np.zeros((0, 3))
+        desired = np.column_stack([Xr[:, 0:3], euler_r[:, 2], Xr[:, 7:nq]]) if n else \
+            np.zeros((0, 6))
+        t_c = np.arange(len(solve_t)) * cfg.period
+        arrays = {
+            "t": t, "q": q, "v": v, "rotor_speed": W, "joint_torque": tau,
+            "desired": desired, "attitude_desired": euler_r[:, :2], "euler": euler,
+            "ee_position": ee, "ee_desired": ee_ref,
+            "saturated": (W >= self.plant.W_max - 1e-9) if n else np.zeros(0, bool),
+            "t_control": t_c, "control": u, "disturbance": d, "solve_time_s": solve_t,
+            "solve_ok": ok, "mpc_cost": cost,
+            "horizon_t": np.array(snaps_t), "horizon_ee": np.array(snaps_ee)
+            if snaps_ee else np.zeros((0, cfg.knots + 1, 3)),
+        }
+        summary = self._summary(arrays, status, log)
+        return MpcResult(arrays, summary, log)
+
+    def _summary(self, a: dict, status: str, log: list[str]) -> dict:
+        cfg = self.cfg
+        t = a["t"]
+        err = np.linalg.norm(a["ee_position"] - a["ee_desired"], axis=1)
+        channels = {}
+        actual = np.column_stack([a["q"][:, 0:3], a["euler"][:, 2], a["q"][:, 7:9]]) \
+            if len(t) else np.zeros((0, 6))
+        for j, name in enumerate(("x", "y", "z", "psi", "th1", "th2")):
+            e = actual[:, j] - a["desired"][:, j]
+            if name == "psi":
+                e = (e + np.pi) % (2 * np.pi) - np.pi
+            channels[name] = _stats(e)
+        st = a["solve_time_s"]
+        T = self.ref.t_end
+        motion = t <= T + 1e-9 if T > 0 else np.ones(len(t), bool)
+        hold = ~motion
+        out = {
+            "status": status, "reference": self.ref.kind,
+            "ee_error_m": _stats(err[motion]),
+            "ee_error_hold_m": _stats(err[hold]) if hold.any() else None,
+            "reference_end_s": T, "tracking": channels,
+            "solve_time_ms": {
+                "mean": float(st.mean() * 1e3) if st.size else None,
+                "p50": float(np.percentile(st, 50) * 1e3) if st.size else None,
+                "p99": float(np.percentile(st, 99) * 1e3) if st.size else None,
+                "max": float(st.max() * 1e3) if st.size else None,
+                "deadline_misses": int(np.sum(st > cfg.period)),
+                "control_steps": int(st.size),
+                "iterations_per_step": cfg.iterations,
+                "failed_steps": int(np.sum(~a["solve_ok"])),
+            },
+            "sim_time_s": float(len(t) * cfg.plant_dt),
+            "final_disturbance": a["disturbance"][-1].tolist() if len(a["disturbance"])
+            else None,
+            "max_rotor_speed": float(a["rotor_speed"].max()) if len(t) else None,
+            "saturated_time_s": float(a["saturated"].any(axis=1).sum() * cfg.plant_dt)
+            if len(t) else 0.0,
+            "config": cfg.as_dict(), "plant_error": self.err.as_dict(),
+            "noise": self.noise.as_dict(), "log": log[:50],
+        }
+        if isinstance(self.ref, TrajectoryReference) and len(t):
+            rows = np.searchsorted(t, self.ref.t - 1e-9)
+            okk = rows < len(t)
+            ek = np.linalg.norm(a["ee_position"][rows[okk]] - self.ref.ee[okk], axis=1)
+            out["ee_error_at_knots_m"] = _stats(ek)
+        out["constraints"] = self._margins(a)
+        return out
+
+    def _margins(self, a: dict) -> dict:
+        """Smallest margin of each path bound of the problem over the plant's motion."""
+        kinds = self.st.kinds
+        if not kinds or not len(a["t"]):
+            return {}
+        b = self.pb.bounds
+        G = self.solver.G.copy()
+        GL = self.solver.GL
+        G[GL.slices["beta"]] = [math.cos(b.tilt_max) if k == "tilt_max" else getattr(b, k)
+                                for k in kinds]
+        X = np.hstack([a["q"], a["v"]])
+        rows = np.array(self.rows.map(len(X))(X.T, G)).T
+        out = {}
+        for j, k in enumerate(kinds):
+            m = float(rows[:, j].min())
+            out[k] = {"min_margin": m, "violated": bool(m < 0),
+                      "at_s": float(a["t"][int(np.argmin(rows[:, j]))])}
+        return out
+
+
+def _stats(e: np.ndarray) -> dict:
+    e = np.abs(np.asarray(e, dtype=float))
+    if not e.size:
+        return {"max": None, "rms": None, "final": None}
+    return {"max": float(e.max()), "rms": float(np.sqrt(np.mean(e ** 2))),
+            "final": float(e[-1])}
