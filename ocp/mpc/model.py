@@ -63,8 +63,10 @@ def disturbance_size(vehicle: Vehicle) -> int:
 
 
 def ref_layout(vehicle: Vehicle, act: ThrusterActuation) -> Layout:
-    """Per-knot reference r_k = (x_ref, u_ref, p_ee_ref)."""
-    return Layout("mpc_ref", (("x", vehicle.nx), ("u", act.nu), ("ee", 3)))
+    """Per-knot reference r_k = (x_ref, u_ref, p_ee_ref, s_k): s_k scales the weights of
+    the configuration and control errors (1 along a motion; small after its end, where
+    only the end effector and rest are asked for)."""
+    return Layout("mpc_ref", (("x", vehicle.nx), ("u", act.nu), ("ee", 3), ("scale", 1)))
 
 
 def global_layout(vehicle: Vehicle, act: ThrusterActuation, kinds: tuple[str, ...]) -> Layout:
@@ -167,7 +169,7 @@ class MpcStructure:
     @property
     def key(self) -> str:
         pb = self.problem
-        return repr(("mpc-v1", pb.vehicle.key, pb.actuation, self.knots, self.step,
+        return repr(("mpc-v2", pb.vehicle.key, pb.actuation, self.knots, self.step,
                      self.kinds, self.substeps))
 
 
@@ -177,14 +179,15 @@ def _stage_terms(st: MpcStructure, x, u, r, G, terminal: bool):
     veh, act = pb.vehicle, pb.actuation
     RL, GL = ref_layout(veh, act), global_layout(veh, act, st.kinds)
     x_ref, u_ref, ee_ref = RL.part(r, "x"), RL.part(r, "u"), RL.part(r, "ee")
-    e = state_error(veh, x, x_ref)
+    sc = ca.vertcat(*([ca.sqrt(RL.part(r, "scale"))] * veh.nv), ca.DM.ones(veh.nv))
+    e = sc * state_error(veh, x, x_ref)
     p_ee = veh.ee_position(x[:veh.nq])
     if terminal:
         res = ca.vertcat(ca.sqrt(GL.part(G, "w_x_N")) * e,
                          ca.sqrt(GL.part(G, "w_ee_N")) * (p_ee - ee_ref))
     else:
         res = ca.vertcat(ca.sqrt(GL.part(G, "w_x")) * e,
-                         ca.sqrt(GL.part(G, "w_u")) * (u - u_ref),
+                         ca.sqrt(GL.part(G, "w_u") * RL.part(r, "scale")) * (u - u_ref),
                          ca.sqrt(GL.part(G, "w_ee")) * (p_ee - ee_ref))
     rows = _state_rows(pb, st.kinds, x, GL.part(G, "beta"))
     if not terminal:

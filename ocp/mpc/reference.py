@@ -29,6 +29,8 @@ class TrajectoryReference:
     """An optimal motion as a reference (see module docstring)."""
 
     kind = "trajectory"
+    #: Weight scale of the configuration and control errors after the final time.
+    AFTER_SCALE = 0.01
 
     def __init__(self, t: np.ndarray, X: np.ndarray, U: np.ndarray, ee: np.ndarray,
                  problem: Problem) -> None:
@@ -48,6 +50,10 @@ class TrajectoryReference:
     @classmethod
     def from_solution(cls, sol: Solution) -> "TrajectoryReference":
         return cls(sol.t, sol.X, sol.U, sol.ee_position(), sol.problem)
+
+    def scale(self, times: np.ndarray) -> np.ndarray:
+        """Weight scale s_k of the configuration and control errors (model.ref_layout)."""
+        return np.where(np.asarray(times) >= self.t_end, self.AFTER_SCALE, 1.0)
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x_ref (K, nx), u_ref (K, nu), p_ee_ref (K, 3)) at ``times`` (s)."""
@@ -110,6 +116,9 @@ class RegulationReference:
         self.x_goal = x
         self.u_goal = hover(veh, problem.actuation)
         self.t_end = 0.0
+
+    def scale(self, times: np.ndarray) -> np.ndarray:
+        return np.ones(np.asarray(times).size)
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = np.asarray(times).size

@@ -258,8 +258,10 @@ class _Episode:
 
     def _window(self, t: float) -> None:
         N, h = self.cfg.knots, self.cfg.knot_dt
-        X, U, ee = self.ref.sample(t + h * np.arange(N + 1))
+        times = t + h * np.arange(N + 1)
+        X, U, ee = self.ref.sample(times)
         RL, R = self.solver.RL, self.solver.R
+        R[:, RL.slices["scale"]] = self.ref.scale(times)[:, None]
         R[:, RL.slices["x"]] = X
         R[:, RL.slices["u"]] = U
         R[:, RL.slices["ee"]] = ee
