@@ -31,7 +31,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 #: Sub-command modules, in the order ``qm-pin --help`` lists them.
-COMMANDS = ("urdf", "validate", "simulate", "optimize", "view", "study")
+COMMANDS = ("urdf", "validate", "simulate", "optimize", "mpc", "view", "study")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -51,6 +51,10 @@ class TrajectoryReference:
     def from_solution(cls, sol: Solution) -> "TrajectoryReference":
         return cls(sol.t, sol.X, sol.U, sol.ee_position(), sol.problem)
 
+    def start(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x, u) where an episode starts: the optimum's first state and control."""
+        return self.X[0].copy(), self.U[0].copy()
+
     def scale(self, times: np.ndarray) -> np.ndarray:
         """Weight scale s_k of the configuration and control errors (model.ref_layout)."""
         return np.where(np.asarray(times) >= self.t_end, self.AFTER_SCALE, 1.0)
@@ -116,6 +120,10 @@ class RegulationReference:
         self.x_goal = x
         self.u_goal = hover(veh, problem.actuation)
         self.t_end = 0.0
+
+    def start(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x, u) where an episode starts: the problem's x0, hovering."""
+        return np.asarray(self.problem.x0, dtype=float).copy(), self.u_goal.copy()
 
     def scale(self, times: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(times).size)

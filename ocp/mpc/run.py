@@ -287,10 +287,9 @@ class _Episode:
     def run(self, progress=None) -> MpcResult:
         cfg, veh, act = self.cfg, self.veh, self.act
         N, n_sub = cfg.knots, cfg.n_sub
-        x_start, u_start, _ = self.ref.sample(np.array([0.0]))
-        X0, U0, _ = self.ref.sample(cfg.knot_dt * np.arange(N + 1))
-        self.solver.initialise(X0, U0[:N])
-        self.plant.reset(x_start[0][:veh.nq], x_start[0][veh.nq:], self._speeds(u_start[0]))
+        x_start, u_start = self.ref.start()
+        self.solver.initialise(np.tile(x_start, (N + 1, 1)), np.tile(u_start, (N, 1)))
+        self.plant.reset(x_start[:veh.nq], x_start[veh.nq:], self._speeds(u_start))
         K = self.n_steps
         states = np.zeros((K * n_sub + 1, self.plant.s.size))
         states[0] = self.plant.s

@@ -52,9 +52,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also write the summary as JSON to FILE; '-' prints it on stdout "
                         "instead of the table")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
-    p.add_argument("--track", action="store_true",
-                   help="track the optimal motion in closed loop with the paper's "
-                        "controller on the Pinocchio plant and report the EE error")
+    p.add_argument("--track", nargs="?", const="fl", choices=("fl", "mpc"),
+                   help="track the optimal motion in closed loop on the Pinocchio plant and "
+                        "report the EE error: 'fl' (alone: --track) the paper's controller, "
+                        "'mpc' the model-predictive controller of qm-pin mpc (out/track_mpc)")
     p.add_argument("--xy-feedback", nargs=2, type=arg_float(), metavar=("KP", "KD"),
                    help="with --track: outer X/Y position loop gains (paper: none)")
     other = p.add_argument_group(
@@ -171,7 +172,13 @@ def run(args: argparse.Namespace) -> int:
     s = outcome.solution.summary()
     paths, report = dict(outcome.paths), None
     label = pb.name if pb.vehicle.params is not None else f"{pb.name} ({pb.vehicle.name})"
-    if args.track:
+    if args.track == "mpc":
+        if args.xy_feedback is not None:
+            raise QmPinError("--xy-feedback is a gain of the paper's controller: it needs "
+                             "--track fl")
+        report = _track_mpc(outcome.solution, args.out)
+        paths.update({f"track {k}": p for k, p in report.paths.items()})
+    elif args.track:
         from ocp.tracking import track
 
         report = track(outcome.solution, args.out,
@@ -183,6 +190,28 @@ def run(args: argparse.Namespace) -> int:
     if report is not None and not report.status.startswith("ok"):
         raise QmPinError(f"closed-loop tracking stopped: {report.status}")
     return 0
+
+
+def track_mpc_config():
+    """The MPC options of ``--track mpc``: qm-pin mpc's defaults."""
+    from ocp.mpc import MpcConfig
+
+    return MpcConfig()
+
+
+def _track_mpc(sol, out_dir):
+    """The MPC of :mod:`ocp.mpc` tracking ``sol`` on the nominal plant (out/track_mpc)."""
+    from pathlib import Path
+
+    from ocp.mpc import run_mpc
+    from ocp.mpc.outputs import save_results
+    from ocp.tracking import TrackingReport
+
+    result = run_mpc(sol, config=track_mpc_config())
+    e = result.summary["ee_error_m"]
+    report = TrackingReport(result.summary["status"], e["max"], e["rms"], e["final"])
+    report.paths = save_results(result, Path(out_dir) / "track_mpc", html=False)
+    return report
 
 
 def _print(args: argparse.Namespace, summary: dict, paths: dict, notes=(),

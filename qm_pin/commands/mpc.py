@@ -1,0 +1,196 @@
+"""``qm-pin mpc``: model-predictive control in closed loop on the Pinocchio plant (package ocp.mpc).
+
+The reference: an optimum of ``--problem canonical|demining`` (solved first), a
+``--trajectory trajectory.npz`` of ``qm-pin optimize``, or an end-effector ``--target X Y Z``
+alone (regulation).  Plant errors unknown to the controller: ``--mass-scale``,
+``--inertia-scale``, ``--payload``, ``--b-scale``, ``--motor-lag``; measurement noise
+``--noise``.  Writes results.npz, summary.json, mpc.png/.svg and results.html to ``--out``
+as one set; a diverged episode writes its partial results under their own names and exits
+2.  ``--compare-fl`` runs the paper's controller on the same reference and plant errors too
+and prints a table (also in summary.json under "comparison").
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..checks import arg_float, arg_int, as_option, output_dir
+from ..errors import InputError, QmPinError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("mpc", help="model-predictive control in closed loop (plant, model "
+                                   "error, real-time statistics)",
+                       description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    ref = p.add_argument_group("reference (default: the canonical optimum)")
+    ref.add_argument("--problem", choices=("canonical", "demining"), default="canonical",
+                     help="the optimum to track, and the bounds (tilt, floors) the MPC keeps")
+    ref.add_argument("--trajectory", metavar="NPZ",
+                     help="track this trajectory.npz of qm-pin optimize instead of solving")
+    ref.add_argument("--target", nargs=3, type=arg_float(), metavar=("X", "Y", "Z"),
+                     help="regulation: hold the end effector at this point (m, in I)")
+    mpc = p.add_argument_group("controller")
+    mpc.add_argument("--period", type=arg_float(), default=0.01, help="control period, s")
+    mpc.add_argument("--horizon", type=arg_float(), default=0.5, help="prediction horizon, s")
+    mpc.add_argument("--knots", type=arg_int(), default=25, help="knots of the horizon")
+    mpc.add_argument("--iterations", type=arg_int(), default=1,
+                     help="Gauss-Newton iterations per control step")
+    mpc.add_argument("--step", choices=("euler", "rk4"), default="rk4",
+                     help="the prediction model's integrator per knot")
+    mpc.add_argument("--estimator-gain", type=arg_float(), default=0.3,
+                     help="disturbance estimate: fraction of the prediction error per period "
+                          "(0: off)")
+    mpc.add_argument("--control-box", choices=("actuator", "problem"), default="actuator",
+                     help="thrust/torque limits: the actuators' own, or the problem's bounds")
+    mpc.add_argument("--duration", type=arg_float(),
+                     help="simulated time, s (default: the reference's end + --hold)")
+    mpc.add_argument("--hold", type=arg_float(), default=1.0,
+                     help="time after the reference's end, s")
+    plant = p.add_argument_group("plant errors, unknown to the controller")
+    plant.add_argument("--mass-scale", type=arg_float(), default=1.0)
+    plant.add_argument("--inertia-scale", type=arg_float(), default=1.0)
+    plant.add_argument("--payload", type=arg_float(), default=0.0, help="kg at the EE")
+    plant.add_argument("--b-scale", type=arg_float(), default=1.0,
+                       help="rotor thrust constant b times this")
+    plant.add_argument("--motor-lag", type=arg_float(), help="rotor lag time constant, s")
+    plant.add_argument("--no-saturation", action="store_true",
+                       help="rotor speeds not clipped to [0, W_max]")
+    plant.add_argument("--noise", nargs=4, type=arg_float(), metavar=("POS", "ATT", "JOINT",
+                                                                     "VEL"),
+                       help="measurement noise std: m, rad, rad, m/s and rad/s")
+    plant.add_argument("--seed", type=arg_int(), default=0, help="noise seed")
+    p.add_argument("--compare-fl", action="store_true",
+                   help="also run the paper's FL controller on the same reference and plant")
+    p.add_argument("--out", default="mpc_out", metavar="DIR",
+                   help="output folder (default mpc_out)")
+    p.add_argument("--no-html", action="store_true", help="skip the viewer's HTML page")
+    p.add_argument("--json", metavar="FILE",
+                   help="also write the summary as JSON to FILE; '-' prints it on stdout")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def _config(args):
+    from ocp.mpc import MpcConfig, Noise, PlantError
+
+    try:
+        cfg = MpcConfig(period=args.period, horizon=args.horizon, knots=args.knots,
+                        iterations=args.iterations, step=args.step, duration=args.duration,
+                        hold=args.hold, estimator_gain=args.estimator_gain,
+                        control_box=args.control_box)
+        err = PlantError(mass_scale=args.mass_scale, inertia_scale=args.inertia_scale,
+                         payload=args.payload, b_scale=args.b_scale,
+                         motor_lag=args.motor_lag, saturation=not args.no_saturation)
+        n = args.noise or (0.0, 0.0, 0.0, 0.0)
+        noise = Noise(position=n[0], attitude=n[1], joints=n[2], velocity=n[3],
+                      seed=args.seed)
+    except InputError as exc:
+        raise as_option(exc) from None
+    return cfg, err, noise
+
+
+def run(args: argparse.Namespace) -> int:
+    from ocp import PROBLEMS
+    from ocp.mpc import load_trajectory, run_mpc
+
+    output_dir("--out", args.out)
+    if args.target is not None and args.trajectory:
+        raise QmPinError("give either --trajectory or --target, not both")
+    if args.compare_fl and args.target is not None:
+        raise QmPinError("--compare-fl needs an optimal trajectory (not --target)")
+    cfg, err, noise = _config(args)
+    pb = PROBLEMS[args.problem]()
+    sol = None
+    if args.target is not None:
+        reference = tuple(args.target)
+    elif args.trajectory:
+        reference = load_trajectory(args.trajectory, pb)
+    else:
+        sol = solve_reference(pb)
+        reference = sol
+    result = run_mpc(reference, problem=pb, config=cfg, plant_error=err, noise=noise)
+    extra, fl_curve, table_text = {}, None, None
+    if args.compare_fl:
+        from ocp.mpc.compare import comparison_rows, comparison_table, run_fl
+
+        if sol is None:
+            sol = reference_solution(reference, pb)
+        fl = run_fl(sol, err)
+        rows = comparison_rows(result.summary, fl)
+        extra["comparison"] = rows
+        fl_curve = {"t": fl["t"], "err": fl["err"]}
+        table_text = comparison_table(rows)
+    from ocp.mpc.outputs import save_results
+
+    paths = save_results(result, args.out, html=not args.no_html, fl=fl_curve, extra=extra)
+    _print(args, {**result.summary, **extra}, paths, table_text)
+    if result.summary["status"] != "ok":
+        raise QmPinError(f"the MPC episode stopped: {result.summary['status']} (partial "
+                         f"results in {args.out})")
+    return 0
+
+
+def solve_reference(pb):
+    """The optimum of ``pb`` (solver auto, as qm-pin optimize); QmPinError if not reached."""
+    from ocp.run import choose_solver
+    from ocp.solvers import solve
+
+    name = choose_solver(pb, "auto")
+    sol = solve(pb, name, max_iter=300)
+    if not sol.success and name == "gn":
+        from ocp.csolver import solve_csolver
+
+        sol = solve_csolver(pb, warm=sol)
+    if not sol.success:
+        raise QmPinError(f"the reference optimum of problem '{pb.name}' was not found "
+                         f"({sol.status})")
+    return sol
+
+
+def reference_solution(reference, pb):
+    """An ocp Solution of a loaded trajectory (for the FL comparison)."""
+    from ocp.results import Solution
+
+    n = len(reference.U)
+    return Solution(problem=pb.with_(knots=n, horizon=reference.t_end), X=reference.X,
+                    U=reference.U, horizon=reference.t_end, solver="file", status="loaded",
+                    success=True, iterations=0, solve_time_s=0.0)
+
+
+def _print(args, summary: dict, paths: dict, table_text: str | None) -> None:
+    from ..report import emit_json, files_lines, fmt
+
+    if args.json:
+        written = emit_json(summary, args.json)
+        if written is not None:
+            paths = {**paths, "json": written}
+    if args.quiet or args.json == "-":
+        return
+    print(summary_text(summary))
+    if table_text:
+        print("\nside by side on the same reference and plant (end-effector error over "
+              "[0, T]):")
+        print(table_text)
+    print("\n".join([""] + files_lines(paths)))
+    del fmt
+
+
+def summary_text(s: dict) -> str:
+    """A few lines: status, end-effector errors, solve-time statistics, constraint margins."""
+    e, st = s["ee_error_m"], s["solve_time_ms"]
+    lines = [f"status: {s['status']}  (reference: {s['reference']})",
+             f"end-effector error over the reference: max {e['max'] * 1e3:.3f} mm, rms "
+             f"{e['rms'] * 1e3:.3f} mm, at its end {e['final'] * 1e3:.3f} mm"]
+    h = s.get("ee_error_hold_m")
+    if h:
+        lines.append(f"holding the final point: max {h['max'] * 1e3:.3f} mm, final "
+                     f"{h['final'] * 1e3:.3f} mm")
+    lines.append(f"controller step: mean {st['mean']:.3f} ms, p99 {st['p99']:.3f} ms, max "
+                 f"{st['max']:.3f} ms, {st['deadline_misses']} deadline misses in "
+                 f"{st['control_steps']} steps, {st['iterations_per_step']} iteration(s) "
+                 f"each, {st['failed_steps']} failed")
+    for k, m in s.get("constraints", {}).items():
+        lines.append(f"{k}: smallest margin {m['min_margin']:.4g} "
+                     f"({'VIOLATED' if m['violated'] else 'kept'})")
+    return "\n".join(lines)
