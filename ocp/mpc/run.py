@@ -297,6 +297,7 @@ class _Episode:
         u_rec = np.zeros((K, act.nu))
         d_rec = np.zeros((K, Mo.disturbance_size(veh)))
         solve_t, ok_rec, cost = np.zeros(K), np.zeros(K, bool), np.zeros(K)
+        solve_c = np.zeros(K)
         snap_at = sorted({min(K - 1, int(round(f * K))) for f in SNAPSHOTS})
         snaps_ee, snaps_t = [], []
         ee_fn = Mo.ee_function(veh).map(N + 1)
@@ -307,7 +308,7 @@ class _Episode:
         for k in range(K):
             t = k * cfg.period
             x_meas = self._measure(self.plant.s)
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             if x_prev is not None:
                 self.solver.set_disturbance(self.estimator.update(x_prev, u_prev, x_meas))
                 self.solver.shift(fraction)
@@ -315,6 +316,7 @@ class _Episode:
             info = self.solver.iterate(x_meas, cfg.iterations)
             u = np.clip(self.solver.U[0], self.solver.lb, self.solver.ub)
             solve_t[k] = time.perf_counter() - t0
+            solve_c[k] = time.thread_time() - c0
             ok_rec[k], cost[k] = info.ok, self.solver.cost
             if not info.ok:
                 log.append(f"t = {t:.3f} s: solver step failed ({info.message}); the previous "
@@ -343,10 +345,10 @@ class _Episode:
                 progress((k + 1) / K)
         return self._result(states[:k_done * n_sub + 1], W_rec[:k_done * n_sub],
                             tau_rec[:k_done * n_sub], u_rec[:k_done], d_rec[:k_done],
-                            solve_t[:k_done], ok_rec[:k_done], cost[:k_done],
+                            solve_t[:k_done], solve_c[:k_done], ok_rec[:k_done], cost[:k_done],
                             snaps_t, snaps_ee, log, status)
 
-    def _result(self, states, W, tau, u, d, solve_t, ok, cost, snaps_t, snaps_ee, log,
+    def _result(self, states, W, tau, u, d, solve_t, solve_c, ok, cost, snaps_t, snaps_ee, log,
                 status) -> MpcResult:
         cfg, veh = self.cfg, self.veh
         nq, nx = veh.nq, veh.nx
@@ -367,6 +369,7 @@ class _Episode:
             "ee_position": ee, "ee_desired": ee_ref,
             "saturated": (W >= self.plant.W_max - 1e-9) if n else np.zeros(0, bool),
             "t_control": t_c, "control": u, "disturbance": d, "solve_time_s": solve_t,
+            "solve_cpu_s": solve_c,
             "solve_ok": ok, "mpc_cost": cost,
             "horizon_t": np.array(snaps_t), "horizon_ee": np.array(snaps_ee)
             if snaps_ee else np.zeros((0, cfg.knots + 1, 3)),
@@ -404,6 +407,9 @@ class _Episode:
                 "control_steps": int(st.size),
                 "iterations_per_step": cfg.iterations,
                 "failed_steps": int(np.sum(~a["solve_ok"])),
+                "cpu_mean": float(a["solve_cpu_s"].mean() * 1e3) if st.size else None,
+                "cpu_p99": float(np.percentile(a["solve_cpu_s"], 99) * 1e3) if st.size
+                else None,
             },
             "sim_time_s": float(len(t) * cfg.plant_dt),
             "final_disturbance": a["disturbance"][-1].tolist() if len(a["disturbance"])
