@@ -67,7 +67,7 @@ class DisturbanceEstimator:
 
     def update(self, x_prev: np.ndarray, u: np.ndarray, x_now: np.ndarray) -> np.ndarray:
         """One period's correction; returns the new estimate (a view, do not keep)."""
-        if self.gain == 0.0:
+        if np.all(self.gain == 0.0):
             return self.d
         self._in[0][:], self._in[1][:], self._in[3][:] = x_prev, u, x_now
         self._eval()

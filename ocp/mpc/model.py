@@ -165,12 +165,21 @@ class MpcStructure:
     step: str
     kinds: tuple[str, ...]
     substeps: int = 1
+    #: with step 'rk4': the first ``fine_knots`` knots use RK4, the rest semi-implicit Euler
+    #: (None: all RK4); the near knots decide the first control.
+    fine_knots: int | None = None
+
+    def split(self) -> list[tuple[str, int]]:
+        """(step, number of knots) of the horizon's parts, in order."""
+        if self.step != "rk4" or self.fine_knots is None or self.fine_knots >= self.knots:
+            return [(self.step, self.knots)]
+        return [("rk4", self.fine_knots), ("euler", self.knots - self.fine_knots)]
 
     @property
     def key(self) -> str:
         pb = self.problem
         return repr(("mpc-v2", pb.vehicle.key, pb.actuation, self.knots, self.step,
-                     self.kinds, self.substeps))
+                     self.kinds, self.substeps, self.fine_knots))
 
 
 def _stage_terms(st: MpcStructure, x, u, r, G, terminal: bool):
@@ -221,7 +230,7 @@ def _lq(st: MpcStructure, x, u, r, G, dx, du, terminal: bool):
     return H, g, l
 
 
-def stage_block(st: MpcStructure) -> ca.Function:
+def stage_block(st: MpcStructure, step: str | None = None) -> ca.Function:
     """(x, u, x_next, r, G) -> one riccati.c stage block [A, B, f, Q, S, R, qx, qu, l]."""
     pb = st.problem
     veh, act = pb.vehicle, pb.actuation
@@ -230,7 +239,7 @@ def stage_block(st: MpcStructure) -> ca.Function:
     x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("xn", NX)
     r, G = ca.SX.sym("r", RL.size), ca.SX.sym("G", GL.size)
     dx, du = ca.SX.sym("dx", NDX), ca.SX.sym("du", NU)
-    F = step_function(veh, act, st.step, st.substeps)
+    F = step_function(veh, act, step or st.step, st.substeps)
     d, dt = GL.part(G, "d"), GL.part(G, "dt")
     Fp = F(veh.retract(x, dx), u + du, d, dt)
     F0 = F(x, u, d, dt)
@@ -267,7 +276,12 @@ def evaluate_function(st: MpcStructure) -> ca.Function:
     RL, GL = ref_layout(veh, act), global_layout(veh, act, st.kinds)
     X, U = ca.MX.sym("X", veh.nx, N + 1), ca.MX.sym("U", act.nu, N)
     R, G = ca.MX.sym("R", RL.size, N + 1), ca.MX.sym("G", GL.size)
-    stage = stage_block(st).map(N)(X[:, :N], U, X[:, 1:], R[:, :N], G)
+    parts, k = [], 0
+    for step, n in st.split():
+        parts.append(stage_block(st, step).map(n)(X[:, k:k + n], U[:, k:k + n],
+                                                  X[:, k + 1:k + n + 1], R[:, k:k + n], G))
+        k += n
+    stage = ca.horzcat(*parts)
     term = terminal_block(st)(X[:, N], R[:, N], G)
     return ca.Function("mpc_eval", [X, U, R, G], [ca.densify(stage), ca.densify(term)],
                        ["X", "U", "R", "G"], ["stage", "term"])

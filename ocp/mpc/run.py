@@ -69,7 +69,8 @@ class MpcConfig:
 
     period: control period; horizon, knots: the prediction horizon and its knots; step,
     substeps: the prediction model's integrator per knot ('euler' or 'rk4');
-    iterations: Gauss-Newton iterations per control step; duration: simulated time (None:
+    fine_knots: with step 'rk4', the first knots on RK4 and the rest on semi-implicit Euler
+    (None: all RK4); iterations: Gauss-Newton iterations per control step; duration: simulated time (None:
     the reference's final time + ``hold``); plant_dt: the plant's RK4 step; estimator_gain:
     fraction of the prediction error fed to the disturbance estimate per period (0: off);
     barrier_mu, barrier_delta: the relaxed log barrier; floor_margin: the MPC keeps the end
@@ -83,6 +84,7 @@ class MpcConfig:
     knots: int = 25
     step: str = "rk4"
     substeps: int = 1
+    fine_knots: int | None = 6
     iterations: int = 1
     duration: float | None = None
     hold: float = 1.0
@@ -113,6 +115,8 @@ class MpcConfig:
         C.choice("step", self.step, ("euler", "rk4"))
         C.integer("iterations", self.iterations, 1, 20)
         C.integer("substeps", self.substeps, 1, 10)
+        if self.fine_knots is not None:
+            C.integer("fine_knots", self.fine_knots, 1, self.knots)
         if self.duration is not None:
             C.number("duration", self.duration, 0.0, 600.0, lo_open=True, unit="s")
         C.number("hold", self.hold, 0.0, 600.0, unit="s")
@@ -233,7 +237,7 @@ def run_mpc(reference, problem: Problem | None = None, config: MpcConfig = MpcCo
                          f"plant in qm_pin.sim")
     kinds = _kinds(pb)
     st = Mo.MpcStructure(pb.with_(targets=pb.targets), config.knots, config.step, kinds,
-                         config.substeps)
+                         config.substeps, config.fine_knots)
     G = _global(config, pb, kinds)
     check_reference(reference, pb, kinds, G, st, control_box(config, pb))
     duration = config.duration if config.duration is not None else \

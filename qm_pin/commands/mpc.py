@@ -38,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="Gauss-Newton iterations per control step")
     mpc.add_argument("--step", choices=("euler", "rk4"), default="rk4",
                      help="the prediction model's integrator per knot")
+    mpc.add_argument("--fine-knots", type=arg_int(), default=6,
+                     help="with --step rk4: RK4 on the first knots, semi-implicit Euler on "
+                          "the rest (0: RK4 on all)")
     mpc.add_argument("--estimator-gain", type=arg_float(), default=0.3,
                      help="disturbance estimate: fraction of the prediction error per period "
                           "(0: off)")
@@ -77,6 +80,7 @@ def _config(args):
     try:
         cfg = MpcConfig(period=args.period, horizon=args.horizon, knots=args.knots,
                         iterations=args.iterations, step=args.step, duration=args.duration,
+                        fine_knots=args.fine_knots or None,
                         hold=args.hold, estimator_gain=args.estimator_gain,
                         control_box=args.control_box)
         err = PlantError(mass_scale=args.mass_scale, inertia_scale=args.inertia_scale,
