@@ -22,7 +22,6 @@ body and end-effector floors): the smallest margin of every bound over the plant
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

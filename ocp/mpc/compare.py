@@ -19,11 +19,12 @@ from .plant import PlantError
 from .reference import TrajectoryReference
 
 
-def run_fl(sol: Solution, plant_error: PlantError = PlantError(),
+def run_fl(sol: Solution, plant_error: PlantError | None = None,
            xy_feedback: tuple[float, float] | None = None) -> dict:
     """{"status", "t", "err" (m), "ee_error_m": {max, rms, final}} of the FL controller."""
     from qm_pin.sim import SimConfig, simulate
 
+    plant_error = PlantError() if plant_error is None else plant_error
     reference = OptimalReference(sol)
 
     class _Config(SimConfig):

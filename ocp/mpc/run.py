@@ -70,9 +70,10 @@ class MpcConfig:
     period: control period; horizon, knots: the prediction horizon and its knots; step,
     substeps: the prediction model's integrator per knot ('euler' or 'rk4');
     fine_knots: with step 'rk4', the first knots on RK4 and the rest on semi-implicit Euler
-    (None: all RK4); iterations: Gauss-Newton iterations per control step; duration: simulated time (None:
-    the reference's final time + ``hold``); plant_dt: the plant's RK4 step; estimator_gain:
-    fraction of the prediction error fed to the disturbance estimate per period (0: off);
+    (None: all RK4); iterations: Gauss-Newton iterations per control step;
+    duration: simulated time (None: the reference's final time + ``hold``); plant_dt: the
+    plant's RK4 step; estimator_gain: fraction of the prediction error fed to the
+    disturbance estimate per period (0: off);
     barrier_mu, barrier_delta: the relaxed log barrier; floor_margin: the MPC keeps the end
     effector (and the body) this far above their floors; control_box: 'actuator' (the
     thrusters' and joints' own limits, what the plant saturates at) or 'problem' (the
@@ -210,8 +211,8 @@ def check_reference(reference, pb: Problem, kinds, G: np.ndarray, st,
                     f"{reference.t[k]:.3f} s: infeasible reference")
 
 
-def run_mpc(reference, problem: Problem | None = None, config: MpcConfig = MpcConfig(),
-            plant_error: PlantError = PlantError(), noise: Noise = Noise(),
+def run_mpc(reference, problem: Problem | None = None, config: MpcConfig | None = None,
+            plant_error: PlantError | None = None, noise: Noise | None = None,
             progress=None) -> MpcResult:
     """Run one episode (see module docstring).
 
@@ -223,6 +224,9 @@ def run_mpc(reference, problem: Problem | None = None, config: MpcConfig = MpcCo
     from ..canonical import canonical
     from ..results import Solution
 
+    config = MpcConfig() if config is None else config
+    plant_error = PlantError() if plant_error is None else plant_error
+    noise = Noise() if noise is None else noise
     C.instance("config", config, MpcConfig)
     C.instance("plant_error", plant_error, PlantError)
     C.instance("noise", noise, Noise)
@@ -275,11 +279,8 @@ class _Episode:
         x = s[:self.veh.nx].copy()
         n = self.noise
         if n.on:
-            from scipy.spatial.transform import Rotation
-
             x[0:3] += n.position * self.rng.standard_normal(3)
-            dR = Rotation.from_rotvec(n.attitude * self.rng.standard_normal(3))
-            x[3:7] = (Rotation.from_quat(x[3:7]) * dR).as_quat()
+            x[3:7] = _perturbed_quaternion(x[3:7], n.attitude * self.rng.standard_normal(3))
             x[7:nq] += n.joints * self.rng.standard_normal(nq - 7)
             x[nq:] += n.velocity * self.rng.standard_normal(self.veh.nv)
         return x
@@ -450,6 +451,19 @@ class _Episode:
             out[k] = {"min_margin": m, "violated": bool(m < 0),
                       "at_s": float(a["t"][int(np.argmin(rows[:, j]))])}
         return out
+
+
+def _perturbed_quaternion(quat: np.ndarray, w_B: np.ndarray) -> np.ndarray:
+    """quat * exp(w_B / 2) (x, y, z, w order, Pinocchio's): a rotation w_B (rad) in B."""
+    th = float(np.linalg.norm(w_B))
+    axis = w_B / th if th > 0 else np.zeros(3)
+    b = np.r_[np.sin(th / 2) * axis, np.cos(th / 2)]
+    (x1, y1, z1, w1), (x2, y2, z2, w2) = quat, b
+    out = np.array([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                    w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                    w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+                    w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2])
+    return out / np.linalg.norm(out)
 
 
 def _stats(e: np.ndarray) -> dict:
