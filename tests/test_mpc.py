@@ -156,6 +156,19 @@ def test_cli_tracks_a_trajectory_file_and_compares_with_fl(optimum, tmp_path, ca
     assert "side by side" in capsys.readouterr().out
 
 
+def test_paper_quintics_tracked_with_a_payload(tmp_path):
+    out = tmp_path / "q"
+    assert main(["mpc", "--quintics", "--step", "euler", "--payload", "0.025", "--hold", "0.5",
+                 "--no-html", "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    # measured 0.38 mm max along the quintics, 0.013 mm after the hold (Euler model)
+    assert s["reference"] == "paper quintics" and s["ee_error_m"]["max"] < 1.5e-3
+    assert s["ee_error_hold_m"]["final"] < 2e-4
+    a = np.load(out / "results.npz")
+    assert np.allclose(a["ee_desired"][0], [-0.1, 0.0, -0.25], atol=1e-9)
+    assert np.linalg.norm(a["ee_position"][-1] - a["ee_desired"][-1]) < 5e-4
+
+
 def test_optimize_track_mpc(tmp_path, monkeypatch, capsys):
     from qm_pin.commands import optimize
 

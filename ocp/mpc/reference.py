@@ -10,6 +10,10 @@ end-effector position p_ee_ref (m, in I):
   control, the final end-effector point.
 * :class:`RegulationReference`: the start configuration moved so that its end effector is
   at the target, at rest, the hover controls; the end effector at the target.
+* :class:`QuinticReference`: the paper's scenario (Section IV, :mod:`qm_pin.sim.trajectory`):
+  X, Y, Z, psi, th1, th2 along their quintics, the body level (roll and pitch 0: the MPC
+  picks its own attitude, lightly weighted), velocities from the quintics' derivatives,
+  the hover controls, and the end effector where the forward kinematics put it.
 """
 
 from __future__ import annotations
@@ -177,3 +181,54 @@ def load_trajectory(path: str | Path, problem: Problem) -> TrajectoryReference:
     X = np.hstack([q, v])
     U = np.hstack([data["thrust"], data["joint_torque"]])
     return TrajectoryReference(t, X, U, data["ee_position"], problem)
+
+
+class QuinticReference:
+    """The paper's quintic scenario as an MPC reference (see module docstring)."""
+
+    kind = "paper quintics"
+
+    def __init__(self, problem: Problem, duration: float = 5.0) -> None:
+        from qm_pin.sim.trajectory import paper_reference
+
+        self.problem = problem
+        self.quintics = paper_reference(duration)
+        self.t_end = float(self.quintics.t_end)
+        self.u_goal = hover(problem.vehicle, problem.actuation)
+
+    def _states(self, times: np.ndarray) -> np.ndarray:
+        c = self.quintics.values(times, 0)
+        dc = self.quintics.values(times, 1)
+        veh = self.problem.vehicle
+        X = np.zeros((len(times), veh.nx))
+        psi = c[:, 3]
+        X[:, 0:3] = c[:, 0:3]
+        X[:, 5], X[:, 6] = np.sin(psi / 2), np.cos(psi / 2)      # quaternion (x, y, z, w)
+        X[:, 7:9] = c[:, 4:6]
+        cos, sin = np.cos(psi), np.sin(psi)                       # v_B = R_z(psi)^T p_dot
+        X[:, 9] = cos * dc[:, 0] + sin * dc[:, 1]
+        X[:, 10] = -sin * dc[:, 0] + cos * dc[:, 1]
+        X[:, 11] = dc[:, 2]
+        X[:, 14] = dc[:, 3]                                       # w_B = (0, 0, psi_dot)
+        X[:, 15:17] = dc[:, 4:6]
+        return X
+
+    def start(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._states(np.array([0.0]))[0], self.u_goal.copy()
+
+    def scale(self, times: np.ndarray) -> np.ndarray:
+        return np.ones(np.asarray(times).size)
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        times = np.asarray(times, dtype=float).ravel()
+        X = self._states(times)
+        f = _ee_map(self.problem, len(times))
+        ee = np.array(f(X[:, :self.problem.vehicle.nq].T)).T
+        return X, np.tile(self.u_goal, (len(times), 1)), ee
+
+
+def _ee_map(pb: Problem, n: int):
+    import casadi as ca
+
+    q = ca.SX.sym("q", pb.vehicle.nq)
+    return ca.Function("p_ee", [q], [pb.vehicle.ee_position(q)]).map(n)

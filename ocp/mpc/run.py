@@ -24,7 +24,7 @@ from ..problem import Problem
 from . import model as Mo
 from .estimator import DisturbanceEstimator
 from .plant import Noise, Plant, PlantError
-from .reference import RegulationReference, TrajectoryReference
+from .reference import QuinticReference, RegulationReference, TrajectoryReference
 from .solver import RecedingHorizon
 
 #: Finest plant step and coarsest control period (s).
@@ -179,6 +179,8 @@ def check_reference(reference, pb: Problem, kinds, G: np.ndarray, st,
                     box: tuple[np.ndarray, np.ndarray]) -> None:
     """Refuse a reference the controller cannot follow: controls outside the box, a start
     or a path that violates the problem's tilt or floors (one line, before the run)."""
+    if isinstance(reference, QuinticReference):
+        return
     if isinstance(reference, RegulationReference):
         b = pb.bounds
         if b.ee_floor is not None and reference.target[2] < b.ee_floor:
@@ -232,7 +234,8 @@ def run_mpc(reference, problem: Problem | None = None, config: MpcConfig | None 
     C.instance("noise", noise, Noise)
     if isinstance(reference, Solution):
         reference = TrajectoryReference.from_solution(reference)
-    if not isinstance(reference, (TrajectoryReference, RegulationReference)):
+    if not isinstance(reference, (TrajectoryReference, RegulationReference,
+                                  QuinticReference)):
         target = C.vector("reference", reference, 3)
         reference = RegulationReference(problem or canonical(), target)
     pb = problem or reference.problem

@@ -30,6 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="track this trajectory.npz of qm-pin optimize instead of solving")
     ref.add_argument("--target", nargs=3, type=arg_float(), metavar=("X", "Y", "Z"),
                      help="regulation: hold the end effector at this point (m, in I)")
+    ref.add_argument("--quintics", action="store_true",
+                     help="the paper's scenario: X, Y, Z, psi, th1, th2 along their quintics "
+                          "over 5 s (body level), the end effector where they put it")
     mpc = p.add_argument_group("controller")
     mpc.add_argument("--period", type=arg_float(), default=0.01, help="control period, s")
     mpc.add_argument("--horizon", type=arg_float(), default=0.5, help="prediction horizon, s")
@@ -99,14 +102,20 @@ def run(args: argparse.Namespace) -> int:
     from ocp.mpc import load_trajectory, run_mpc
 
     output_dir("--out", args.out)
-    if args.target is not None and args.trajectory:
-        raise QmPinError("give either --trajectory or --target, not both")
-    if args.compare_fl and args.target is not None:
-        raise QmPinError("--compare-fl needs an optimal trajectory (not --target)")
+    if sum((args.target is not None, bool(args.trajectory), args.quintics)) > 1:
+        raise QmPinError("give one of --trajectory, --target and --quintics")
+    if args.compare_fl and (args.target is not None or args.quintics):
+        raise QmPinError("--compare-fl needs an optimal trajectory (not --target or "
+                         "--quintics; qm-pin simulate runs the paper's controller on the "
+                         "quintics)")
     cfg, err, noise = _config(args)
     pb = PROBLEMS[args.problem]()
     sol = None
-    if args.target is not None:
+    if args.quintics:
+        from ocp.mpc.reference import QuinticReference
+
+        reference = QuinticReference(pb)
+    elif args.target is not None:
         reference = tuple(args.target)
     elif args.trajectory:
         reference = load_trajectory(args.trajectory, pb)
