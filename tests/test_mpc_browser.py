@@ -1,5 +1,5 @@
 """`qm-pin mpc` end to end in a browser: its results.html plays in headless Chromium with the
-robot, the actual end-effector path and the reference path.
+robot, the actual end-effector path, the reference path and the predicted horizons.
 
 Skipped without /usr/bin/chromium unless QM_PIN_REQUIRE_BROWSER=1 (CI), then it fails.
 """
@@ -17,7 +17,8 @@ from qm_pin.viewer.browser import projected_share, seek, wait_for_scene
 
 LINK2 = "/meshcat/pinocchio/visuals/link2_0"
 NODES = ["/meshcat/pinocchio/visuals/base_0", LINK2, "/meshcat/qm_pin/ee_path/<object>",
-         "/meshcat/qm_pin/ee_desired/<object>"]
+         "/meshcat/qm_pin/ee_desired/<object>",
+         "/meshcat/qm_pin/mpc_horizons/0/<object>", "/meshcat/qm_pin/mpc_horizons/3/<object>"]
 
 
 def test_mpc_page_shows_actual_and_reference_paths(tmp_path):

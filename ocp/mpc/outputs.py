@@ -5,7 +5,8 @@ rotor_speed, joint_torque, desired, attitude_desired, euler, ee_position, ee_des
 saturated; at every plant step) plus, per control step, ``t_control``, ``control`` (thrusts
 and joint torques applied), ``disturbance`` (the estimate d), ``solve_time_s``,
 ``solve_ok``, ``mpc_cost``, and the predicted end-effector paths of the plan at a few
-instants, ``horizon_t`` (S,) and ``horizon_ee`` (S, N+1, 3).  Written as one set
+instants, ``horizon_t`` (S,) and ``horizon_ee`` (S, N+1, 3) (also drawn on the viewer
+page).  Written as one set
 (:class:`qm_pin.atomic.OutputSet`); a diverged episode writes ``*.partial.*`` names instead
 (summary status ``failed``), never over an earlier good result.
 """
@@ -77,6 +78,26 @@ def figure(arrays: dict, summary: dict, paths: list[Path], fl: dict | None = Non
         plt.close(fig)
 
 
+#: Colour and radius (m) of the predicted end-effector horizons on the viewer page.
+HORIZON_COLOR, HORIZON_RADIUS = 0xd62728, 0.002
+
+
+def write_page(arrays: dict, path: Path, params=None) -> Path:
+    """The viewer's standalone page (qm_pin.viewer: robot, actual end-effector path, the
+    reference path) plus the plan's predicted end-effector paths at the saved instants
+    (``qm_pin/mpc_horizons/<i>``, thin red tubes)."""
+    from qm_pin.atomic import write_text
+    from qm_pin.viewer import recording_visualizer, show_motion
+    from qm_pin.viewer.scene import draw_line
+
+    vis = recording_visualizer()
+    show_motion(vis, arrays, **({} if params is None else {"params": params}))
+    for i, h in enumerate(arrays["horizon_ee"]):
+        draw_line(vis, f"mpc_horizons/{i}", np.asarray(h), HORIZON_COLOR,
+                  radius=HORIZON_RADIUS)
+    return write_text(path, vis.static_html())
+
+
 def save_results(result, out_dir: str | Path, html: bool = True, params=None,
                  fl: dict | None = None, extra: dict | None = None) -> dict[str, Path]:
     """Write the files of ``result`` (an :class:`ocp.mpc.run.MpcResult`) to ``out_dir``."""
@@ -98,9 +119,6 @@ def save_results(result, out_dir: str | Path, html: bool = True, params=None,
                                                    outs.stage(names["svg"])], fl)
             paths.update(png=outs.final(names["png"]), svg=outs.final(names["svg"]))
             if ok and html:
-                from qm_pin.viewer import export_html
-
-                kw = {} if params is None else {"params": params}
-                export_html(result.arrays, outs.stage(names["html"]), **kw)
+                write_page(result.arrays, outs.stage(names["html"]), params)
                 paths["html"] = outs.final(names["html"])
     return paths
