@@ -100,6 +100,19 @@ def test_a_failed_step_is_logged_and_the_previous_plan_applied(optimum, monkeypa
     assert s["ee_error_m"]["max"] < 5e-3
 
 
+def test_a_plant_that_cannot_hover_ends_failed_with_partial_files(tmp_path, capsys):
+    out = tmp_path / "m"
+    # three times the mass: hover needs ~4.5 N a rotor, the rotors give 3.7 N
+    rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--mass-scale", "3",
+               "--duration", "5", "--out", str(out), "--no-html"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "diverged at t = " in err
+    assert (out / "results.partial.npz").exists() and not (out / "results.npz").exists()
+    s = json.loads((out / "summary.partial.json").read_text())
+    assert s["status"] == "failed" and s["failure"].startswith("diverged")
+
+
 def test_bad_input_one_clear_error(optimum, tmp_path):
     with pytest.raises(InputError, match="period must be at least the plant step"):
         MpcConfig(period=5e-4)

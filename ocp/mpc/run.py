@@ -34,6 +34,8 @@ SNAPSHOTS = (0.0, 0.25, 0.5, 0.75)
 CONTROL_BOXES = ("actuator", "problem")
 #: A plant state beyond this (m, m/s, rad/s) counts as diverged.
 BLOWUP = 1e3
+#: An end effector this far (m) from its reference counts as lost (checked every 10 steps).
+LOST = 1.0
 
 
 @dataclass(frozen=True)
@@ -266,6 +268,7 @@ class _Episode:
         self.b_nominal = veh.params.b
         self.rng = np.random.default_rng(noise.seed)
         self.rows = Mo.rows_function(st)
+        self.ee_one = Mo.ee_function(veh)
 
     def _window(self, t: float) -> None:
         N, h = self.cfg.knots, self.cfg.knot_dt
@@ -349,6 +352,14 @@ class _Episode:
             if not np.all(np.isfinite(s)) or np.max(np.abs(s[:veh.nx])) > BLOWUP:
                 status = f"diverged at t = {t + cfg.period:.3f} s"
                 break
+            if k % 10 == 9:
+                ee_now = np.array(self.ee_one(s[:veh.nq])).ravel()
+                gap = float(np.linalg.norm(ee_now - self.ref.sample(
+                    np.array([t + cfg.period]))[2][0]))
+                if gap > LOST:
+                    status = (f"diverged at t = {t + cfg.period:.3f} s: the end effector is "
+                              f"{gap:.2f} m from its reference")
+                    break
             if progress is not None:
                 progress((k + 1) / K)
         return self._result(states[:k_done * n_sub + 1], W_rec[:k_done * n_sub],
