@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 
 import casadi as ca
-import numpy as np
 
 from qm_pin.sim.layout import Layout
 
@@ -320,6 +319,3 @@ def mass_matrix_function(vehicle: Vehicle) -> ca.Function:
     Minv = ca.substitute(Minv, ca.vertcat(v, tau), ca.DM.zeros(2 * vehicle.nv))
     return ca.Function("Minv", [q], [Minv])
 
-
-def zeros_like_global(GL: Layout) -> np.ndarray:
-    return np.zeros(GL.size)

@@ -66,7 +66,6 @@ class TrajectoryReference:
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x_ref (K, nx), u_ref (K, nu), p_ee_ref (K, 3)) at ``times`` (s)."""
         times = np.asarray(times, dtype=float).ravel()
-        nq = self.problem.vehicle.nq
         h, N = self.knot_dt, len(self.U)
         s = np.clip(times / h, 0.0, N)
         k = np.minimum(np.floor(s).astype(int), N - 1)
@@ -80,7 +79,6 @@ class TrajectoryReference:
             X[after] = self.x_final
             U[after] = self.u_final
             ee[after] = self.ee[-1]
-        del nq
         return X, U, ee
 
 

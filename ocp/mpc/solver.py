@@ -107,7 +107,7 @@ class RecedingHorizon:
     def shift(self, fraction: float) -> None:
         """Move the plan ``fraction`` of a knot step forward in time (0 < fraction <= 1);
         the last knot holds its state and control."""
-        X, U, nq = self.X, self.U, self.nq
+        X, U = self.X, self.U
         s = fraction
         if s >= 1.0 - 1e-12:
             X[:-1] = X[1:].copy()
@@ -117,7 +117,6 @@ class RecedingHorizon:
         U[:-1] = (1 - s) * U[:-1] + s * U[1:]
         quat = X[:, 3:7]
         quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-        del nq
 
     # ------------------------------------------------------------------ one control step
     def iterate(self, x0: np.ndarray, iterations: int) -> StepInfo:

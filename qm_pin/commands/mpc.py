@@ -172,7 +172,7 @@ def reference_solution(reference, pb):
 
 
 def _print(args, summary: dict, paths: dict, table_text: str | None) -> None:
-    from ..report import emit_json, files_lines, fmt
+    from ..report import emit_json, files_lines
 
     if args.json:
         written = emit_json(summary, args.json)
@@ -186,7 +186,6 @@ def _print(args, summary: dict, paths: dict, table_text: str | None) -> None:
               "[0, T]):")
         print(table_text)
     print("\n".join([""] + files_lines(paths)))
-    del fmt
 
 
 def summary_text(s: dict) -> str:
