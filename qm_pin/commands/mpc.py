@@ -47,6 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.add_argument("--estimator-gain", type=arg_float(), default=0.3,
                      help="disturbance estimate: fraction of the prediction error per period "
                           "(0: off)")
+    mpc.add_argument("--ee-weight", type=arg_float(), default=1e4,
+                     help="end-effector weight per knot, 1/m^2 (x10 at the last knot); "
+                          "higher tracks tighter but is less robust to an unmodelled motor "
+                          "lag (docs/mpc.md)")
     mpc.add_argument("--control-box", choices=("actuator", "problem"), default="actuator",
                      help="thrust/torque limits: the actuators' own, or the problem's bounds")
     mpc.add_argument("--duration", type=arg_float(),
@@ -78,10 +82,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _config(args):
-    from ocp.mpc import MpcConfig, Noise, PlantError
+    from ocp.mpc import MpcConfig, MpcWeights, Noise, PlantError
 
     try:
-        cfg = MpcConfig(period=args.period, horizon=args.horizon, knots=args.knots,
+        weights = MpcWeights(ee=args.ee_weight, ee_terminal=10 * args.ee_weight)
+        cfg = MpcConfig(weights=weights, period=args.period, horizon=args.horizon, knots=args.knots,
                         iterations=args.iterations, step=args.step, duration=args.duration,
                         fine_knots=args.fine_knots or None,
                         hold=args.hold, estimator_gain=args.estimator_gain,
