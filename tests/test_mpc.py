@@ -101,16 +101,22 @@ def test_a_failed_step_is_logged_and_the_previous_plan_applied(optimum, monkeypa
 
 
 def test_a_plant_that_cannot_hover_ends_failed_with_partial_files(tmp_path, capsys):
+    from qm_pin.params import TABLE_II
+
     out = tmp_path / "m"
-    # three times the mass: hover needs ~4.5 N a rotor, the rotors give 3.7 N
-    rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--mass-scale", "3",
-               "--duration", "5", "--out", str(out), "--no-html"])
+    # a body three times heavier (the plant's TOML) and all masses 1.2 x: hover needs more
+    # than the rotors' 3.7 N
+    TABLE_II.replace(m=3 * TABLE_II.m).to_toml(tmp_path / "heavy.toml")
+    rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--plant-params",
+               str(tmp_path / "heavy.toml"), "--mass-scale", "1.2", "--duration", "5",
+               "--out", str(out), "--no-html"])
     assert rc == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "diverged at t = " in err
     assert (out / "results.partial.npz").exists() and not (out / "results.npz").exists()
     s = json.loads((out / "summary.partial.json").read_text())
     assert s["status"] == "failed" and s["failure"].startswith("diverged")
+    assert s["plant_error"]["base"]["m"] == pytest.approx(3 * TABLE_II.m)
 
 
 def test_bad_input_one_clear_error(optimum, tmp_path):

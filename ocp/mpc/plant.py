@@ -36,9 +36,12 @@ class PlantError:
     mass_scale: every mass (body and links) times this; inertia_scale: every inertia
     (body, and the links through their masses) times this; payload: kg at the end effector;
     b_scale: the rotor thrust constant times this (drag constant unchanged); motor_lag: s
-    (first-order rotor-speed lag) or None; saturation: rotor speeds clipped to [0, W_max].
+    (first-order rotor-speed lag) or None; saturation: rotor speeds clipped to [0, W_max];
+    base: the plant's parameters before the scales (``--plant-params TOML``, as
+    ``qm-pin simulate``'s), default the controller's.
     """
 
+    base: Params | None = None   #: the plant's own parameters (None: the controller's)
     mass_scale: float = 1.0
     inertia_scale: float = 1.0
     payload: float = 0.0
@@ -47,6 +50,8 @@ class PlantError:
     saturation: bool = True
 
     def __post_init__(self) -> None:
+        if self.base is not None:
+            C.instance("base", self.base, Params, "a qm_pin.params.Params")
         C.number("mass_scale", self.mass_scale, 0.1, 10.0)
         C.number("inertia_scale", self.inertia_scale, 0.1, 10.0)
         C.number("payload", self.payload, 0.0, 10.0, unit="kg")
@@ -56,13 +61,15 @@ class PlantError:
         C.flag("saturation", self.saturation)
 
     def params(self, p: Params) -> Params:
-        """The plant's parameters from the controller's ``p``."""
+        """The plant's parameters from the controller's ``p`` (or ``base``)."""
+        p = p if self.base is None else self.base
         s, i = self.mass_scale, self.inertia_scale
         return p.replace(m=p.m * s, m0=p.m0 * s, m1=p.m1 * s, m2=p.m2 * s,
                          Ix=p.Ix * s * i, Iy=p.Iy * s * i, Iz=p.Iz * s * i, b=p.b * self.b_scale)
 
     def as_dict(self) -> dict:
-        return {"mass_scale": self.mass_scale, "inertia_scale": self.inertia_scale,
+        return {"base": None if self.base is None else self.base.as_dict(),
+                "mass_scale": self.mass_scale, "inertia_scale": self.inertia_scale,
                 "payload_kg": self.payload, "b_scale": self.b_scale,
                 "motor_lag_s": self.motor_lag, "saturation": self.saturation}
 

@@ -58,6 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.add_argument("--hold", type=arg_float(), default=1.0,
                      help="time after the reference's end, s")
     plant = p.add_argument_group("plant errors, unknown to the controller")
+    plant.add_argument("--plant-params", metavar="TOML",
+                       help="the plant's parameters (masses, inertias, lengths, rotor "
+                            "constants; default Table II), before the scales below")
     plant.add_argument("--mass-scale", type=arg_float(), default=1.0)
     plant.add_argument("--inertia-scale", type=arg_float(), default=1.0)
     plant.add_argument("--payload", type=arg_float(), default=0.0, help="kg at the EE")
@@ -84,6 +87,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _config(args):
     from ocp.mpc import MpcConfig, MpcWeights, Noise, PlantError
 
+    from ..params import Params
+
+    base = Params.from_toml(args.plant_params) if args.plant_params else None
     try:
         weights = MpcWeights(ee=args.ee_weight, ee_terminal=10 * args.ee_weight)
         cfg = MpcConfig(weights=weights, period=args.period, horizon=args.horizon, knots=args.knots,
@@ -91,7 +97,7 @@ def _config(args):
                         fine_knots=args.fine_knots or None,
                         hold=args.hold, estimator_gain=args.estimator_gain,
                         control_box=args.control_box)
-        err = PlantError(mass_scale=args.mass_scale, inertia_scale=args.inertia_scale,
+        err = PlantError(base=base, mass_scale=args.mass_scale, inertia_scale=args.inertia_scale,
                          payload=args.payload, b_scale=args.b_scale,
                          motor_lag=args.motor_lag, saturation=not args.no_saturation)
         n = args.noise or (0.0, 0.0, 0.0, 0.0)
