@@ -5,9 +5,10 @@ b -5 %; a 20 ms motor lag; and with measurement noise), on the canonical optimum
 (``qm-pin optimize``, 2 s, 50 knots of 40 ms):
 
 * FL: the paper's controller (``--track fl``) on the Pinocchio plant with the same errors;
-* MPC: ``qm-pin mpc``'s defaults (RK4 prediction model, 25 knots of 20 ms = 0.5 s horizon,
-  1 Gauss-Newton iteration per 10 ms control step, disturbance estimate), then 1 s holding
-  the final point.
+* MPC: ``qm-pin mpc``'s defaults (25 knots of 20 ms = 0.5 s horizon, RK4 on the first 6,
+  1 Gauss-Newton iteration per 10 ms control step, disturbance estimate, end-effector weight
+  1e5 along the motion and 1e4 holding), then 1 s holding the final point; and rows with
+  other options (the end-effector weight 1e4 throughout, noise, 2 iterations, Euler).
 
 Both end-effector errors against the optimal path (linear between the knots) at every 1 ms
 plant step of [0, T]; "hold final" is the error after the 1 s hold (offset-free tracking).
@@ -84,7 +85,14 @@ def main() -> int:
     for name, err in plants.items():
         fl = run_fl(sol, err)
         rows.append(row(name, fl, run_mpc(sol, config=cfg, plant_error=err)))
+    from ocp.mpc import MpcWeights
+
+    soft = MpcConfig(weights=MpcWeights(ee=1e4, ee_terminal=1e5))
+    rows.append(row("motor lag 20 ms, ee weight 1e4", None,
+                    run_mpc(sol, config=soft, plant_error=PLANTS["motor lag 20 ms"])))
     err = PLANTS["mass +10 % & payload 25 g"]
+    rows.append(row("mass & payload, ee weight 1e4", None,
+                    run_mpc(sol, config=soft, plant_error=err)))
     rows.append(row("mass & payload, noise", None,
                     run_mpc(sol, config=cfg, plant_error=err, noise=NOISE)))
     rows.append(row("mass & payload, 2 iterations", None,

@@ -38,8 +38,8 @@ def episode(optimum):
 def test_tracks_the_optimum_under_model_error_offset_free(optimum, episode):
     s = episode.summary
     assert s["status"] == "ok" and s["solve_time_ms"]["failed_steps"] == 0
-    # measured 4.3 mm max over [0, T] with 10 % mass error, 25 g payload, noise
-    assert s["ee_error_m"]["max"] < 6e-3
+    # measured 3.3 mm max over [0, T] with 10 % mass error, 25 g payload, noise
+    assert s["ee_error_m"]["max"] < 5e-3
     # offset-free: holding the final point, 0.08 mm after 1 s
     assert s["ee_error_hold_m"]["final"] < 5e-4
     # the estimate found the payload's and the extra mass's weight (force along -Z in I)
@@ -56,7 +56,7 @@ def test_tracks_the_optimum_under_model_error_offset_free(optimum, episode):
 def test_without_the_estimate_the_payload_leaves_a_steady_error(optimum, episode):
     r = run_mpc(optimum, config=MpcConfig(estimator_gain=0.0, **FAST), plant_error=ERROR,
                 noise=NOISE)
-    # measured 4.1 mm final without the estimate against 0.08 mm with it
+    # measured 3.6 mm final without the estimate against 0.08 mm with it
     assert r.summary["ee_error_hold_m"]["final"] > 2e-3
     assert r.summary["ee_error_hold_m"]["final"] > 10 * \
         episode.summary["ee_error_hold_m"]["final"]
@@ -169,7 +169,7 @@ def test_cli_tracks_a_trajectory_file_and_compares_with_fl(optimum, tmp_path, ca
     assert rc == 0
     s = json.loads((tmp_path / "m" / "summary.json").read_text())
     fl, mpc = s["comparison"]
-    # measured on the nominal plant: FL 50.6 mm, MPC 3.4 mm (Euler model)
+    # measured on the nominal plant: FL 50.6 mm, MPC 2.5 mm (Euler model)
     assert fl["controller"].startswith("FL") and fl["ee_max_mm"] > 20
     assert mpc["ee_max_mm"] < 5 and mpc["ee_max_mm"] < fl["ee_max_mm"] / 5
     assert "side by side" in capsys.readouterr().out
@@ -180,7 +180,7 @@ def test_paper_quintics_tracked_with_a_payload(tmp_path):
     assert main(["mpc", "--quintics", "--step", "euler", "--payload", "0.025", "--hold", "0.5",
                  "--no-html", "--quiet", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
-    # measured 0.38 mm max along the quintics, 0.013 mm after the hold (Euler model)
+    # measured 0.32 mm max along the quintics, 0.013 mm after the hold (Euler model)
     assert s["reference"] == "paper quintics" and s["ee_error_m"]["max"] < 1.5e-3
     assert s["ee_error_hold_m"]["final"] < 2e-4
     a = np.load(out / "results.npz")

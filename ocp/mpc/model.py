@@ -62,10 +62,12 @@ def disturbance_size(vehicle: Vehicle) -> int:
 
 
 def ref_layout(vehicle: Vehicle, act: ThrusterActuation) -> Layout:
-    """Per-knot reference r_k = (x_ref, u_ref, p_ee_ref, s_k): s_k scales the weights of
-    the configuration and control errors (1 along a motion; small after its end, where
-    only the end effector and rest are asked for)."""
-    return Layout("mpc_ref", (("x", vehicle.nx), ("u", act.nu), ("ee", 3), ("scale", 1)))
+    """Per-knot reference r_k = (x_ref, u_ref, p_ee_ref, s_k, f_k): s_k scales the weights
+    of the configuration and control errors (1 along a motion; small after its end, where
+    only the end effector and rest are asked for), f_k those of the end effector (1 along
+    a motion, ee_hold / ee while holding a point)."""
+    return Layout("mpc_ref", (("x", vehicle.nx), ("u", act.nu), ("ee", 3), ("scale", 1),
+                              ("ee_factor", 1)))
 
 
 def global_layout(vehicle: Vehicle, act: ThrusterActuation, kinds: tuple[str, ...]) -> Layout:
@@ -177,7 +179,7 @@ class MpcStructure:
     @property
     def key(self) -> str:
         pb = self.problem
-        return repr(("mpc-v2", pb.vehicle.key, pb.actuation, self.knots, self.step,
+        return repr(("mpc-v3", pb.vehicle.key, pb.actuation, self.knots, self.step,
                      self.kinds, self.substeps, self.fine_knots))
 
 
@@ -192,11 +194,13 @@ def _stage_terms(st: MpcStructure, x, u, r, G, terminal: bool):
     p_ee = veh.ee_position(x[:veh.nq])
     if terminal:
         res = ca.vertcat(ca.sqrt(GL.part(G, "w_x_N")) * e,
-                         ca.sqrt(GL.part(G, "w_ee_N")) * (p_ee - ee_ref))
+                         ca.sqrt(GL.part(G, "w_ee_N") * RL.part(r, "ee_factor"))
+                         * (p_ee - ee_ref))
     else:
         res = ca.vertcat(ca.sqrt(GL.part(G, "w_x")) * e,
                          ca.sqrt(GL.part(G, "w_u") * RL.part(r, "scale")) * (u - u_ref),
-                         ca.sqrt(GL.part(G, "w_ee")) * (p_ee - ee_ref))
+                         ca.sqrt(GL.part(G, "w_ee") * RL.part(r, "ee_factor"))
+                         * (p_ee - ee_ref))
     rows = _state_rows(pb, st.kinds, x, GL.part(G, "beta"))
     if not terminal:
         lo, hi = GL.part(G, "u_min"), GL.part(G, "u_max")

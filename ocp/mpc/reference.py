@@ -63,6 +63,10 @@ class TrajectoryReference:
         """Weight scale s_k of the configuration and control errors (model.ref_layout)."""
         return np.where(np.asarray(times) >= self.t_end, self.AFTER_SCALE, 1.0)
 
+    def moving(self, times: np.ndarray) -> np.ndarray:
+        """True where the reference moves (before its final time), False where it holds."""
+        return np.asarray(times) < self.t_end
+
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x_ref (K, nx), u_ref (K, nu), p_ee_ref (K, 3)) at ``times`` (s)."""
         times = np.asarray(times, dtype=float).ravel()
@@ -129,6 +133,9 @@ class RegulationReference:
 
     def scale(self, times: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(times).size)
+
+    def moving(self, times: np.ndarray) -> np.ndarray:
+        return np.zeros(np.asarray(times).size, bool)
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = np.asarray(times).size
@@ -216,6 +223,9 @@ class QuinticReference:
 
     def scale(self, times: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(times).size)
+
+    def moving(self, times: np.ndarray) -> np.ndarray:
+        return np.asarray(times) < self.t_end
 
     def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         times = np.asarray(times, dtype=float).ravel()

@@ -51,9 +51,10 @@ class MpcWeights:
     joint_velocity: float = 0.1
     thrust: float = 1.0
     torque: float = 10.0
-    ee: float = 1e4
+    ee: float = 1e5                #: along a motion, 1/m^2 per knot
     terminal_scale: float = 10.0   #: terminal state weights = this x the running ones
-    ee_terminal: float = 1e5
+    ee_terminal: float = 1e6       #: along a motion, at x_N
+    ee_hold: float = 1e4           #: holding a point (after a motion, regulation)
 
     def __post_init__(self) -> None:
         for f in self.__dataclass_fields__:
@@ -276,6 +277,9 @@ class _Episode:
         X, U, ee = self.ref.sample(times)
         RL, R = self.solver.RL, self.solver.R
         R[:, RL.slices["scale"]] = self.ref.scale(times)[:, None]
+        w = self.cfg.weights
+        R[:, RL.slices["ee_factor"]] = np.where(self.ref.moving(times), 1.0,
+                                                w.ee_hold / max(w.ee, 1e-300))[:, None]
         R[:, RL.slices["x"]] = X
         R[:, RL.slices["u"]] = U
         R[:, RL.slices["ee"]] = ee

@@ -47,10 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.add_argument("--estimator-gain", type=arg_float(), default=0.3,
                      help="disturbance estimate: fraction of the prediction error per period "
                           "(0: off)")
-    mpc.add_argument("--ee-weight", type=arg_float(), default=1e4,
-                     help="end-effector weight per knot, 1/m^2 (x10 at the last knot); "
-                          "higher tracks tighter but is less robust to an unmodelled motor "
-                          "lag (docs/mpc.md)")
+    mpc.add_argument("--ee-weight", type=arg_float(), default=1e5,
+                     help="end-effector weight per knot along a motion, 1/m^2 (x10 at the "
+                          "last knot; 1e4 while holding a point); 1e4 is more robust to an "
+                          "unmodelled motor lag (docs/mpc.md)")
     mpc.add_argument("--control-box", choices=("actuator", "problem"), default="actuator",
                      help="thrust/torque limits: the actuators' own, or the problem's bounds")
     mpc.add_argument("--duration", type=arg_float(),
