@@ -36,8 +36,10 @@ class Outcome:
 
 
 def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
-    """'auto': gn when it supports the problem, else csolver, else IPOPT (both shooting
-    solvers need method 'shooting'; collocation goes to IPOPT)."""
+    """'auto': gn when it supports the problem (fixed time, no state or path bound, no
+    stationary end; :func:`optimize` hands over to csolver when gn ends on a control
+    bound), else csolver (every fixed-time shooting problem of any vehicle), else IPOPT
+    (collocation, free final time)."""
     if solver != "auto":
         return solver
     if method != "shooting":
@@ -45,6 +47,26 @@ def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
     if supports(pb):
         return "gn"
     return "csolver" if csolver_supports(pb) else "ipopt"
+
+
+def state_bounds_on(pb: Problem) -> list[str]:
+    """The bounds of ``pb`` that gn cannot hold (state, path and end constraints)."""
+    b = pb.bounds
+    names = [n for n in ("tilt_max", "body_floor", "ee_floor", "joint_min", "joint_max")
+             if getattr(b, n) is not None]
+    return names + (["stationary_final"] if pb.stationary_final else [])
+
+
+def _refuse_gn(pb: Problem) -> None:
+    """One line naming the bounds that --solver gn cannot hold, and where to go."""
+    on = state_bounds_on(pb)
+    if pb.free_time:
+        raise OcpError("the gn solver needs a fixed final time: use --solver ipopt for "
+                       "--free-time")
+    if on:
+        raise OcpError(f"the gn solver holds control bounds only, and this problem has "
+                       f"{', '.join(on)}: use --solver csolver or auto (the constrained "
+                       f"Riccati solver; ipopt and fatrop take them too)")
 
 
 #: Ceiling of the iterations of one solve.
@@ -81,7 +103,9 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
         if name != "csolver":
             raise OcpError(f"--hard-target needs --solver csolver (or auto), not {name}")
         kwargs["hard_target"] = True
-    if name != "gn":
+    if name == "gn":
+        _refuse_gn(pb)
+    else:
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)
     notes = []

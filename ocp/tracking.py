@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .lie import BASE_NQ, BASE_NV
 from .plots import euler_zyx_deg
 from .results import Solution
 from .smooth import MAX_ORDER, SplineChannel
@@ -29,12 +30,14 @@ class OptimalReference:
         t, q, v = sol.t, sol.q, sol.v
         h = float(t[1] - t[0])
         psi = np.unwrap(np.radians(euler_zyx_deg(q)[:, 2]))
-        samples = np.column_stack([q[:, 0], q[:, 1], q[:, 2], psi, q[:, 7], q[:, 8]])
+        veh = sol.problem.vehicle       # the paper's: two joints (track() checks it)
+        joints_v = slice(BASE_NV, veh.nv)
+        samples = np.column_stack([q[:, 0:3], psi, q[:, veh.joint_q]])
         rates = np.column_stack([_inertial_velocity(q, v), _yaw_rate(samples[:, 3], h),
-                                 v[:, 6], v[:, 7]])
+                                 v[:, joints_v]])
         intervals = max(2, int(round((t[-1] - t[0]) / (smoothing * h))))
         self._channels = [SplineChannel(t, samples[:, j], rates[:, j], intervals)
-                          for j in range(6)]
+                          for j in range(len(CHANNELS))]
         self.t_end_value = float(t[-1])
 
     @property
@@ -55,7 +58,7 @@ class OptimalReference:
     def jets(self, t, side: str = "right") -> np.ndarray:
         """Derivatives 0..5 of every channel: ``(len(t), 6, 6)`` (``side``: unused, C4)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        out = np.empty((t.size, 6, MAX_ORDER + 1))
+        out = np.empty((t.size, len(CHANNELS), MAX_ORDER + 1))
         for j, c in enumerate(self._channels):
             for k in range(MAX_ORDER + 1):
                 out[:, j, k] = c.derivative(t, k)
@@ -66,7 +69,7 @@ def _inertial_velocity(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """p_dot_I = R_IB v_B at every knot (m/s)."""
     from qm_pin._math import quat_to_R
 
-    return np.array([quat_to_R(*qq[3:7]) @ vv[:3] for qq, vv in zip(q, v, strict=True)])
+    return np.array([quat_to_R(*qq[3:BASE_NQ]) @ vv[:3] for qq, vv in zip(q, v, strict=True)])
 
 
 def _yaw_rate(psi: np.ndarray, h: float) -> np.ndarray:

@@ -1,11 +1,14 @@
-"""Today's :class:`ocp.problem.Problem` as a :class:`ocp.csolver.core.StageOcp` (thin adapter).
+"""An :class:`ocp.problem.Problem` as a :class:`ocp.csolver.core.StageOcp` (thin adapter).
 
-Everything physical comes from the ocp modules (one home each): the step of
-:func:`ocp.model.step_function`, the retraction and tangent map of :mod:`ocp.lie`, the
+Any vehicle: every size, slice and frame comes from ``pb.vehicle`` (:mod:`ocp.vehicle`) and
+``pb.actuation`` (:mod:`ocp.actuation`).  Everything physical comes from the ocp modules
+(one home each): the step of :func:`ocp.model.discrete_step`, the retraction of
+:meth:`ocp.vehicle.Vehicle.retract` and its inverse (:mod:`ocp.csolver.manifold`), the
 least-squares residuals of :mod:`ocp.costs`, the path inequalities of
 :func:`ocp.transcription.path_constraints` (g >= 0, passed as c = -g <= 0).  Added here:
 
-* control box rows ``u - u_max <= 0``, ``u_min - u <= 0`` (per thruster and joint);
+* control box rows ``u - u_max <= 0``, ``u_min - u <= 0`` (per thruster and joint, the
+  limits of :meth:`ocp.problem.Problem.control_bounds`);
 * joint-angle limits as state rows;
 * ``stationary_final``: ``v_N = 0``; ``hard_target=True``: ``p_ee(x_N) = p*`` of the final
   target as an equality (its soft cost term dropped).
@@ -24,10 +27,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from qm_pin.kinematics import ee_pose_I_from_q
-
-from .. import costs, lie
-from ..model import NDX, NQ, NU, NX, hover_controls, step_function
+from .. import costs
+from ..model import discrete_step, hover
 from ..problem import OcpError, Problem
 from ..results import Solution
 from ..transcription import path_constraints
@@ -37,9 +38,8 @@ SOLVER_NAME = "csolver"
 
 
 def control_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
-    b = pb.bounds
-    return (np.r_[[b.thrust_min] * 4, [-b.torque_max] * 2],
-            np.r_[[b.thrust_max] * 4, [b.torque_max] * 2])
+    """(u_min, u_max) per thruster and joint (scalar or per-entry bounds of ``pb.bounds``)."""
+    return pb.control_bounds()
 
 
 _PATH_NAMES = ("tilt_max", "body_floor", "ee_floor")
@@ -53,7 +53,7 @@ def _path_on(pb: Problem) -> list[str]:
 def _joint_rows(pb: Problem) -> list[tuple[str, int, int]]:
     """(name, joint index, sign) of the joint-limit rows (sign +1: upper bound)."""
     b, out = pb.bounds, []
-    for i in range(2):
+    for i in range(pb.vehicle.n_joints):
         if b.joint_max is not None:
             out.append((f"joint_max[{i + 1}]", i, 1))
         if b.joint_min is not None:
@@ -78,8 +78,9 @@ def _state_rows(pb: Problem, x, beta) -> tuple[list, list[str]]:
     b0 = bound_values(pb)
     names = _path_on(pb)
     rows = [(beta[j] - b0[j]) - g for j, g in enumerate(path_constraints(pb, x))]
+    joint_q = x[pb.vehicle.joint_q]
     for j, (name, i, sign) in enumerate(_joint_rows(pb), start=len(names)):
-        rows.append(sign * (x[7 + i] - beta[j]))
+        rows.append(sign * (joint_q[i] - beta[j]))
         names.append(name)
     return rows, names
 
@@ -104,10 +105,15 @@ class KeepOut:
                            f"{self.center}, {self.radius}")
 
 
+def _frame_position(pb: Problem, x, frame: str):
+    """p_I (m) of B's origin ('body': q[0:3]) or of the end effector ('ee') at state x."""
+    return x[0:3] if frame == "body" else pb.vehicle.ee_position(x[:pb.vehicle.nq])
+
+
 def _keep_out_rows(pb: Problem, x, keep_out: tuple[KeepOut, ...]) -> tuple[list, list[str]]:
     rows, names = [], []
     for i, ko in enumerate(keep_out):
-        p_I = x[0:3] if ko.frame == "body" else ee_pose_I_from_q(pb.params, x[:NQ])[1]
+        p_I = _frame_position(pb, x, ko.frame)
         d = p_I - ca.DM(ko.center)
         rows.append(ko.radius ** 2 - ca.dot(d, d))
         names.append(f"keep_out[{i}] ({ko.frame})")
@@ -118,13 +124,27 @@ def _structure_key(pb: Problem, hard_target: bool, keep_out: tuple = ()) -> str:
     """What the compiled code depends on: not the targets, x0 or the bound values."""
     b = pb.bounds
     on = tuple(n for n in ("joint_min", "joint_max", *_PATH_NAMES) if getattr(b, n) is not None)
-    return repr((pb.params, pb.weights, pb.step, pb.stationary_final, hard_target, on,
-                 keep_out))
+    return repr((pb.vehicle.key, pb.actuation.layout, pb.actuation.n_joints, pb.weights,
+                 pb.step, pb.stationary_final, hard_target, on, keep_out))
 
 
-@lru_cache(maxsize=16)
+_STAGE_OCPS: dict[str, core.StageOcp] = {}
+
+
 def _stage_ocp(key: str, pb: Problem, hard_target: bool,
                keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
+    """One StageOcp per structure key (targets, x0 and bound values are parameters)."""
+    if key not in _STAGE_OCPS:
+        if len(_STAGE_OCPS) >= 16:
+            _STAGE_OCPS.pop(next(iter(_STAGE_OCPS)))
+        _STAGE_OCPS[key] = _build_stage_ocp(pb, hard_target, keep_out)
+    return _STAGE_OCPS[key]
+
+
+def _build_stage_ocp(pb: Problem, hard_target: bool,
+                     keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
+    veh, act = pb.vehicle, pb.actuation
+    NX, NDX, NU, NQ = veh.nx, veh.ndx, act.nu, veh.nq
     x, y, u = ca.SX.sym("x", NX), ca.SX.sym("y", NX), ca.SX.sym("u", NU)
     dx = ca.SX.sym("dx", NDX)
     nb = bound_values(pb).size
@@ -132,15 +152,15 @@ def _stage_ocp(key: str, pb: Problem, hard_target: bool,
     p, pN = ca.SX.sym("p", 1 + costs.NP + 2 * NU + nb), ca.SX.sym("pN", costs.NP + nb)
     dt, Pk = p[0], p[1:1 + costs.NP]
     lb, ub = p[1 + costs.NP:1 + costs.NP + NU], p[1 + costs.NP + NU:1 + costs.NP + 2 * NU]
-    F = step_function(pb.params, pb.step)
+    F = discrete_step(veh, act, pb.step)
     srows, snames = _state_rows(pb, x, p[1 + costs.NP + 2 * NU:])
     trows, _ = _state_rows(pb, x, pN[costs.NP:])
     krows, knames = _keep_out_rows(pb, x, keep_out)
     srows, snames, trows = srows + krows, snames + knames, trows + krows
-    u_names = ([f"thrust_max[{j + 1}]" for j in range(4)]
-               + [f"torque_max[{i + 1}]" for i in range(2)]
-               + [f"thrust_min[{j + 1}]" for j in range(4)]
-               + [f"torque_min[{i + 1}]" for i in range(2)])
+    thrusters = range(1, act.n_thrusters + 1)
+    joints = range(1, act.n_joints + 1)
+    u_names = ([f"thrust_max[{j}]" for j in thrusters] + [f"torque_max[{i}]" for i in joints]
+               + [f"thrust_min[{j}]" for j in thrusters] + [f"torque_min[{i}]" for i in joints])
     c_path = ca.vertcat(u - ub, lb - u, *srows)
     c_term = ca.vertcat(*trows) if trows else None
     eq, eq_names = [], []
@@ -148,15 +168,13 @@ def _stage_ocp(key: str, pb: Problem, hard_target: bool,
         eq.append(x[NQ:])
         eq_names += [f"stationary v_N[{i}]" for i in range(NX - NQ)]
     if hard_target:
-        _, p_ee_I = ee_pose_I_from_q(pb.params, x[:NQ])
-        eq.append(p_ee_I - pN[0:3])
+        eq.append(veh.ee_position(x[:NQ]) - pN[0:3])
         eq_names += [f"hard_target {a}" for a in "xyz"]
     fn = ca.Function
     return core.StageOcp(
         nx=NX, ndx=NDX, nu=NU,
         dynamics=fn("F", [x, u, p], [F(x, u, dt)]),
-        integrate=fn("integrate", [x, dx], [ca.vertcat(lie.integrate(x[:NQ], dx[:NQ - 1]),
-                                                       x[NQ:] + dx[NQ - 1:])]),
+        integrate=fn("integrate", [x, dx], [veh.retract(x, dx)]),
         difference=fn("difference", [x, y], [manifold.difference(NQ, x, y)]),
         running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, Pk)]),
         terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN[:costs.NP])]),
@@ -198,16 +216,16 @@ def _check(pb: Problem) -> None:
 
 
 def supports(pb: Problem) -> bool:
-    """csolver solves fixed-time problems of the paper's vehicle (its stage functions are
-    written for the paper's 9/8/6 layout; other vehicles go to IPOPT for now)."""
-    return not pb.free_time and pb.vehicle.params is not None
+    """csolver solves every fixed-time problem (any vehicle, any bounds; multiple
+    shooting).  A free final time goes to IPOPT."""
+    return not pb.free_time
 
 
 def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
     """Every knot at x0, hover thrusts clipped to the box (gaps where they do not hover:
     the forward pass closes them by (1 - alpha) per step instead of rolling a falling,
     spinning vehicle out over the whole horizon)."""
-    U = np.tile(np.clip(hover_controls(pb.params), *control_bounds(pb)), (pb.knots, 1))
+    U = np.tile(np.clip(hover(pb.vehicle, pb.actuation), *control_bounds(pb)), (pb.knots, 1))
     return np.tile(np.asarray(pb.x0, dtype=float), (pb.knots + 1, 1)), U
 
 
@@ -223,14 +241,10 @@ def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200
     if method != "shooting":
         raise OcpError(f"the csolver solver uses multiple shooting, not '{method}' "
                        "(use --solver ipopt for collocation)")
-    if pb.vehicle.params is None:
-        raise OcpError(f"the csolver solver handles the paper's vehicle only for now, not "
-                       f"'{pb.vehicle.name}' (use --solver ipopt)")
     _check(pb)
     x0 = np.asarray(pb.x0, dtype=float)
     for ko in keep_out:
-        p0 = x0[0:3] if ko.frame == "body" else np.array(
-            ee_pose_I_from_q(pb.params, ca.DM(x0[:NQ]))[1]).ravel()
+        p0 = np.array(_frame_position(pb, ca.DM(x0), ko.frame)).ravel()
         if np.linalg.norm(p0 - np.asarray(ko.center)) < ko.radius:
             raise OcpError(f"the initial {ko.frame} position lies inside the keep-out sphere "
                            f"(center {ko.center}, radius {ko.radius} m)")

@@ -71,6 +71,16 @@ _SWITCH_FEASIBILITY = 1e-4
 #: ... and a relative cost change below this (Gauss-Newton has stalled: it is close).
 _SWITCH_DECREASE = 0.1
 _REG_MAX = 1e8           #: largest Levenberg-Marquardt weight on |du|^2
+#: rollout 'auto' from a motion: the closed-loop pass gives way to plain multiple shooting
+#: (from the current point) when, without a certificate, it has taken this many
+#: Lagrangian-Hessian iterations, or this many in all, or needed a Levenberg-Marquardt
+#: weight this large.  Measured with the closed-loop pass on 100 random demining targets
+#: (bench_csolver.py --random 100 --seed 0): 5-17 Lagrangian iterations, 10-46 in all,
+#: weights <= 1e-6, so none of them switches; on Borinot's canonical reach it crawls at
+#: full steps (108 iterations, 21 with plain shooting); on the generated tilted hexarotor
+#: of tests/generated_vehicle.py its weight reaches 1e-4 in 5 iterations and it does not
+#: converge in 300.
+_NEWTON_PATIENCE, _ROLLOUT_PATIENCE, _ROLLOUT_REG = 25, 50, 1e-3
 
 
 class CsolverError(QmPinError):
@@ -262,12 +272,33 @@ def _closed_loop_step(ocp: StageOcp, n_p: int) -> ca.Function:
     return ca.Function("cs_closed_loop", [xp, xb, ub, dx, du, K, f, a, p], [x_next, u_new])
 
 
-def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
-                    rollout: str = "nonlinear") -> ca.Function:
-    """(X, U, dX, dU, alpha, ...) -> trial X+, U+, stage data, terminal data.
+def _rollout_function(ocp: StageOcp, N: int, n_p: int) -> ca.Function:
+    """(RL, X, U, dX, dU, alpha, P, K, FG) -> X+, U+: the trial point of a step.
 
-    ``rollout='linear'``: X+ = X (+) alpha dX, U+ = U + alpha dU (multiple shooting);
-    ``'nonlinear'``: the closed-loop forward pass of :func:`_closed_loop_step`.
+    RL = 1: X+ = X (+) alpha dX, U+ = U + alpha dU (plain multiple shooting, 'linear');
+    RL = 0: the closed-loop forward pass of :func:`_closed_loop_step` ('nonlinear').  One
+    compiled Function serves both (a CasADi switch evaluates only the chosen branch), so
+    the solver can change its forward pass without compiling again.
+    """
+    nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
+    X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
+    dX, dU = ca.MX.sym("dX", ndx, N + 1), ca.MX.sym("dU", nu, N)
+    alpha, P = ca.MX.sym("alpha"), ca.MX.sym("P", n_p, N)
+    Kg, FG = ca.MX.sym("K", nu * ndx, N), ca.MX.sym("FG", ndx, N)
+    args = [X, U, dX, dU, alpha, P, Kg, FG]
+    xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
+    retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
+    linear = ca.Function("cs_linear", args, [retract(X, alpha * dX), U + alpha * dU])
+    acc = _closed_loop_step(ocp, n_p).mapaccum("cs_forward", N)
+    Xr, Un = acc(X[:, 0], X[:, :N], U, dX[:, :N], dU, Kg, FG, ca.repmat(alpha, 1, N), P)
+    nonlinear = ca.Function("cs_nonlinear", args, [ca.horzcat(X[:, 0], Xr), Un])
+    return ca.Function.conditional("cs_rollout", [nonlinear], linear)
+
+
+def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int) -> ca.Function:
+    """(X, U, dX, dU, alpha, ..., RL) -> trial X+, U+, stage data, terminal data.
+
+    The trial point of :func:`_rollout_function` (RL = 1: linear, 0: closed loop).
     """
     nx, ndx, nu = ocp.nx, ocp.ndx, ocp.nu
     X, U = ca.MX.sym("X", nx, N + 1), ca.MX.sym("U", nu, N)
@@ -279,20 +310,13 @@ def _trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
     YN = ca.MX.sym("YN", ocp.size_out("terminal_eq"))
     PI, WC = ca.MX.sym("PI", ndx, N), ca.MX.sym("WC")
     Kg, FG = ca.MX.sym("K", nu * ndx, N), ca.MX.sym("FG", ndx, N)
-    if rollout == "linear":
-        xs, dxs = ca.SX.sym("x", nx), ca.SX.sym("dx", ndx)
-        retract = ca.Function("cs_retract", [xs, dxs], [ocp.integrate(xs, dxs)]).map(N + 1)
-        Xn = retract(X, alpha * dX)
-        Un = U + alpha * dU
-    else:
-        acc = _closed_loop_step(ocp, n_p).mapaccum("cs_forward", N)
-        Xr, Un = acc(X[:, 0], X[:, :N], U, dX[:, :N], dU, Kg, FG, ca.repmat(alpha, 1, N), P)
-        Xn = ca.horzcat(X[:, 0], Xr)
+    RL = ca.MX.sym("RL")
+    Xn, Un = _rollout_function(ocp, N, n_p)(RL, X, U, dX, dU, alpha, P, Kg, FG)
     stage = _stage_function(ocp, n_p).map(N)(Xn[:, :N], Un, Xn[:, 1:], P, LAM, Y, PI, WC)
     term = _terminal_function(ocp, n_pN)(Xn[:, N], PN, LAMN, YN, WC)
     outs = [ca.densify(o) for o in (Xn, Un, stage, term)]
     return ca.Function("cs_trial", [X, U, dX, dU, alpha, P, PN, LAM, Y, LAMN, YN, PI, WC,
-                                    Kg, FG], outs)
+                                    Kg, FG, RL], outs)
 
 
 @lru_cache(maxsize=16)
@@ -337,15 +361,15 @@ def _clib():
     return lib
 
 
-def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int, compile_c: bool = True,
-                   rollout: str = "nonlinear") -> ca.Function:
+def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
+                   compile_c: bool = True) -> ca.Function:
     """The compiled (cached on disk and in memory) trial-point Function of a structure."""
     memo = _KEYS.get(id(ocp))
     if memo is None or memo[0] is not ocp:
         memo = _KEYS[id(ocp)] = (ocp, _structure_key(ocp, 0, 0, 0, ""))
-    key = memo[1] + f"|{N}|{n_p}|{n_pN}|{rollout}|" + ("c" if compile_c else "v")
+    key = memo[1] + f"|{N}|{n_p}|{n_pN}|switch|" + ("c" if compile_c else "v")
     if key not in _CACHE:
-        f = _trial_function(ocp, N, n_p, n_pN, rollout)
+        f = _trial_function(ocp, N, n_p, n_pN)
         _CACHE[key] = compiled(f, key, _CASADI_FLAGS) if compile_c else f
         if len(_CACHE) > 16:
             _CACHE.pop(next(iter(_CACHE)))
@@ -384,13 +408,14 @@ class _Data:
         self.LAMN, self.YN = np.zeros(ncN), np.zeros(neN)
         self.PI, self.WC = np.zeros((N, ndx)), np.zeros(1)
         self.K, self.FG = np.zeros((N, nu * ndx)), np.zeros((N, ndx))
+        self.RL = np.zeros(1)           #: forward pass: 1 linear, 0 closed loop
         self.Xn, self.Un = np.zeros((N + 1, nx)), np.zeros((N, nu))
         self.stage = np.zeros((N, L + Lc))
         self.term = np.zeros(Lt)
         self._buf, self._eval = f.buffer()
         for i, a in enumerate([self.X, self.U, self.dX, self.dU, self.alpha, self.P, self.PN,
                                self.LAM, self.Y, self.LAMN, self.YN, self.PI, self.WC, self.K,
-                               self.FG]):
+                               self.FG, self.RL]):
             self._buf.set_arg(i, memoryview(a))
         for i, a in enumerate([self.Xn, self.Un, self.stage, self.term]):
             self._buf.set_res(i, memoryview(a))
@@ -456,7 +481,7 @@ class _Solver:
                  compile_c: bool, rho: float, mu0: float, reg: float,
                  rollout: str = "nonlinear") -> None:
         self.ocp, self.N = ocp, N
-        f = trial_function(ocp, N, P.shape[1], PN.size, compile_c, rollout)
+        f = trial_function(ocp, N, P.shape[1], PN.size, compile_c)
         o = ocp.ndx * ocp.ndx + ocp.ndx * ocp.nu
         self.f_slice = slice(o, o + ocp.ndx)
         self.d = _Data(f, ocp, N, P.shape[1], PN.size)
@@ -476,6 +501,7 @@ class _Solver:
         self.X, self.U = np.zeros((N + 1, ocp.nx)), np.zeros((N, ocp.nu))
         self.snap: np.ndarray | None = None     # stage block at the current point
         self.tsnap: np.ndarray | None = None
+        self.rollout = rollout
 
     # evaluation at X (+) alpha dX
     def evaluate(self, alpha: float) -> None:
@@ -493,6 +519,7 @@ class _Solver:
         d.K[:] = self.riccati.work[:N * m].reshape(N, m)     # feedback gains of riccati.c
         if self.snap is not None:
             d.FG[:] = self.snap[:, self.f_slice]
+        d.RL[0] = 1.0 if self.rollout == "linear" else 0.0
         d()
 
     def start(self, X: np.ndarray, U: np.ndarray) -> None:
@@ -695,7 +722,10 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     'lagrangian').  ``rollout``: 'nonlinear' (closed-loop forward pass, eq. S6), 'linear'
     (X (+) alpha dX, plain multiple shooting) or 'auto' (nonlinear when the guess is a
     motion, its gaps below 1e-6; linear from a guess with gaps: measured more robust from
-    scattered guesses, 10 of 10 against 4 of 10, benchmarks/README.md).  ``rho``: proximal
+    scattered guesses, 10 of 10 against 4 of 10, benchmarks/README.md; and linear from the
+    current point when the closed-loop pass has no certificate after _NEWTON_PATIENCE
+    Lagrangian-Hessian iterations or _ROLLOUT_PATIENCE in all, or its Levenberg-Marquardt
+    weight reaches _ROLLOUT_REG).  ``rho``: proximal
     weight of the equalities; ``mu0``, ``mu_min``, ``kappa_eps``: barrier start, floor and
     the factor of IPOPT's update rule; ``reg0`` / ``reg``: first and smallest
     Levenberg-Marquardt weight on |du|^2.  Success means the certificate's three residuals
@@ -712,9 +742,11 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
     if rollout not in ROLLOUTS:
         raise CsolverError(f"rollout must be one of {', '.join(ROLLOUTS)}, got {rollout!r}")
     gap_function = _gap_function(ocp, N, P.shape[1])      # built once per structure
-    t0 = time.perf_counter()
     X = np.array(X, dtype=float)
     X[0] = x0
+    trial_function(ocp, N, P.shape[1], np.size(PN), compile_c)   # build (and compile) once
+    t0 = time.perf_counter()
+    switch_rollout = rollout == "auto"
     if rollout == "auto":      # closed-loop pass from a motion, shooting from a scattered guess
         gaps = np.array(gap_function(X[:-1].T, U.T, X[1:].T, P.T))
         rollout = "nonlinear" if np.abs(gaps).max() <= _FEASIBLE_GUESS else "linear"
@@ -722,7 +754,7 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
                  reg0, rollout)
     sv.curvature = use_curvature = hessian == "lagrangian"
     sv.start(X, U)
-    status, it, history = "max_iter", 0, []
+    status, it, history, newton_its = "max_iter", 0, [], 0
     kkt, bar = sv.kkt()
     J_prev = sv.d.cost()
     best_feasibility, best = kkt.feasibility, _snapshot(sv, kkt)
@@ -775,6 +807,16 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             sv.evaluate(0.0)
             sv.keep()
         J_prev = J_new
+        newton_its += bool(sv.curvature)
+        if (switch_rollout and sv.rollout == "nonlinear" and not kkt.ok()
+                and (newton_its >= _NEWTON_PATIENCE or it >= _ROLLOUT_PATIENCE
+                     or sv.reg >= _ROLLOUT_REG)):
+            # the closed-loop pass crawls: plain shooting from here, as from a new start
+            sv.rollout, sv.reg, sv.reg_ok, sv.theta_max = "linear", reg0, reg0, np.inf
+            sv.filter.clear()
+            sv.curvature = use_curvature = hessian == "lagrangian"
+            sv.evaluate(0.0)
+            sv.keep()
         history.append((sv.d.cost(), kkt.stationarity, kkt.feasibility, kkt.complementarity,
                         sv.mu, alpha, sv.last_a_p, sv.reg, float(sv.curvature)))
         if kkt.feasibility < best_feasibility:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..lie import quat_multiply, quat_to_R
+from ..lie import BASE_NQ, quat_multiply, quat_to_R
 
 _SMALL = 1e-8
 
@@ -55,5 +55,7 @@ def se3_difference(qa, qb):
 
 
 def difference(nq: int, x, y):
-    """y (-) x for states (q, v) with a free-flyer base in q[0:7] and nq configuration entries."""
-    return ca.vertcat(se3_difference(x[0:7], y[0:7]), y[7:nq] - x[7:nq], y[nq:] - x[nq:])
+    """y (-) x for states (q, v) with a free-flyer base in q[:BASE_NQ] and nq configuration
+    entries (joints and velocities Euclidean): the ndx = 2 nv tangent vector."""
+    b = BASE_NQ
+    return ca.vertcat(se3_difference(x[0:b], y[0:b]), y[b:nq] - x[b:nq], y[nq:] - x[nq:])
