@@ -109,9 +109,11 @@ def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_
         kwargs["method"] = method
     sol = solve(pb, name, **kwargs)
     notes = []
-    if solver == "auto" and name == "gn" and sol.status == "control_bound_active":
+    if solver == "auto" and name == "gn" and not sol.success:
         again = "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
-        notes.append(f"gn ended on a control bound: solved again by {again} from its result")
+        why = ("on a control bound" if sol.status == "control_bound_active"
+               else f"with status '{sol.status}'")
+        notes.append(f"gn ended {why}: solved again by {again} from its result")
         sol = solve(pb, again, warm=sol, max_iter=max_iter, method=method)
         name = again
     summary = sol.summary()

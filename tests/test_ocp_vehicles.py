@@ -48,11 +48,13 @@ def urdf_model(generator):
     return from_files(URDF, LAYOUT, "ee")
 
 
-@pytest.mark.parametrize("solver", ["gn", "ipopt", "fatrop"])
+@pytest.mark.parametrize("solver", ["gn", "ipopt", "fatrop", "csolver"])
 def test_canonical_optimum_is_the_same_through_the_paper_urdf(urdf_model, hand_optimum, solver):
     vehicle, actuation = urdf_model
     assert vehicle.params is None and actuation.n_thrusters == 4
-    sol = solve(canonical(vehicle=vehicle, actuation=actuation), solver)
+    # csolver on CasADi's virtual machine: compiling this vehicle's stage data takes minutes
+    options = {"compile_c": False} if solver == "csolver" else {}
+    sol = solve(canonical(vehicle=vehicle, actuation=actuation), solver, **options)
     assert sol.success, sol.status
     J_ref = hand_optimum.cost()
     assert J_ref == pytest.approx(CANONICAL_COST, rel=1e-6)
@@ -94,33 +96,54 @@ def test_generated_vehicle_dimensions_come_from_its_urdf(tilthex):
     assert abs(A[0]).max() > 0.1                        # they push sideways too
 
 
+def _check_point(sol, pb):
+    """Every constraint of ``pb`` held at ``sol`` (dynamics, thrust box), targets reached."""
+    s = sol.summary()
+    assert sol.success, sol.status
+    assert s["max_constraint_violation"] < 1e-6 and max(s["ee_target_errors_m"]) < 2e-3
+    lb, ub = pb.control_bounds()
+    assert np.all(sol.U >= lb - 1e-6) and np.all(sol.U <= ub + 1e-6)
+    return s
+
+
 @pytest.mark.parametrize("step", ["euler", "rk4"])
 def test_generated_vehicle_reach_with_active_thrust_bounds(tilthex, step):
-    """IPOPT from hover, then fatrop from IPOPT's point: the same optimum (the problem is not
-    convex: from hover the two may pick different local optima), the thrust cap active."""
+    """csolver from hover; IPOPT and fatrop started at csolver's point keep it (same cost to
+    1e-6).  From hover IPOPT ends in another, higher local optimum (measured 0.42151 against
+    csolver's 0.38637 with Euler, 0.44300 against 0.40182 with RK4): the problem is not
+    convex.  csolver on CasADi's virtual machine (gcc takes minutes on this vehicle's stage
+    data); about 45 s with RK4 on a loaded 2-core machine (the VM evaluates the RK4 stage
+    data of a 9-dof vehicle), 12 s with Euler."""
     pb = _reach(tilthex, 3.7, step)   # hover needs up to 3.44 N
-    ipopt = solve(pb, "ipopt")
-    fatrop = solve(pb, "fatrop", warm=ipopt)
-    for sol in (ipopt, fatrop):
-        s = sol.summary()
-        assert sol.success, sol.status
-        assert "thrust_max" in s["active_bounds"]
-        assert s["max_constraint_violation"] < 1e-6 and max(s["ee_target_errors_m"]) < 2e-3
-        assert sol.thrust.shape == (16, 6) and sol.joint_torque.shape == (16, 3)
-    assert fatrop.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
+    cs = solve(pb, "csolver", compile_c=False)
+    s = _check_point(cs, pb)
+    assert any(n.startswith("thrust_max") for n in cs.extra["active_constraints"])
+    assert "thrust_max" in s["active_bounds"]
+    assert cs.thrust.shape == (16, 6) and cs.joint_torque.shape == (16, 3)
+    for name in ("ipopt", "fatrop"):
+        sol = solve(pb, name, warm=cs)
+        _check_point(sol, pb)
+        assert sol.cost() == pytest.approx(cs.cost(), rel=1e-6), name
 
 
-@pytest.mark.parametrize("step", [
-    pytest.param("euler", marks=pytest.mark.xfail(
-        strict=True, reason="measured: gn with semi-implicit Euler on this vehicle creeps "
-                            "(cost 0.35677 after 3000 iterations, IPOPT from there 0.35168)")),
-    "rk4"])
-def test_generated_vehicle_reach_with_gn(tilthex, step):
-    """gn (no active bound): converges to a point that IPOPT, started there, keeps.
+def test_generated_vehicle_reach_with_gn_euler_creeps_csolver_solves_it(tilthex):
+    """gn with semi-implicit Euler on this vehicle creeps (measured: cost 0.35677 after 3000
+    iterations, IPOPT from there 0.35168); csolver solves the same problem (no bound active)
+    and IPOPT started at its point keeps it."""
+    pb = _reach(tilthex, 6.0, "euler")
+    cs = solve(pb, "csolver", compile_c=False)
+    _check_point(cs, pb)
+    assert cs.summary()["active_bounds"] == []
+    check = solve(pb, "ipopt", warm=cs)
+    assert check.success and check.cost() == pytest.approx(cs.cost(), rel=1e-6)
+
+
+def test_generated_vehicle_reach_with_gn(tilthex):
+    """gn with RK4 (no active bound): converges to a point that IPOPT, started there, keeps.
 
     CasADi's virtual machine instead of compiled C (compiling this vehicle's RK4 step takes
     minutes of gcc; the solver is the same code); about 30 s on a loaded 2-core machine."""
-    pb = _reach(tilthex, 6.0, step)
+    pb = _reach(tilthex, 6.0, "rk4")
     sol = solve(pb, "gn", compile_c=False, max_iter=300)
     assert sol.success, sol.status
     assert sol.summary()["active_bounds"] == []

@@ -795,8 +795,10 @@ def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.nda
             status = "line_search_failed"
             kkt, bar = sv.kkt()
             break
+        # a step cut by the line search (not by the fraction to the boundary, which only
+        # says that a bound is near) makes the Levenberg-Marquardt weight grow
         sv.reg = max(reg, sv.reg / 10) if alpha == 1.0 else (
-            min(_REG_MAX, 10 * sv.reg) if alpha < 0.25 else sv.reg)
+            min(_REG_MAX, 10 * sv.reg) if alpha < 0.25 * sv.last_a_p else sv.reg)
         it += 1
         kkt, bar = sv.kkt()
         J_new = sv.d.cost()
