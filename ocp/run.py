@@ -52,9 +52,13 @@ def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
 def state_bounds_on(pb: Problem) -> list[str]:
     """The bounds of ``pb`` that gn cannot hold (state, path and end constraints)."""
     b = pb.bounds
-    names = [n for n in ("tilt_max", "body_floor", "ee_floor", "joint_min", "joint_max")
+    names = [f"{n}{_OPTION.get(n, '')}" for n in ("tilt_max", "body_floor", "ee_floor",
+                                                   "joint_min", "joint_max")
              if getattr(b, n) is not None]
-    return names + (["stationary_final"] if pb.stationary_final else [])
+    return names + (["stationary_final (--stationary)"] if pb.stationary_final else [])
+
+
+_OPTION = {"tilt_max": " (--tilt-max)", "body_floor": " (--floor)", "ee_floor": " (--ee-floor)"}
 
 
 def _refuse_gn(pb: Problem) -> None:

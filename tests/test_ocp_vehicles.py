@@ -254,3 +254,73 @@ def test_borinot_via_point_and_orientation_same_optimum_with_gn_and_ipopt(genera
     assert gn.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
     floored = solve(pb.with_(bounds=replace(pb.bounds, body_floor=-0.3)), "ipopt")
     assert floored.success and floored.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
+
+
+# --------------------------------------------------------------------- Borinot, constrained
+#: A via-point on an end-effector floor and a thrust cap (both active at the optimum), and
+#: the start's end-effector orientation at the final target (0.6, -0.3, 0.4) m.
+BORINOT_VIA, BORINOT_FLOOR, BORINOT_THRUST_MAX = (0.8, 0.2, 0.0, -0.36), -0.36, 5.6
+
+
+def _borinot_constrained(knots: int = 25) -> Problem:
+    from dataclasses import replace
+
+    vehicle, actuation = vehicle_named("borinot")
+    R0 = np.array(vehicle.ee_pose(np.asarray(vehicle.q0))[0])
+    pb = canonical(vehicle=vehicle, actuation=actuation, knots=knots)
+    t, *p = BORINOT_VIA
+    final = replace(pb.targets[-1], orientation=tuple(map(tuple, R0)))
+    return pb.with_(targets=(EndEffectorTarget(tuple(p), time=t), final),
+                    bounds=replace(pb.bounds, thrust_max=BORINOT_THRUST_MAX,
+                                   ee_floor=BORINOT_FLOOR))
+
+
+def test_borinot_thrust_cap_and_floor_active_csolver_and_ipopt_agree(generator):
+    """csolver from hover, certified, every constraint held (thrust cap, end-effector floor,
+    dynamics), both active; IPOPT started at csolver's point keeps it (same cost to 1e-6;
+    from hover IPOPT ends in another local optimum, measured 1.83654 against 1.67143).
+    csolver on CasADi's virtual machine (compiling Borinot's stage data takes about 2 min)."""
+    pb = _borinot_constrained()
+    cs = solve(pb, "csolver", compile_c=False)
+    assert cs.status == "converged"
+    _check_point(cs, pb)
+    assert cs.thrust.max() <= BORINOT_THRUST_MAX + 1e-6
+    assert cs.ee_position()[:, 2].min() >= BORINOT_FLOOR - 1e-6
+    active = cs.extra["active_constraints"]
+    assert "ee_floor" in active and any(n.startswith("thrust_max") for n in active)
+    ipopt = solve(pb, "ipopt", warm=cs)
+    _check_point(ipopt, pb)
+    assert ipopt.cost() == pytest.approx(cs.cost(), rel=1e-6)
+
+
+def test_cli_borinot_constrained_reach_with_auto(generator, tmp_path, capsys, monkeypatch):
+    """The same problem from the command line: --solver auto picks csolver (a floor is on)
+    and writes the outputs.  The solver runs on CasADi's virtual machine here (the test
+    passes compile_c=False through; the command itself compiles, about 2 min once)."""
+    import ocp.run
+
+    calls = []
+
+    def solve_vm(pb, name, **kw):
+        calls.append(name)
+        return solve(pb, name, compile_c=False, **kw)
+
+    monkeypatch.setattr(ocp.run, "solve", solve_vm)
+    pb = _borinot_constrained()
+    R = np.asarray(pb.targets[-1].orientation)
+    rpy = np.degrees([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]),
+                      np.arctan2(R[1, 0], R[0, 0])])
+    out = tmp_path / "b"
+    t, x, y, z = BORINOT_VIA
+    argv = ["optimize", "--vehicle", "borinot", "--via", str(t), str(x), str(y), str(z),
+            "--orientation", *map(str, rpy), "--thrust-max", str(BORINOT_THRUST_MAX),
+            "--ee-floor", str(BORINOT_FLOOR), "--floor", "-1.0", "--knots", "25",
+            "--solver", "auto", "--no-html", "--out", str(out)]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert calls == ["csolver"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["solver"] == "csolver"
+    assert summary["cost"] == pytest.approx(solve(pb, "csolver", compile_c=False).cost(),
+                                            rel=1e-6)
+    data = np.load(out / "trajectory.npz")
+    assert data["thrust"].shape == (25, 6) and str(data["vehicle"]) == "Borinot"

@@ -29,9 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--knots", type=arg_int(), help="number of steps N (default 50)")
     p.add_argument("--solver", choices=("auto", "gn", "csolver", "ipopt", "fatrop"),
                    default="auto",
-                   help="auto: the fast Gauss-Newton Riccati solver when it supports the "
-                        "problem (control bounds only), else csolver (constrained Riccati "
-                        "interior point: tilt, floors, --stationary), else IPOPT")
+                   help="auto: the fast Gauss-Newton Riccati solver when the problem has "
+                        "no tilt, floor or --stationary (handing over to csolver if it ends "
+                        "on a thrust or torque bound), else csolver (constrained Riccati "
+                        "interior point, any vehicle), IPOPT for collocation or --free-time")
     p.add_argument("--step", choices=("euler", "rk4"), default="euler",
                    help="discretisation: semi-implicit Euler (as Crocoddyl's) or RK4")
     p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
@@ -43,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--thrust-max", type=arg_float(), help="upper rotor thrust, N")
     p.add_argument("--tilt-max", type=arg_float(), help="largest tilt of z_B from Z, degrees")
     p.add_argument("--floor", type=arg_float(), help="lowest body height, m")
+    p.add_argument("--ee-floor", type=arg_float(), help="lowest end-effector height, m")
     p.add_argument("--max-iter", type=arg_int(), default=300)
     p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
     p.add_argument("--out", default="optimize_out", metavar="DIR",
@@ -102,6 +104,8 @@ def build_problem(args: argparse.Namespace):
         number("--thrust-max", args.thrust_max, 0.0, 1e3, lo_open=True, unit="N")
     if args.floor is not None:
         number("--floor", args.floor, -1e3, 1e3, unit="m")
+    if args.ee_floor is not None:
+        number("--ee-floor", args.ee_floor, -1e3, 1e3, unit="m")
     # positions before the vehicle is built (a URDF vehicle's build can take minutes)
     for axis, value in zip("XYZ", args.target or ()):
         number(f"--target {axis}", value, -MAX_LENGTH, MAX_LENGTH, unit="m")
@@ -143,6 +147,8 @@ def _problem(args: argparse.Namespace, params: Params, model: dict):
         bounds = replace(bounds, tilt_max=math.radians(args.tilt_max))
     if args.floor is not None:
         bounds = replace(bounds, body_floor=args.floor)
+    if args.ee_floor is not None:
+        bounds = replace(bounds, ee_floor=args.ee_floor)
     return pb.with_(targets=vias + (final,), bounds=bounds, free_time=args.free_time,
                     stationary_final=args.stationary)
 
