@@ -32,6 +32,7 @@ from qm_pin.params import TABLE_II, Params
 from qm_pin.thrusters import paper_layout
 
 from .actuation import ThrusterActuation
+from .lie import BASE_NV
 from .model import hover
 from .vehicle import Vehicle
 
@@ -275,6 +276,42 @@ def _validate_target(t: EndEffectorTarget, pb: Problem) -> None:
     if R is not None:
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
             raise OcpError("end-effector orientation must be a 3x3 rotation matrix")
+    _check_reach(t, p, pb)
+
+
+def _check_reach(t: EndEffectorTarget, p: np.ndarray, pb: Problem) -> None:
+    """Refuse a target that no motion within the thrust limits reaches in time (a bound,
+    not a guess).  With m the total mass, F = sum of the thrusters' upper limits, g the
+    gravity acceleration and R = r_body + r_ee (:meth:`ocp.vehicle.Vehicle.extent`) a bound
+    on |p_ee - p_com|, the centre of mass obeys m a_com = f_thrust + m g_I with
+    |f_thrust| <= F (joint torques are internal), so at time t
+
+        |p_ee(t) - p_ee(0) - g_I t^2 / 2| <= F t^2 / (2 m) + |v_com(0)| t + 2 R,
+
+    with |v_com(0)| <= |v_B| + (|w_B| + sum |dq_j|) R at the start."""
+    veh, act = pb.vehicle, pb.actuation
+    if t.time is not None:
+        time = t.knot(pb.horizon, pb.knots) * pb.dt
+    else:
+        time = pb.time_bounds[1] if pb.free_time else pb.horizon
+    m, r_body, r_ee = veh.extent()
+    R = r_body + r_ee
+    x0 = np.asarray(pb.x0, dtype=float)
+    q0, v0 = x0[:veh.nq], x0[veh.nq:]
+    weight = float(np.linalg.norm(veh.gravity(q0)[0:3]))      # m g, N
+    F = float(np.sum(pb.control_bounds()[1][act.thrust]))
+    v_com = float(np.linalg.norm(v0[0:3]) + (np.linalg.norm(v0[3:BASE_NV])
+                                             + np.abs(v0[BASE_NV:]).sum()) * R)
+    fall = np.array([0.0, 0.0, -0.5 * weight / m * time ** 2])   # Z up (docs/conventions.md)
+    p_ee0 = np.array(veh.ee_position(q0)).ravel()
+    d = float(np.linalg.norm(p - p_ee0 - fall))
+    reach = 0.5 * F / m * time ** 2 + v_com * time + 2 * R
+    if d > reach:
+        raise OcpError(
+            f"end-effector target {tuple(float(f'{c:.4g}') for c in p)} m at t = {time:.3g} s "
+            f"is outside the workspace: {d:.3g} m from where the end effector falls to by "
+            f"then, while {F:.3g} N of thrust on {m:.3g} kg and {R:.3g} m of vehicle reach "
+            f"at most {reach:.3g} m (|p - p_fall| <= F t^2 / (2 m) + |v0| t + 2 R)")
 
 
 def _resolved(b: Bounds, act: ThrusterActuation) -> Bounds:

@@ -121,6 +121,12 @@ class Vehicle:
         p = self.ee_pose(self.integrate(q, dq))[1]
         return ca.substitute(ca.jacobian(p, dq), dq, kind.zeros(self.nv))
 
+    def extent(self) -> tuple[float, float, float]:
+        """(m, r_body, r_ee): total mass (kg) and upper bounds (m), over every joint angle, on
+        the distance from B's origin of any link's centre of mass and of the end effector
+        (sums of the offsets along the kinematic chain of the vehicle's URDF)."""
+        return _extent(self.urdf_xml, self.ee_frame)
+
     def gravity(self, q) -> np.ndarray:
         """Generalised gravity g(q) = nle(q, 0) (nv), N and N m."""
         return np.array(self.nle(q, np.zeros(self.nv))).ravel()
@@ -141,6 +147,23 @@ class Vehicle:
         """
         return _urdf_vehicle(str(urdf), ee_frame, name,
                              None if torque_max is None else tuple(np.ravel(torque_max)))
+
+
+@lru_cache(maxsize=8)
+def _extent(urdf_xml: str, ee_frame: str) -> tuple[float, float, float]:
+    import pinocchio as pin
+
+    from qm_pin.pincasadi import parse_model
+
+    model = parse_model(urdf_xml, "free-flyer")
+    reach = np.zeros(model.njoints)         # bound on |origin of joint j - B's origin|
+    for j in range(2, model.njoints):       # joint 1 is the free flyer (B's frame)
+        reach[j] = reach[model.parents[j]] + np.linalg.norm(model.jointPlacements[j].translation)
+    r_body = max(reach[j] + np.linalg.norm(model.inertias[j].lever)
+                 for j in range(1, model.njoints))
+    frame = model.frames[model.getFrameId(ee_frame)]
+    r_ee = reach[frame.parentJoint] + np.linalg.norm(frame.placement.translation)
+    return float(pin.computeTotalMass(model)), float(r_body), float(r_ee)
 
 
 #: Joint torque limit of the paper's arm (N m), the OCP's default |tau_i| bound.

@@ -138,13 +138,30 @@ def test_nan_target_is_refused():
         canonical(target=(math.nan, 0.0, 0.0))
 
 
+def test_target_outside_the_workspace_is_refused():
+    """The bound of problem._check_reach is tight for straight up: with every thrust at its
+    cap the end effector rises (F / m - g) t^2 / 2, and a target just beyond that plus twice
+    the vehicle's size is refused, one just within it accepted."""
+    from ocp.vehicles import vehicle_named
+
+    veh, act = vehicle_named("paper")
+    m, r_body, r_ee = veh.extent()
+    assert m == pytest.approx(0.606) and 0 < r_ee < 1 and 0 < r_body < 1
+    F, g, T = 4 * 3.69964434, 5.94486 / m, 2.0
+    rise = 0.5 * (F / m - g) * T ** 2 + 2 * (r_body + r_ee)
+    x0, y0, z0 = np.array(veh.ee_position(np.asarray(veh.q0))).ravel()
+    canonical(target=(x0, y0, z0 + rise - 1e-6))
+    with pytest.raises(OcpError, match="outside the workspace"):
+        canonical(target=(x0, y0, z0 + rise + 1e-6))
+
+
 def test_target_below_the_floor_is_refused():
     with pytest.raises(OcpError, match="below the floor"):
         demining(target=(0.5, 0.0, -2.0))
 
 
 def test_unreachable_target_reports_status_and_keeps_results(tmp_path):
-    pb = canonical(knots=10, target=(50.0, 0.0, 0.0))
+    pb = canonical(knots=10, target=(40.0, 0.0, 0.0))   # inside the workspace bound
     with pytest.raises(OcpError) as info:
         optimize(pb, "gn", tmp_path, html=False)
     msg = str(info.value)

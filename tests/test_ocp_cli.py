@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from qm_pin.cli import main
 
@@ -30,7 +31,8 @@ def test_optimize_writes_trajectory_summary_and_figure(tmp_path, capsys):
 
 
 def test_optimize_unreachable_target_exits_with_one_line(tmp_path, capsys):
-    rc = main(["optimize", "--knots", "10", "--target", "50", "0", "0", "--out",
+    # 40 m in 2 s passes the workspace bound (50 m at most) but is not reached
+    rc = main(["optimize", "--knots", "10", "--target", "40", "0", "0", "--out",
                str(tmp_path), "--no-html"])
     err = capsys.readouterr().err.strip()
     assert rc == 2
@@ -57,3 +59,19 @@ def test_optimize_track_reports_closed_loop_end_effector_error(tmp_path, capsys)
     assert 0.0 < report["ee_error_max_m"] < 0.2
     assert "closed-loop tracking" in out
     assert (tmp_path / "track" / "results.npz").exists()
+
+
+@pytest.mark.parametrize("vehicle, x", [([], "50"), (["--vehicle", "borinot"], "100")])
+def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys, vehicle, x):
+    """A physics bound (thrust limits, mass, vehicle size, horizon), not a guess: in 2 s the
+    paper's vehicle (4 x 3.7 N on 0.606 kg) reaches at most 50.0 m, Borinot (6 x 19.2 N on
+    2.91 kg) 80.8 m."""
+    out = tmp_path / "o"
+    rc = main(["optimize", *vehicle, "--target", x, "0", "0", "--out", str(out),
+               "--no-html"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    for words in (f"({x}.0, 0.0, 0.0) m at t = 2 s is outside the workspace", "N of thrust",
+                  "reach at most"):
+        assert words in err, err
+    assert not out.exists()
