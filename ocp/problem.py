@@ -288,7 +288,9 @@ def _check_reach(t: EndEffectorTarget, p: np.ndarray, pb: Problem) -> None:
 
         |p_ee(t) - p_ee(0) - g_I t^2 / 2| <= F t^2 / (2 m) + |v_com(0)| t + 2 R,
 
-    with |v_com(0)| <= |v_B| + (|w_B| + sum |dq_j|) R at the start."""
+    with |v_com(0)| <= |v_B| + (|w_B| + sum |dq_j|) R at the start.  Not applied when the
+    thrusts cannot carry the weight (F < m g): then every target falls out of reach, and the
+    solver's report of the violated constraint says more (tests/test_csolver.py)."""
     veh, act = pb.vehicle, pb.actuation
     if t.time is not None:
         time = t.knot(pb.horizon, pb.knots) * pb.dt
@@ -300,6 +302,8 @@ def _check_reach(t: EndEffectorTarget, p: np.ndarray, pb: Problem) -> None:
     q0, v0 = x0[:veh.nq], x0[veh.nq:]
     weight = float(np.linalg.norm(veh.gravity(q0)[0:3]))      # m g, N
     F = float(np.sum(pb.control_bounds()[1][act.thrust]))
+    if F < weight:
+        return
     v_com = float(np.linalg.norm(v0[0:3]) + (np.linalg.norm(v0[3:BASE_NV])
                                              + np.abs(v0[BASE_NV:]).sum()) * R)
     fall = np.array([0.0, 0.0, -0.5 * weight / m * time ** 2])   # Z up (docs/conventions.md)
