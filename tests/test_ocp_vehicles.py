@@ -112,8 +112,9 @@ def test_generated_vehicle_reach_with_active_thrust_bounds(tilthex, step):
     1e-6).  From hover IPOPT ends in another, higher local optimum (measured 0.42151 against
     csolver's 0.38637 with Euler, 0.44300 against 0.40182 with RK4): the problem is not
     convex.  csolver on CasADi's virtual machine (gcc takes minutes on this vehicle's stage
-    data); about 45 s with RK4 on a loaded 2-core machine (the VM evaluates the RK4 stage
-    data of a 9-dof vehicle), 12 s with Euler."""
+    data): with RK4 27 s on a quiet 2-core machine, 73 s loaded (the VM builds and evaluates
+    the RK4 stage data of a 9-dof vehicle: 16 s csolver, 3 s IPOPT, 8 s fatrop), 11 s with
+    Euler."""
     pb = _reach(tilthex, 3.7, step)   # hover needs up to 3.44 N
     cs = solve(pb, "csolver", compile_c=False)
     s = _check_point(cs, pb)

@@ -77,9 +77,9 @@ _REG_MAX = 1e8           #: largest Levenberg-Marquardt weight on |du|^2
 #: weight this large.  Measured with the closed-loop pass on 100 random demining targets
 #: (bench_csolver.py --random 100 --seed 0): 5-17 Lagrangian iterations, 10-46 in all,
 #: weights <= 1e-6, so none of them switches; on Borinot's canonical reach it crawls at
-#: full steps (108 iterations, 21 with plain shooting); on the generated tilted hexarotor
-#: of tests/generated_vehicle.py its weight reaches 1e-4 in 5 iterations and it does not
-#: converge in 300.
+#: full steps (108 iterations, 72 with the switch, 21 with plain shooting); on the
+#: generated tilted hexarotor of tests/generated_vehicle.py its weight reaches 1e-4 in 5
+#: iterations and it does not converge in 300 (64 with the switch, Euler steps).
 _NEWTON_PATIENCE, _ROLLOUT_PATIENCE, _ROLLOUT_REG = 25, 50, 1e-3
 
 
