@@ -208,3 +208,17 @@ def test_from_a_scattered_guess_reaches_ipopts_optimum():
     assert sol.success and _certified(sol)
     ref = solve(pb, "ipopt", tol=1e-10)
     assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()
+
+
+def test_per_thruster_bounds_match_ipopt():
+    """A tuple of thrust limits (one per thruster): only rotor 3's cap binds."""
+    pb = canonical(knots=20)
+    cap = (3.7, 3.7, 1.6, 3.7)          # rotor 3 hovers at 1.663 N
+    pb = pb.with_(bounds=dataclasses.replace(pb.bounds, thrust_max=cap))
+    sol = solve_csolver(pb, compile_c=False)
+    assert sol.success and _certified(sol)
+    assert np.all(sol.U[:, :4] <= np.asarray(cap) + 1e-9)
+    active = sol.extra["active_constraints"]
+    assert "thrust_max[3]" in active and "thrust_max[1]" not in active
+    ref = solve(pb, "ipopt", tol=1e-10)
+    assert abs(sol.cost() - ref.cost()) <= 1e-6 * ref.cost()

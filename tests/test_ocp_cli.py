@@ -75,3 +75,15 @@ def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys
                   "reach at most"):
         assert words in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("option, name", [(["--tilt-max", "20"], "tilt_max (--tilt-max)"),
+                                          (["--floor", "-0.5"], "body_floor (--floor)"),
+                                          (["--ee-floor", "-0.5"], "ee_floor (--ee-floor)"),
+                                          (["--stationary"], "stationary_final")])
+def test_gn_refuses_state_bounds_naming_them_and_csolver(tmp_path, capsys, option, name):
+    out = tmp_path / "o"
+    assert main(["optimize", "--solver", "gn", *option, "--out", str(out), "--no-html"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and name in err and "--solver csolver or auto" in err
+    assert not out.exists()
