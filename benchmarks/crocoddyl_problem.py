@@ -102,8 +102,14 @@ def constraint_manager(state, model: pin.Model, nu: int, cfg: dict, terminal: bo
     mgr = crocoddyl.ConstraintModelManager(state, nu)
     inf = np.inf
     if not terminal:
-        lb = np.r_[[cfg["thrust_min"]] * 4, [-cfg["torque_max"]] * 2]
-        ub = np.r_[[cfg["thrust_max"]] * 4, [cfg["torque_max"]] * 2]
+        n_f = len(cfg["rotor_positions"])
+        n_j = nu - n_f
+
+        def per(key: str, n: int) -> np.ndarray:       # one value or one per entry
+            return np.broadcast_to(np.asarray(cfg[key], dtype=float), (n,))
+
+        lb = np.r_[per("thrust_min", n_f), -per("torque_max", n_j)]
+        ub = np.r_[per("thrust_max", n_f), per("torque_max", n_j)]
         mgr.addConstraint("u_box", crocoddyl.ConstraintModelResidual(
             state, crocoddyl.ResidualModelControl(state, nu), lb, ub))
     for name, frame in (("ee_floor", "ee"), ("body_floor", "base")):
