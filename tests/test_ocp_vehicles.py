@@ -139,6 +139,28 @@ def test_generated_vehicle_reach_with_gn_euler_creeps_csolver_solves_it(tilthex)
     assert check.success and check.cost() == pytest.approx(cs.cost(), rel=1e-6)
 
 
+def test_generated_vehicle_joint_limits_of_its_three_joints_csolver(tilthex):
+    """Joint-angle limits on all three joints (half the free optimum's excursions: every one
+    binds, measured): csolver holds them; IPOPT started at its point keeps the cost
+    (measured 2.9e-8 relative)."""
+    from dataclasses import replace
+
+    veh = tilthex[0]
+    pb = _reach(tilthex, 6.0, "euler")
+    free = solve(pb, "csolver", compile_c=False)
+    J = free.X[:, veh.joint_q]
+    jmin, jmax = 0.5 * J.min(axis=0), 0.5 * J.max(axis=0)
+    pb = pb.with_(bounds=replace(pb.bounds, joint_min=tuple(jmin), joint_max=tuple(jmax)))
+    cs = solve(pb, "csolver", compile_c=False)
+    _check_point(cs, pb)
+    J = cs.X[:, veh.joint_q]
+    assert np.all(J >= jmin - 1e-8) and np.all(J <= jmax + 1e-8)
+    assert {f"joint_{s}[{i}]" for s in ("min", "max") for i in (1, 2, 3)} <= set(
+        cs.extra["active_constraints"])
+    check = solve(pb, "ipopt", warm=cs)
+    assert check.success and check.cost() == pytest.approx(cs.cost(), rel=1e-6)
+
+
 def test_generated_vehicle_reach_with_gn(tilthex):
     """gn with RK4 (no active bound): converges to a point that IPOPT, started there, keeps.
 
