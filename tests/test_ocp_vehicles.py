@@ -48,11 +48,13 @@ def urdf_model(generator):
     return from_files(URDF, LAYOUT, "ee")
 
 
-@pytest.mark.parametrize("solver", ["gn", "ipopt", "fatrop"])
+@pytest.mark.parametrize("solver", ["gn", "ipopt", "fatrop", "csolver"])
 def test_canonical_optimum_is_the_same_through_the_paper_urdf(urdf_model, hand_optimum, solver):
     vehicle, actuation = urdf_model
     assert vehicle.params is None and actuation.n_thrusters == 4
-    sol = solve(canonical(vehicle=vehicle, actuation=actuation), solver)
+    # csolver on CasADi's virtual machine: compiling this vehicle's stage data takes minutes
+    options = {"compile_c": False} if solver == "csolver" else {}
+    sol = solve(canonical(vehicle=vehicle, actuation=actuation), solver, **options)
     assert sol.success, sol.status
     J_ref = hand_optimum.cost()
     assert J_ref == pytest.approx(CANONICAL_COST, rel=1e-6)
@@ -94,20 +96,68 @@ def test_generated_vehicle_dimensions_come_from_its_urdf(tilthex):
     assert abs(A[0]).max() > 0.1                        # they push sideways too
 
 
+def _check_point(sol, pb):
+    """Every constraint of ``pb`` held at ``sol`` (dynamics, thrust box), targets reached."""
+    s = sol.summary()
+    assert sol.success, sol.status
+    assert s["max_constraint_violation"] < 1e-6 and max(s["ee_target_errors_m"]) < 2e-3
+    lb, ub = pb.control_bounds()
+    assert np.all(sol.U >= lb - 1e-6) and np.all(sol.U <= ub + 1e-6)
+    return s
+
+
 @pytest.mark.parametrize("step", ["euler", "rk4"])
 def test_generated_vehicle_reach_with_active_thrust_bounds(tilthex, step):
-    """IPOPT from hover, then fatrop from IPOPT's point: the same optimum (the problem is not
-    convex: from hover the two may pick different local optima), the thrust cap active."""
+    """csolver from hover; IPOPT and fatrop started at csolver's point keep it (same cost to
+    1e-6).  From hover IPOPT ends in another, higher local optimum (measured 0.42151 against
+    csolver's 0.38637 with Euler, 0.44300 against 0.40182 with RK4): the problem is not
+    convex.  csolver on CasADi's virtual machine (gcc takes minutes on this vehicle's stage
+    data): with RK4 27 s on a quiet 2-core machine, 73 s loaded (the VM builds and evaluates
+    the RK4 stage data of a 9-dof vehicle: 16 s csolver, 3 s IPOPT, 8 s fatrop), 11 s with
+    Euler."""
     pb = _reach(tilthex, 3.7, step)   # hover needs up to 3.44 N
-    ipopt = solve(pb, "ipopt")
-    fatrop = solve(pb, "fatrop", warm=ipopt)
-    for sol in (ipopt, fatrop):
-        s = sol.summary()
-        assert sol.success, sol.status
-        assert "thrust_max" in s["active_bounds"]
-        assert s["max_constraint_violation"] < 1e-6 and max(s["ee_target_errors_m"]) < 2e-3
-        assert sol.thrust.shape == (16, 6) and sol.joint_torque.shape == (16, 3)
-    assert fatrop.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
+    cs = solve(pb, "csolver", compile_c=False)
+    s = _check_point(cs, pb)
+    assert any(n.startswith("thrust_max") for n in cs.extra["active_constraints"])
+    assert "thrust_max" in s["active_bounds"]
+    assert cs.thrust.shape == (16, 6) and cs.joint_torque.shape == (16, 3)
+    for name in ("ipopt", "fatrop"):
+        sol = solve(pb, name, warm=cs)
+        _check_point(sol, pb)
+        assert sol.cost() == pytest.approx(cs.cost(), rel=1e-6), name
+
+
+def test_generated_vehicle_reach_without_active_bound_csolver(tilthex):
+    """csolver on the same reach as gn's below (no bound active, Euler steps): IPOPT started
+    at its point keeps it."""
+    pb = _reach(tilthex, 6.0, "euler")
+    cs = solve(pb, "csolver", compile_c=False)
+    _check_point(cs, pb)
+    assert cs.summary()["active_bounds"] == []
+    check = solve(pb, "ipopt", warm=cs)
+    assert check.success and check.cost() == pytest.approx(cs.cost(), rel=1e-6)
+
+
+def test_generated_vehicle_joint_limits_of_its_three_joints_csolver(tilthex):
+    """Joint-angle limits on all three joints (half the free optimum's excursions: every one
+    binds, measured): csolver holds them; IPOPT started at its point keeps the cost
+    (measured 2.9e-8 relative)."""
+    from dataclasses import replace
+
+    veh = tilthex[0]
+    pb = _reach(tilthex, 6.0, "euler")
+    free = solve(pb, "csolver", compile_c=False)
+    J = free.X[:, veh.joint_q]
+    jmin, jmax = 0.5 * J.min(axis=0), 0.5 * J.max(axis=0)
+    pb = pb.with_(bounds=replace(pb.bounds, joint_min=tuple(jmin), joint_max=tuple(jmax)))
+    cs = solve(pb, "csolver", compile_c=False)
+    _check_point(cs, pb)
+    J = cs.X[:, veh.joint_q]
+    assert np.all(J >= jmin - 1e-8) and np.all(J <= jmax + 1e-8)
+    assert {f"joint_{s}[{i}]" for s in ("min", "max") for i in (1, 2, 3)} <= set(
+        cs.extra["active_constraints"])
+    check = solve(pb, "ipopt", warm=cs)
+    assert check.success and check.cost() == pytest.approx(cs.cost(), rel=1e-6)
 
 
 @pytest.mark.parametrize("step", ["euler", "rk4"])   # Euler: converges since the merit's
@@ -228,3 +278,73 @@ def test_borinot_via_point_and_orientation_same_optimum_with_gn_and_ipopt(genera
     assert gn.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
     floored = solve(pb.with_(bounds=replace(pb.bounds, body_floor=-0.3)), "ipopt")
     assert floored.success and floored.cost() == pytest.approx(ipopt.cost(), rel=1e-6)
+
+
+# --------------------------------------------------------------------- Borinot, constrained
+#: A via-point on an end-effector floor and a thrust cap (both active at the optimum), and
+#: the start's end-effector orientation at the final target (0.6, -0.3, 0.4) m.
+BORINOT_VIA, BORINOT_FLOOR, BORINOT_THRUST_MAX = (0.8, 0.2, 0.0, -0.36), -0.36, 5.6
+
+
+def _borinot_constrained(knots: int = 25) -> Problem:
+    from dataclasses import replace
+
+    vehicle, actuation = vehicle_named("borinot")
+    R0 = np.array(vehicle.ee_pose(np.asarray(vehicle.q0))[0])
+    pb = canonical(vehicle=vehicle, actuation=actuation, knots=knots)
+    t, *p = BORINOT_VIA
+    final = replace(pb.targets[-1], orientation=tuple(map(tuple, R0)))
+    return pb.with_(targets=(EndEffectorTarget(tuple(p), time=t), final),
+                    bounds=replace(pb.bounds, thrust_max=BORINOT_THRUST_MAX,
+                                   ee_floor=BORINOT_FLOOR))
+
+
+def test_borinot_thrust_cap_and_floor_active_csolver_and_ipopt_agree(generator):
+    """csolver from hover, certified, every constraint held (thrust cap, end-effector floor,
+    dynamics), both active; IPOPT started at csolver's point keeps it (same cost to 1e-6;
+    from hover IPOPT ends in another local optimum, measured 1.83654 against 1.67143).
+    csolver on CasADi's virtual machine (compiling Borinot's stage data takes about 2 min)."""
+    pb = _borinot_constrained()
+    cs = solve(pb, "csolver", compile_c=False)
+    assert cs.status == "converged"
+    _check_point(cs, pb)
+    assert cs.thrust.max() <= BORINOT_THRUST_MAX + 1e-6
+    assert cs.ee_position()[:, 2].min() >= BORINOT_FLOOR - 1e-6
+    active = cs.extra["active_constraints"]
+    assert "ee_floor" in active and any(n.startswith("thrust_max") for n in active)
+    ipopt = solve(pb, "ipopt", warm=cs)
+    _check_point(ipopt, pb)
+    assert ipopt.cost() == pytest.approx(cs.cost(), rel=1e-6)
+
+
+def test_cli_borinot_constrained_reach_with_auto(generator, tmp_path, capsys, monkeypatch):
+    """The same problem from the command line: --solver auto picks csolver (a floor is on)
+    and writes the outputs.  The solver runs on CasADi's virtual machine here (the test
+    passes compile_c=False through; the command itself compiles, about 2 min once)."""
+    import ocp.run
+
+    calls = []
+
+    def solve_vm(pb, name, **kw):
+        calls.append(name)
+        return solve(pb, name, compile_c=False, **kw)
+
+    monkeypatch.setattr(ocp.run, "solve", solve_vm)
+    pb = _borinot_constrained()
+    R = np.asarray(pb.targets[-1].orientation)
+    rpy = np.degrees([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]),
+                      np.arctan2(R[1, 0], R[0, 0])])
+    out = tmp_path / "b"
+    t, x, y, z = BORINOT_VIA
+    argv = ["optimize", "--vehicle", "borinot", "--via", str(t), str(x), str(y), str(z),
+            "--orientation", *map(str, rpy), "--thrust-max", str(BORINOT_THRUST_MAX),
+            "--ee-floor", str(BORINOT_FLOOR), "--floor", "-1.0", "--knots", "25",
+            "--solver", "auto", "--no-html", "--out", str(out)]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert calls == ["csolver"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] and summary["solver"] == "csolver"
+    assert summary["cost"] == pytest.approx(solve(pb, "csolver", compile_c=False).cost(),
+                                            rel=1e-6)
+    data = np.load(out / "trajectory.npz")
+    assert data["thrust"].shape == (25, 6) and str(data["vehicle"]) == "Borinot"
