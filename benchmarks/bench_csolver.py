@@ -2,9 +2,9 @@
 Crocoddyl BoxFDDP and IPOPT, side by side in one run.
 
 Usage (after ``bash benchmarks/setup_crocoddyl_env.sh`` and ``pip install mim-solvers==0.3.0``
-in that venv)::
+in that venv; the Crocoddyl child gets that venv's ``cmeel.prefix/lib`` as LD_LIBRARY_PATH,
+set by ``bench_ocp.Croc`` for it alone)::
 
-    LD_LIBRARY_PATH=/tmp/qm-pin-croc/lib/python3.11/site-packages/cmeel.prefix/lib \\
     python benchmarks/bench_csolver.py [--knots 25 50 100 200] [--repeats 10] [--json f]
     python benchmarks/bench_csolver.py --random 100      # random reachable targets
     python benchmarks/bench_csolver.py --poor 10         # from scattered guesses

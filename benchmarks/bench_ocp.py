@@ -117,6 +117,13 @@ class Croc:
             raise SystemExit(f"no Crocoddyl environment at {python}: run "
                              "bash benchmarks/setup_crocoddyl_env.sh")
         env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+        # mim-solvers' extension finds its boost only through the venv's cmeel lib folder; set
+        # for this child alone (in the parent it clashes with our own Pinocchio's libraries)
+        libs = sorted(Path(python).resolve().parents[1].glob(
+            "lib/python3*/site-packages/cmeel.prefix/lib"))
+        if libs:
+            env["LD_LIBRARY_PATH"] = os.pathsep.join(
+                [str(libs[0])] + [p for p in [os.environ.get("LD_LIBRARY_PATH")] if p])
         self.proc = subprocess.Popen([python, str(ROOT / "benchmarks" / "crocoddyl_problem.py")],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                      env=env)
