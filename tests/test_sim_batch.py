@@ -11,8 +11,9 @@ from qm_pin.errors import QmPinError
 from qm_pin.params import PID, TABLE_II, TABLE_III
 from qm_pin.robot import load_robot, random_state
 from qm_pin.sim import SimConfig, simulate
-from qm_pin.sim.batch import (METRICS, BatchSimulator, ee_positions_fast, simulate_batch,
-                              yaw_from_quaternions)
+from qm_pin.sim.batch import (METRICS, BatchSimulator, ee_positions_fast, run_metrics,
+                              simulate_batch, yaw_from_quaternions)
+from qm_pin.sim.engines import Rollout, compiled_loop
 from qm_pin.compile import cache_dir
 from qm_pin.sim.layout import PLANT, RECORD, REF, STATE
 from qm_pin.sim.reference import COORDS, N_REF, ref_index
@@ -157,6 +158,79 @@ def test_vectorised_metrics_equal_pinocchio(rng):
     psi = [np.arctan2(*pin.Quaternion(qq[6], *qq[3:6]).toRotationMatrix()[[1, 0], 0])
            for qq in q]
     np.testing.assert_allclose(yaw_from_quaternions(q), psi, atol=1e-14)
+
+
+def _same_row(new: dict, old: dict) -> None:
+    """Rows equal: strings and integers-as-floats exactly, the rest within 1e-12 (relative,
+    summation order), NaN where NaN."""
+    assert set(new) == set(old)
+    for k, v in old.items():
+        if isinstance(v, str) or k in ("saturated_time_s", "sim_time_s", "wall_time_s"):
+            assert new[k] == v, k
+        elif np.isnan(v):
+            assert np.isnan(new[k]), k
+        else:
+            assert new[k] == pytest.approx(v, rel=1e-12, abs=1e-300), k
+
+
+def test_compiled_metrics_equal_the_numpy_ones():
+    """The metrics computed in C after each run (the batch's path) equal run_metrics (the
+    numpy reference) on seeded runs: ok, saturated, diverged, with and without motor lag,
+    payload, initial-state error; and on records with a NaN, empty or all before settle."""
+    sim = BatchSimulator(SimConfig(controller="exact", params=TABLE_II.replace(W_max=215.0),
+                                   **SHORT))
+    rng = np.random.default_rng(7)
+    p = TABLE_II
+    samples = [{"m": p.m * (1 + 0.05 * rng.standard_normal()), "L2": p.L2 * (1 + 0.03 * rng.
+                standard_normal()), "payload": 0.02 * rng.random(),
+                "motor_lag": [None, 0.01][i % 2], "saturation": i % 3 == 0,
+                "W_max": 212.0 + 4 * rng.random(),
+                "dq0": 0.01 * rng.standard_normal(8)} for i in range(6)]
+    samples.append({"dq0": [0, 0, 0, 1.56, 0, 0, 0, 0]})  # diverges
+    statuses = set()
+    for sample in samples:
+        cfg, x0 = sim.plant_of(sample)
+        loop = compiled_loop(sim.spec)
+        ro = loop.run(cfg.plant_inputs(), x0, sim.reference_of(cfg), cfg.tilt_min)
+        old = run_metrics(cfg, ro, sim.desired, sim.ee_desired)
+        _same_row(sim.metrics(cfg, ro), old)
+        statuses.add(old["status"])
+        if len(ro.t) < 100:  # diverged at once: the run is already empty
+            continue
+        # the same records with a NaN, cut to nothing, or all before settle
+        rec = ro.records.copy()
+        rec[len(rec) // 2, [0, RECORD.slices["rotor_speed"].start]] = np.nan
+        for cut in (Rollout(ro.t, rec, 0.0), Rollout(ro.t[:0], rec[:0], 0.0),
+                    Rollout(ro.t[:50], np.ascontiguousarray(rec[:50]), 0.0)):
+            _same_row(sim.metrics(cfg, cut), run_metrics(cfg, cut, sim.desired,
+                                                         sim.ee_desired))
+    assert statuses == {"ok", "saturated", "diverged"}  # every path of the status is tried
+    rows2, rows1 = sim.run(samples, threads=2), sim.run(samples, threads=1)
+    assert all(_rows_equal_but_wall(a, b) for a, b in zip(rows1, rows2))
+
+
+def _rows_equal_but_wall(a: dict, b: dict) -> bool:
+    """Equal rows (NaN equal to NaN) but for the wall time."""
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (isinstance(a[k], float) and np.isnan(a[k]) and np.isnan(b[k]))
+        for k in a if k != "wall_time_s")
+
+
+def test_batch_simulator_reused_from_several_threads():
+    """Calls from several threads at once on one (memoised) simulator: each run has its own
+    compiled loop and record buffer, the rows equal those of one call alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    sim = BatchSimulator(SimConfig(controller="paper", **SHORT))
+    samples = [{"m": 0.45 + 0.01 * i, "payload": 0.005 * i} for i in range(8)]
+    alone = sim.run(samples, threads=1)
+    with ThreadPoolExecutor(3) as pool:
+        together = list(pool.map(lambda s: sim.run([s], threads=1)[0], samples * 2))
+    again = sim.run(samples, threads=2)
+    for a, b in zip(alone * 2, together):
+        assert _rows_equal_but_wall(a, b)
+    assert all(_rows_equal_but_wall(a, b) for a, b in zip(alone, again))
+    assert len({r["err_x_max"] for r in alone}) == len(samples)  # the samples differ
 
 
 def test_layouts_pack_and_unpack():

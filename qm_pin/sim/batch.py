@@ -33,6 +33,9 @@ W^2 < 0 or, with saturation, W_cmd > W_max; ``diverged``), ``reason``, ``sim_tim
 from __future__ import annotations
 
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import fields, replace
 from functools import lru_cache
 from typing import Mapping, Sequence
@@ -45,9 +48,10 @@ from ..params import PID, Gains, Params
 from ..robot import load_robot
 from .api import (SimConfig, control_reference, reference_configurations, time_grid,
                   initial_state)
-from .closed_loop import gain_inputs
-from .engines import Rollout, compiled_loop, run_casadi_batch
+from .closed_loop import gain_inputs, rollout_library
+from .engines import CompiledLoop, Rollout, compiled_loop
 from .layout import GAIN_CHANNELS, GAINS, RECORD, STATE
+from .metrics_c import OUT, MetricsKernel
 from .outputs import ee_positions
 from .reference import ref_index, sample_reference
 
@@ -113,8 +117,13 @@ class BatchSimulator:
         self.x0 = initial_state(base, r0)
         self.spec = base.loop_spec(len(self.R))
         self._refs: dict = {}
-        if compiled_loop(self.spec) is None:
+        loop = compiled_loop(self.spec)
+        if loop is None:
             raise QmPinError("batch runs need a C compiler (gcc or cc) for the closed loop")
+        # compiled loops (one workspace and record buffer each) kept between calls: a run
+        # takes one from this free list and gives it back (threads never share one)
+        self._free_loops: list[CompiledLoop] = [loop]
+        self._loops_lock = threading.Lock()
         n_steps = len(self.R) * base.control_every
         self.t = np.arange(n_steps) * base.dt
         self.desired = base.reference().values(self.t)
@@ -123,6 +132,7 @@ class BatchSimulator:
         att_d = self.R[rows][:, [ref_index("phi"), ref_index("theta")]]
         q_des = reference_configurations(self.desired, att_d)
         self.ee_desired = ee_positions(load_robot(base.params), q_des)
+        self._kernel = MetricsKernel(self.desired, self.ee_desired)
 
     # ------------------------------------------------------------------ samples
     def plant_of(self, sample: Mapping) -> tuple[SimConfig, np.ndarray]:
@@ -151,15 +161,54 @@ class BatchSimulator:
 
     def run(self, samples: Sequence[Mapping], threads: int = 0) -> list[dict]:
         """One row of metrics per sample (same order); ``threads`` at once (0: one per
-        core).  A diverging run is a row with ``status = 'diverged'``."""
-        plants = [self.plant_of(s) for s in samples]  # every sample checked before any run
-        thetas = [cfg.plant_inputs() for cfg, _ in plants]
-        x0s = [x0 for _, x0 in plants]
-        gains = [gain_inputs(cfg.gains) for cfg, _ in plants]
-        refs = [self.reference_of(cfg) for cfg, _ in plants]
-        return run_casadi_batch(self.spec, thetas, x0s, refs, self.base.tilt_min, threads,
-                                reduce=lambda i, ro: self.metrics(plants[i][0], ro),
-                                gains=gains)
+        core).  A diverging run is a row with ``status = 'diverged'``.
+
+        Every sample is checked before any run.  Each thread runs the compiled loop and
+        then the compiled metrics (:mod:`qm_pin.sim.metrics_c`) on its own kept
+        :class:`~qm_pin.sim.engines.CompiledLoop`, both with the GIL released."""
+        plants = [self.plant_of(s) for s in samples]
+        jobs = [(cfg, cfg.plant_inputs(), x0, gain_inputs(cfg.gains), self.reference_of(cfg))
+                for cfg, x0 in plants]
+        n_threads = threads if threads > 0 else (os.cpu_count() or 1)
+        n_threads = max(1, min(n_threads, len(jobs)))
+        loops = self._take_loops(n_threads)
+        try:
+            if n_threads == 1:
+                return [self._run_one(loops[0], job) for job in jobs]
+            out: list = [None] * len(jobs)
+            todo = iter(range(len(jobs)))
+            lock = threading.Lock()
+
+            def work(loop: CompiledLoop) -> None:
+                while True:
+                    with lock:
+                        i = next(todo, None)
+                    if i is None:
+                        return
+                    out[i] = self._run_one(loop, jobs[i])
+
+            with ThreadPoolExecutor(n_threads) as pool:
+                for f in [pool.submit(work, loop) for loop in loops]:
+                    f.result()
+            return out
+        finally:
+            with self._loops_lock:
+                self._free_loops.extend(loops)
+
+    def _take_loops(self, n: int) -> list[CompiledLoop]:
+        with self._loops_lock:
+            loops = [self._free_loops.pop() for _ in range(min(n, len(self._free_loops)))]
+        library = None
+        while len(loops) < n:
+            if library is None:
+                library = rollout_library(self.spec)
+            loops.append(CompiledLoop(self.spec, library))
+        return loops
+
+    def _run_one(self, loop: CompiledLoop, job) -> dict:
+        cfg, theta, x0, gains, R = job
+        rollout = loop.run(theta, x0, R, self.base.tilt_min, reuse=True, gains=gains)
+        return self.metrics(cfg, rollout)
 
     def reference_of(self, cfg: SimConfig) -> np.ndarray:
         """The controller's reference samples for ``cfg`` (the base's unless the phi/theta
@@ -172,7 +221,21 @@ class BatchSimulator:
         return self._refs[key]
 
     def metrics(self, cfg: SimConfig, rollout: Rollout) -> dict:
-        return run_metrics(cfg, rollout, self.desired, self.ee_desired)
+        """The row of metrics of ``rollout`` (compiled: equal to :func:`run_metrics`)."""
+        K = len(rollout.t)
+        k0 = int(np.searchsorted(rollout.t, cfg.settle, side="left"))
+        p = cfg.plant
+        out = OUT.unpack(self._kernel(rollout.records, k0, p.L0, p.L1, p.L2, p.W_max,
+                                      cfg.saturation))
+        row: dict = {}
+        for j, c in enumerate(CHANNELS):
+            row[f"err_{c}_max"] = float(out["err_max"][j])
+            row[f"err_{c}_rms"] = float(out["err_rms"][j])
+        row["ee_err_max"] = float(out["ee_err_max"][0])
+        row["ee_err_rms"] = float(out["ee_err_rms"][0])
+        row["max_rotor_speed"] = float(out["max_rotor_speed"][0])
+        row["saturated_time_s"] = float(int(out["saturated_steps"][0]) * cfg.dt)
+        return _finish_row(row, rollout, K * cfg.dt)
 
 
 def _gains(base: Gains, sample: Mapping) -> Gains:
@@ -226,12 +289,17 @@ def run_metrics(cfg: SimConfig, rollout: Rollout, desired: np.ndarray,
     if cfg.saturation:
         saturated = saturated | (rec["W_cmd_max"][0] > cfg.plant.W_max)
     row["saturated_time_s"] = float(np.sum(saturated) * step)
+    return _finish_row(row, rollout, K * step)
+
+
+def _finish_row(row: dict, rollout: Rollout, sim_time_s: float) -> dict:
+    """``row`` with status, reason, simulated and wall time."""
     if rollout.bad is not None:
         row["status"], row["reason"] = "diverged", rollout.bad
     else:
         row["status"] = "saturated" if row["saturated_time_s"] > 0 else "ok"
         row["reason"] = ""
-    row["sim_time_s"] = K * step
+    row["sim_time_s"] = sim_time_s
     row["wall_time_s"] = rollout.wall_time_s
     return row
 
