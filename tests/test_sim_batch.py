@@ -11,8 +11,9 @@ from qm_pin.errors import QmPinError
 from qm_pin.params import PID, TABLE_II, TABLE_III
 from qm_pin.robot import load_robot, random_state
 from qm_pin.sim import SimConfig, simulate
-from qm_pin.sim.batch import (METRICS, BatchSimulator, ee_positions_fast, run_metrics,
-                              simulate_batch, yaw_from_quaternions)
+from qm_pin.sim.batch import (METRICS, BatchSimulator, compute_scenario_arrays,
+                              ee_positions_fast, run_metrics, scenario_arrays, simulate_batch,
+                              yaw_from_quaternions)
 from qm_pin.sim.engines import Rollout, compiled_loop
 from qm_pin.compile import cache_dir
 from qm_pin.sim.layout import PLANT, RECORD, REF, STATE
@@ -231,6 +232,32 @@ def test_batch_simulator_reused_from_several_threads():
         assert _rows_equal_but_wall(a, b)
     assert all(_rows_equal_but_wall(a, b) for a, b in zip(alone, again))
     assert len({r["err_x_max"] for r in alone}) == len(samples)  # the samples differ
+
+
+def test_scenario_arrays_cached_on_disk(tmp_path, monkeypatch, capsys):
+    """The scenario's shared arrays are computed once, then loaded (the same bits) from
+    $QM_PIN_CACHE_DIR; a corrupt copy is recomputed; another scenario has its own entry."""
+    monkeypatch.setenv("QM_PIN_CACHE_DIR", str(tmp_path / "cache"))
+    base = SimConfig(controller="paper", **SHORT)
+    first = scenario_arrays(base)
+    second = scenario_arrays(base)
+    assert (first.pop("loaded"), second.pop("loaded")) == (False, True)
+    ref = compute_scenario_arrays(base)
+    for k, v in ref.items():
+        assert first[k].tobytes() == second[k].tobytes() == v.tobytes(), k
+    (npz,) = (tmp_path / "cache" / "scenarios").glob("batch-*.npz")
+    data = bytearray(npz.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    npz.write_bytes(bytes(data))
+    capsys.readouterr()
+    third = scenario_arrays(base)
+    assert third.pop("loaded") is False
+    assert "unusable (content differs" in capsys.readouterr().err
+    assert all(third[k].tobytes() == v.tobytes() for k, v in ref.items())
+    assert scenario_arrays(base)["loaded"] is True
+    other = scenario_arrays(SimConfig(controller="paper", **{**SHORT, "t_final": 0.2}))
+    assert other["loaded"] is False and len(other["desired"]) == 201  # t = 0 .. 0.2 s
+    assert len(list((tmp_path / "cache" / "scenarios").glob("batch-*.npz"))) == 2
 
 
 def test_layouts_pack_and_unpack():

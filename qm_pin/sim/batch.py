@@ -32,17 +32,21 @@ W^2 < 0 or, with saturation, W_cmd > W_max; ``diverged``), ``reason``, ``sim_tim
 
 from __future__ import annotations
 
+import hashlib
+import io
 import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import fields, replace
+from dataclasses import asdict, fields, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from .. import cache
 from ..errors import QmPinError
 from ..params import PID, Gains, Params
 from ..robot import load_robot
@@ -101,22 +105,102 @@ def yaw_from_quaternions(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (qx * qy + qz * qw), 1 - 2 * (qy * qy + qz * qz))
 
 
+# ----------------------------------------------------------------------------- scenario
+#: Bump when the arrays of :func:`scenario_arrays` change meaning.
+SCENARIO_FORMAT = "1"
+_SCENARIO_ARRAYS = ("R", "x0", "desired", "ee_desired")
+
+
+def compute_scenario_arrays(base: SimConfig) -> dict[str, np.ndarray]:
+    """What every run of ``base`` shares: the controller's reference samples ``R`` at the
+    control instants (N, N_REF), the initial state ``x0`` (STATE), the desired channels on
+    the plant-step grid (K, 6) and the desired end effector (K, 3), m."""
+    t_ctrl = time_grid(base)
+    R = np.ascontiguousarray(control_reference(base, t_ctrl))
+    r0 = sample_reference(base.params, base.reference(), t_ctrl[:1], base.controller)[0]
+    t = np.arange(len(R) * base.control_every) * base.dt
+    desired = base.reference().values(t)
+    rows = np.minimum((t / (base.dt * base.control_every) + 1e-9).astype(int), len(R) - 1)
+    att_d = R[rows][:, [ref_index("phi"), ref_index("theta")]]
+    q_des = reference_configurations(desired, att_d)
+    return {"R": R, "x0": initial_state(base, r0), "desired": desired,
+            "ee_desired": ee_positions(load_robot(base.params), q_des)}
+
+
+@lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """SHA-256 of every source file of the qm_pin package (any code change: a new key)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def scenario_arrays(base: SimConfig) -> dict:
+    """:func:`compute_scenario_arrays` of ``base``, loaded from the on-disk cache
+    (``$QM_PIN_CACHE_DIR/scenarios``) when a checked copy is there, else computed (about
+    1.4 s for the 7 s paper scenario) and stored, so that each study worker loads them in
+    milliseconds.  The key covers every field of ``base`` and the source of the qm_pin
+    package; the stamp, numpy's version too (see :mod:`qm_pin.cache`).  Any cache problem
+    means: computed here, not stored.  ``"loaded"``: whether they came from the cache."""
+    content = repr((SCENARIO_FORMAT, asdict(base), _source_digest())).encode()
+    name = f"batch-{hashlib.sha256(content).hexdigest()[:24]}.npz"
+    versions = cache.version_stamp(numpy=np.__version__, source=_source_digest())
+    arrays, _ = _load_scenario(cache.existing("scenarios", name), versions)
+    if arrays is not None:
+        return {**arrays, "loaded": True}
+    try:
+        path = cache.subfolder("scenarios") / name
+        with cache.build_lock(path):
+            arrays, why = _load_scenario(path, versions)  # another worker may have stored them
+            if arrays is not None:
+                return {**arrays, "loaded": True}
+            if why != "missing":
+                cache.note(f"cached scenario arrays {path.name} are unusable ({why}); "
+                           "recomputing them")
+            arrays = compute_scenario_arrays(base)
+            buffer = io.BytesIO()
+            np.savez(buffer, **arrays)
+            cache.discard(path)
+            cache.atomic_write_bytes(path, buffer.getvalue())
+            cache.write_stamp(path, versions)
+            return {**arrays, "loaded": False}
+    except (OSError, QmPinError):  # an unusable cache: computed, not stored
+        return {**compute_scenario_arrays(base), "loaded": False}
+
+
+def _load_scenario(path: Path, versions: dict) -> tuple[dict | None, str | None]:
+    """(arrays, None) of a checked cache entry, else (None, why not)."""
+    why = cache.check(path, versions)
+    if why is not None:
+        return None, why
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: np.ascontiguousarray(data[k]) for k in _SCENARIO_ARRAYS}, None
+    except (OSError, ValueError, KeyError) as exc:
+        return None, f"unreadable: {type(exc).__name__}"
+
+
 class BatchSimulator:
-    """The base scenario set up once (reference, initial state, desired end effector,
-    compiled loop); :meth:`run` simulates samples on it.  Build one per process and reuse
-    it (:func:`batch_simulator` memoises them)."""
+    """The base scenario set up once (reference, initial state, desired end effector:
+    :func:`scenario_arrays`, from the on-disk cache when there; the compiled loop);
+    :meth:`run` simulates samples on it.  Build one per process and reuse it
+    (:func:`batch_simulator` memoises them)."""
 
     def __init__(self, base: SimConfig) -> None:
         if base.engine != "casadi" or base.integrator != "rk4":
             raise QmPinError("batch runs use engine 'casadi' with integrator 'rk4', got "
                              f"engine '{base.engine}', integrator '{base.integrator}'")
         self.base = base
-        t_ctrl = time_grid(base)
-        self.R = np.ascontiguousarray(control_reference(base, t_ctrl))
-        r0 = sample_reference(base.params, base.reference(), t_ctrl[:1], base.controller)[0]
-        self.x0 = initial_state(base, r0)
+        arrays = scenario_arrays(base)
+        self.loaded = arrays.pop("loaded")  #: the arrays came from the on-disk cache
+        self.R, self.x0 = arrays["R"], arrays["x0"]
+        self.desired, self.ee_desired = arrays["desired"], arrays["ee_desired"]
+        self.t = np.arange(len(self.desired)) * base.dt
         self.spec = base.loop_spec(len(self.R))
         self._refs: dict = {}
+        self._k_base = gain_inputs(base.gains)
         loop = compiled_loop(self.spec)
         if loop is None:
             raise QmPinError("batch runs need a C compiler (gcc or cc) for the closed loop")
@@ -124,14 +208,6 @@ class BatchSimulator:
         # takes one from this free list and gives it back (threads never share one)
         self._free_loops: list[CompiledLoop] = [loop]
         self._loops_lock = threading.Lock()
-        n_steps = len(self.R) * base.control_every
-        self.t = np.arange(n_steps) * base.dt
-        self.desired = base.reference().values(self.t)
-        rows = np.minimum((self.t / (base.dt * base.control_every) + 1e-9).astype(int),
-                          len(self.R) - 1)
-        att_d = self.R[rows][:, [ref_index("phi"), ref_index("theta")]]
-        q_des = reference_configurations(self.desired, att_d)
-        self.ee_desired = ee_positions(load_robot(base.params), q_des)
         self._kernel = MetricsKernel(self.desired, self.ee_desired)
 
     # ------------------------------------------------------------------ samples
@@ -167,8 +243,8 @@ class BatchSimulator:
         then the compiled metrics (:mod:`qm_pin.sim.metrics_c`) on its own kept
         :class:`~qm_pin.sim.engines.CompiledLoop`, both with the GIL released."""
         plants = [self.plant_of(s) for s in samples]
-        jobs = [(cfg, cfg.plant_inputs(), x0, gain_inputs(cfg.gains), self.reference_of(cfg))
-                for cfg, x0 in plants]
+        jobs = [(cfg, cfg.plant_inputs(), x0, self._k_base if cfg.gains is self.base.gains
+                 else gain_inputs(cfg.gains), self.reference_of(cfg)) for cfg, x0 in plants]
         n_threads = threads if threads > 0 else (os.cpu_count() or 1)
         n_threads = max(1, min(n_threads, len(jobs)))
         loops = self._take_loops(n_threads)
