@@ -9,15 +9,18 @@ this one process:
   converted to a CasADi DM per call (the previous engine);
 * the compiled closed loop called through ctypes on numpy buffers (``run_casadi``, what
   ``simulate`` runs now);
-* a batch of --runs perturbed plants (``BatchSimulator.run``: metrics rows) on 1 thread and
-  on --threads threads: simulated seconds per wall second.
+* a batch of --runs perturbed plants (``BatchSimulator.run``: metrics rows, computed in C
+  in each thread) on 1 thread and on --threads threads, interleaved --batch-repeat times:
+  simulated seconds per wall second (best and median), the speed-up of each repeat, and
+  beside it the control: the speed-up two plain busy loops get in two processes
+  (``bench_studies.machine_parallelism``; 2.0 on two idle cores), before and after.
 
 Wall times cover the time stepping (not the model build, the reference or the
-compilation); each figure is the best of --repeat.  Thread CPU time is printed beside the
+compilation); each single-run figure is the best of --repeat.  Thread CPU time is printed beside the
 wall time: on a loaded machine wall time includes waiting for a core, CPU time does not.
 
     python benchmarks/bench_sim.py [--controller exact] [--t-final 7] [--plain-span 1]
-                                   [--repeat 5] [--runs 40] [--threads 2]
+                                   [--repeat 5] [--runs 40] [--threads 2] [--batch-repeat 5]
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from qm_pin.sim.closed_loop import RECORD_SIZE, gain_inputs, rollout_function
 from qm_pin.sim.engines import compiled_loop, run_pinocchio
 from qm_pin.sim.reference import sample_reference
 
+from bench_studies import machine_parallelism  # benchmarks/bench_studies.py
 from machine import machine  # benchmarks/machine.py
 
 
@@ -75,6 +79,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--batch-repeat", type=int, default=5,
+                    help="batches timed per thread count (interleaved)")
     args = ap.parse_args()
 
     print(f"machine at start: {machine()}")
@@ -112,17 +118,17 @@ def main() -> None:
                 "Kd": p.Kd * (1 + 0.05 * rng.standard_normal()),
                 "payload": 0.01 * rng.random()} for _ in range(args.runs)]
     batch = BatchSimulator(cfg)
-    batch.run(samples[:2], threads=1)  # warm-up: per-thread workspaces, pages
-    batch_rows = {}
-    for threads in sorted({1, args.threads}):
-        best_w = None
-        for _ in range(max(1, args.repeat // 2)):
+    batch.run(samples[:2], threads=1)  # warm-up: per-thread loops, pages
+    batch.run(samples[:2 * args.threads], threads=args.threads)
+    control = [machine_parallelism()]
+    counts = sorted({1, args.threads})
+    batch_rows: dict[int, list] = {n: [] for n in counts}  # (wall s, CPU s, rows) per repeat
+    for _ in range(max(1, args.batch_repeat)):
+        for threads in counts:  # interleaved: each repeat sees the same load on both
             c, tw = time.process_time(), time.perf_counter()
             out = batch.run(samples, threads=threads)
-            w, c = time.perf_counter() - tw, time.process_time() - c
-            if best_w is None or w < best_w[0]:
-                best_w = (w, c, out)
-        batch_rows[threads] = best_w
+            batch_rows[threads].append((time.perf_counter() - tw, time.process_time() - c, out))
+    control.append(machine_parallelism())
 
     print(f"machine at end:   {machine()}")
     print(f"scenario: paper, {args.controller} controller, RK4 dt = {cfg.dt * 1e3:g} ms, "
@@ -141,13 +147,22 @@ def main() -> None:
           f"vs plain loop over {rows[0][1]:g} s: "
           f"{np.max(np.abs(fast.records[:len(plain.t), :17] - plain.records[:, :17])):.1e}")
     print(f"{'batch of ' + str(args.runs) + ' perturbed plants':<42} {'threads':>7} "
-          f"{'wall (s)':>9} {'sim s / wall s':>15} {'sim s / CPU s':>14}  statuses")
-    for threads, (w, c, out) in batch_rows.items():
+          f"{'wall (s)':>9} {'sim s / wall s':>15} {'(median)':>9} {'sim s / CPU s':>14}"
+          f"  statuses")
+    for threads, reps in batch_rows.items():
+        w, c, out = min(reps, key=lambda r: r[0])
         s = sum(r["sim_time_s"] for r in out)
+        med = sorted(r[0] for r in reps)[len(reps) // 2]
         status = {k: sum(r["status"] == k for r in out) for k in ("ok", "saturated",
                                                                    "diverged")}
-        print(f"{'':<42} {threads:7d} {w:9.3f} {s / w:15.0f} {s / c:14.0f}  {status}")
-
+        print(f"{'':<42} {threads:7d} {w:9.3f} {s / w:15.0f} {s / med:9.0f} {s / c:14.0f}  "
+              f"{status}")
+    if len(counts) > 1:
+        ratios = sorted(a[0] / b[0] for a, b in zip(batch_rows[1], batch_rows[counts[-1]]))
+        print(f"batch speed-up {counts[-1]} threads / 1 thread, per repeat: median "
+              f"{ratios[len(ratios) // 2]:.2f}x (range {ratios[0]:.2f}-{ratios[-1]:.2f}x; "
+              f"{args.batch_repeat} repeats); control, the machine's 2-process speed-up "
+              f"before / after: {control[0]:.2f}x / {control[1]:.2f}x")
 
 if __name__ == "__main__":
     main()
