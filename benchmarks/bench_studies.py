@@ -157,7 +157,7 @@ def main() -> None:
     print(f"in-process batch run again after the studies: {inproc_runs[1][0] * 1e3:.2f} ms, "
           f"CPU {inproc_runs[1][1] * 1e3:.2f} ms; the mean of both, "
           f"{inproc * 1e3:.2f} ms (CPU {inproc_cpu * 1e3:.2f} ms), is the reference below")
-    for workers, compute, busy_s, row_cpu, counts, control, start in studies:
+    for workers, compute, busy_s, row_cpu, counts, _control, start in studies:
         per_run = compute * workers / args.rows
         busy = busy_s / (workers * compute)
         sched = 1 - (busy_s + workers * warm) / (workers * compute)
