@@ -4,7 +4,9 @@ The controller keeps the nominal model of the base :class:`~qm_pin.sim.api.SimCo
 *sample* changes only the plant (parameters unknown to the controller) and the initial
 state.  One compiled loop serves every sample (the plant is a runtime input, see
 :mod:`qm_pin.sim.closed_loop`); the runs go through threads (the compiled C releases the
-GIL), and each returns a flat row of metrics, so studies can write it to a table::
+GIL), and each returns a flat row of metrics, computed in compiled C in the thread that ran
+the loop (:mod:`qm_pin.sim.metrics_c`; :func:`run_metrics` is the numpy reference it equals),
+so studies can write it to a table::
 
     from qm_pin.sim import SimConfig
     from qm_pin.sim.batch import simulate_batch
