@@ -1,8 +1,9 @@
 """Running a study on Dask distributed: cluster, chunks, incremental Parquet, resume.
 
 * Cluster: by default an embedded ``LocalCluster`` (one single-threaded worker process per
-  core, the workers' statistical profiler off) whose scheduler, workers, nannies and
-  dashboard listen on 127.0.0.1 only (Dask's
+  core, the workers' statistical profiler off and the periodic checks slowed:
+  :data:`EMBEDDED_CONFIG`) whose scheduler, workers, nannies and dashboard listen on
+  127.0.0.1 only (Dask's
   defaults listen on every interface).  ``scheduler="tcp://HOST:PORT"`` (or the
   ``DASK_SCHEDULER_ADDRESS`` environment variable) connects to an existing cluster as given,
   with Dask's TLS settings (``distributed.comm.tls.*`` in the Dask config) passed through.
@@ -181,6 +182,18 @@ def chunk_size(row_seconds: float | None, remaining: int | None = None, slots: i
     return max(1, size)
 
 
+#: Dask settings of the embedded cluster (a remote one keeps its own).  The workers'
+#: statistical profiler (the dashboard's Profile page) wakes every 10 ms and takes the GIL:
+#: measured 22-28 s against 31 s for 1,500 paper runs on one worker.  The event-loop tick
+#: (20 ms), the system monitor (0.5 s) and the nannies' memory checks (0.1 s) kept an idle
+#: 2-worker cluster at 13-15 % of one core (client, scheduler and nannies 6-8 %, each worker
+#: 3-4 %; psutil over 6 s); at 1 s, 2 s and 1 s, 2 %.
+EMBEDDED_CONFIG = {"distributed.worker.profile.enabled": False,
+                   "distributed.admin.tick.interval": "1s",
+                   "distributed.admin.system-monitor.interval": "2s",
+                   "distributed.worker.memory.monitor-interval": "1s"}
+
+
 def start_client(scheduler: str | None, workers: int | None):
     """(client, cluster or None): the given scheduler, or an embedded loopback cluster."""
     from distributed import Client, LocalCluster
@@ -195,9 +208,7 @@ def start_client(scheduler: str | None, workers: int | None):
     import dask
 
     n = workers or os.cpu_count() or 1
-    # the workers' statistical profiler (the dashboard's Profile page) wakes every 10 ms and
-    # takes the GIL: measured 22-28 s against 31 s for 1,500 paper runs on one worker
-    with _sigint_ignored(), dask.config.set({"distributed.worker.profile.enabled": False}):
+    with _sigint_ignored(), dask.config.set(EMBEDDED_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                host=LOOPBACK, dashboard_address=f"{LOOPBACK}:0",
                                worker_dashboard_address=f"{LOOPBACK}:0", silence_logs=40)
