@@ -4,7 +4,9 @@ The controller keeps the nominal model of the base :class:`~qm_pin.sim.api.SimCo
 *sample* changes only the plant (parameters unknown to the controller) and the initial
 state.  One compiled loop serves every sample (the plant is a runtime input, see
 :mod:`qm_pin.sim.closed_loop`); the runs go through threads (the compiled C releases the
-GIL), and each returns a flat row of metrics, so studies can write it to a table::
+GIL), and each returns a flat row of metrics, computed in compiled C in the thread that ran
+the loop (:mod:`qm_pin.sim.metrics_c`; :func:`run_metrics` is the numpy reference it equals),
+so studies can write it to a table::
 
     from qm_pin.sim import SimConfig
     from qm_pin.sim.batch import simulate_batch
@@ -32,22 +34,30 @@ W^2 < 0 or, with saturation, W_cmd > W_max; ``diverged``), ``reason``, ``sim_tim
 
 from __future__ import annotations
 
+import hashlib
+import io
 import math
-from dataclasses import fields, replace
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, fields, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from .. import cache
 from ..errors import QmPinError
 from ..params import PID, Gains, Params
 from ..robot import load_robot
 from .api import (SimConfig, control_reference, reference_configurations, time_grid,
                   initial_state)
-from .closed_loop import gain_inputs
-from .engines import Rollout, compiled_loop, run_casadi_batch
+from .closed_loop import gain_inputs, rollout_library
+from .engines import CompiledLoop, Rollout, compiled_loop
 from .layout import GAIN_CHANNELS, GAINS, RECORD, STATE
+from .metrics_c import OUT, MetricsKernel
 from .outputs import ee_positions
 from .reference import ref_index, sample_reference
 
@@ -97,32 +107,110 @@ def yaw_from_quaternions(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2 * (qx * qy + qz * qw), 1 - 2 * (qy * qy + qz * qz))
 
 
+# ----------------------------------------------------------------------------- scenario
+#: Bump when the arrays of :func:`scenario_arrays` change meaning.
+SCENARIO_FORMAT = "1"
+_SCENARIO_ARRAYS = ("R", "x0", "desired", "ee_desired")
+
+
+def compute_scenario_arrays(base: SimConfig) -> dict[str, np.ndarray]:
+    """What every run of ``base`` shares: the controller's reference samples ``R`` at the
+    control instants (N, N_REF), the initial state ``x0`` (STATE), the desired channels on
+    the plant-step grid (K, 6) and the desired end effector (K, 3), m."""
+    t_ctrl = time_grid(base)
+    R = np.ascontiguousarray(control_reference(base, t_ctrl))
+    r0 = sample_reference(base.params, base.reference(), t_ctrl[:1], base.controller)[0]
+    t = np.arange(len(R) * base.control_every) * base.dt
+    desired = base.reference().values(t)
+    rows = np.minimum((t / (base.dt * base.control_every) + 1e-9).astype(int), len(R) - 1)
+    att_d = R[rows][:, [ref_index("phi"), ref_index("theta")]]
+    q_des = reference_configurations(desired, att_d)
+    return {"R": R, "x0": initial_state(base, r0), "desired": desired,
+            "ee_desired": ee_positions(load_robot(base.params), q_des)}
+
+
+@lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """SHA-256 of every source file of the qm_pin package (any code change: a new key)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def scenario_arrays(base: SimConfig) -> dict:
+    """:func:`compute_scenario_arrays` of ``base``, loaded from the on-disk cache
+    (``$QM_PIN_CACHE_DIR/scenarios``) when a checked copy is there, else computed (about
+    1.4 s for the 7 s paper scenario) and stored, so that each study worker loads them in
+    milliseconds.  The key covers every field of ``base`` and the source of the qm_pin
+    package; the stamp, numpy's version too (see :mod:`qm_pin.cache`).  Any cache problem
+    means: computed here, not stored.  ``"loaded"``: whether they came from the cache."""
+    content = repr((SCENARIO_FORMAT, asdict(base), _source_digest())).encode()
+    name = f"batch-{hashlib.sha256(content).hexdigest()[:24]}.npz"
+    versions = cache.version_stamp(numpy=np.__version__, source=_source_digest())
+    arrays, _ = _load_scenario(cache.existing("scenarios", name), versions)
+    if arrays is not None:
+        return {**arrays, "loaded": True}
+    try:
+        path = cache.subfolder("scenarios") / name
+        with cache.build_lock(path):
+            arrays, why = _load_scenario(path, versions)  # another worker may have stored them
+            if arrays is not None:
+                return {**arrays, "loaded": True}
+            if why != "missing":
+                cache.note(f"cached scenario arrays {path.name} are unusable ({why}); "
+                           "recomputing them")
+            arrays = compute_scenario_arrays(base)
+            buffer = io.BytesIO()
+            np.savez(buffer, **arrays)
+            cache.discard(path)
+            cache.atomic_write_bytes(path, buffer.getvalue())
+            cache.write_stamp(path, versions)
+            return {**arrays, "loaded": False}
+    except (OSError, QmPinError):  # an unusable cache: computed, not stored
+        return {**compute_scenario_arrays(base), "loaded": False}
+
+
+def _load_scenario(path: Path, versions: dict) -> tuple[dict | None, str | None]:
+    """(arrays, None) of a checked cache entry, else (None, why not)."""
+    why = cache.check(path, versions)
+    if why is not None:
+        return None, why
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: np.ascontiguousarray(data[k]) for k in _SCENARIO_ARRAYS}, None
+    except (OSError, ValueError, KeyError) as exc:
+        return None, f"unreadable: {type(exc).__name__}"
+
+
 class BatchSimulator:
-    """The base scenario set up once (reference, initial state, desired end effector,
-    compiled loop); :meth:`run` simulates samples on it.  Build one per process and reuse
-    it (:func:`batch_simulator` memoises them)."""
+    """The base scenario set up once (reference, initial state, desired end effector:
+    :func:`scenario_arrays`, from the on-disk cache when there; the compiled loop);
+    :meth:`run` simulates samples on it.  Build one per process and reuse it
+    (:func:`batch_simulator` memoises them)."""
 
     def __init__(self, base: SimConfig) -> None:
         if base.engine != "casadi" or base.integrator != "rk4":
             raise QmPinError("batch runs use engine 'casadi' with integrator 'rk4', got "
                              f"engine '{base.engine}', integrator '{base.integrator}'")
         self.base = base
-        t_ctrl = time_grid(base)
-        self.R = np.ascontiguousarray(control_reference(base, t_ctrl))
-        r0 = sample_reference(base.params, base.reference(), t_ctrl[:1], base.controller)[0]
-        self.x0 = initial_state(base, r0)
+        arrays = scenario_arrays(base)
+        self.loaded = arrays.pop("loaded")  #: the arrays came from the on-disk cache
+        self.R, self.x0 = arrays["R"], arrays["x0"]
+        self.desired, self.ee_desired = arrays["desired"], arrays["ee_desired"]
+        self.t = np.arange(len(self.desired)) * base.dt
         self.spec = base.loop_spec(len(self.R))
         self._refs: dict = {}
-        if compiled_loop(self.spec) is None:
+        self._k_base = gain_inputs(base.gains)
+        loop = compiled_loop(self.spec)
+        if loop is None:
             raise QmPinError("batch runs need a C compiler (gcc or cc) for the closed loop")
-        n_steps = len(self.R) * base.control_every
-        self.t = np.arange(n_steps) * base.dt
-        self.desired = base.reference().values(self.t)
-        rows = np.minimum((self.t / (base.dt * base.control_every) + 1e-9).astype(int),
-                          len(self.R) - 1)
-        att_d = self.R[rows][:, [ref_index("phi"), ref_index("theta")]]
-        q_des = reference_configurations(self.desired, att_d)
-        self.ee_desired = ee_positions(load_robot(base.params), q_des)
+        # compiled loops (one workspace and record buffer each) kept between calls: a run
+        # takes one from this free list and gives it back (threads never share one)
+        self._free_loops: list[CompiledLoop] = [loop]
+        self._loops_lock = threading.Lock()
+        self._kernel = MetricsKernel(self.desired, self.ee_desired)
 
     # ------------------------------------------------------------------ samples
     def plant_of(self, sample: Mapping) -> tuple[SimConfig, np.ndarray]:
@@ -151,15 +239,54 @@ class BatchSimulator:
 
     def run(self, samples: Sequence[Mapping], threads: int = 0) -> list[dict]:
         """One row of metrics per sample (same order); ``threads`` at once (0: one per
-        core).  A diverging run is a row with ``status = 'diverged'``."""
-        plants = [self.plant_of(s) for s in samples]  # every sample checked before any run
-        thetas = [cfg.plant_inputs() for cfg, _ in plants]
-        x0s = [x0 for _, x0 in plants]
-        gains = [gain_inputs(cfg.gains) for cfg, _ in plants]
-        refs = [self.reference_of(cfg) for cfg, _ in plants]
-        return run_casadi_batch(self.spec, thetas, x0s, refs, self.base.tilt_min, threads,
-                                reduce=lambda i, ro: self.metrics(plants[i][0], ro),
-                                gains=gains)
+        core).  A diverging run is a row with ``status = 'diverged'``.
+
+        Every sample is checked before any run.  Each thread runs the compiled loop and
+        then the compiled metrics (:mod:`qm_pin.sim.metrics_c`) on its own kept
+        :class:`~qm_pin.sim.engines.CompiledLoop`, both with the GIL released."""
+        plants = [self.plant_of(s) for s in samples]
+        jobs = [(cfg, cfg.plant_inputs(), x0, self._k_base if cfg.gains is self.base.gains
+                 else gain_inputs(cfg.gains), self.reference_of(cfg)) for cfg, x0 in plants]
+        n_threads = threads if threads > 0 else (os.cpu_count() or 1)
+        n_threads = max(1, min(n_threads, len(jobs)))
+        loops = self._take_loops(n_threads)
+        try:
+            if n_threads == 1:
+                return [self._run_one(loops[0], job) for job in jobs]
+            out: list = [None] * len(jobs)
+            todo = iter(range(len(jobs)))
+            lock = threading.Lock()
+
+            def work(loop: CompiledLoop) -> None:
+                while True:
+                    with lock:
+                        i = next(todo, None)
+                    if i is None:
+                        return
+                    out[i] = self._run_one(loop, jobs[i])
+
+            with ThreadPoolExecutor(n_threads) as pool:
+                for f in [pool.submit(work, loop) for loop in loops]:
+                    f.result()
+            return out
+        finally:
+            with self._loops_lock:
+                self._free_loops.extend(loops)
+
+    def _take_loops(self, n: int) -> list[CompiledLoop]:
+        with self._loops_lock:
+            loops = [self._free_loops.pop() for _ in range(min(n, len(self._free_loops)))]
+        library = None
+        while len(loops) < n:
+            if library is None:
+                library = rollout_library(self.spec)
+            loops.append(CompiledLoop(self.spec, library))
+        return loops
+
+    def _run_one(self, loop: CompiledLoop, job) -> dict:
+        cfg, theta, x0, gains, R = job
+        rollout = loop.run(theta, x0, R, self.base.tilt_min, reuse=True, gains=gains)
+        return self.metrics(cfg, rollout)
 
     def reference_of(self, cfg: SimConfig) -> np.ndarray:
         """The controller's reference samples for ``cfg`` (the base's unless the phi/theta
@@ -172,7 +299,21 @@ class BatchSimulator:
         return self._refs[key]
 
     def metrics(self, cfg: SimConfig, rollout: Rollout) -> dict:
-        return run_metrics(cfg, rollout, self.desired, self.ee_desired)
+        """The row of metrics of ``rollout`` (compiled: equal to :func:`run_metrics`)."""
+        K = len(rollout.t)
+        k0 = int(np.searchsorted(rollout.t, cfg.settle, side="left"))
+        p = cfg.plant
+        out = OUT.unpack(self._kernel(rollout.records, k0, p.L0, p.L1, p.L2, p.W_max,
+                                      cfg.saturation))
+        row: dict = {}
+        for j, c in enumerate(CHANNELS):
+            row[f"err_{c}_max"] = float(out["err_max"][j])
+            row[f"err_{c}_rms"] = float(out["err_rms"][j])
+        row["ee_err_max"] = float(out["ee_err_max"][0])
+        row["ee_err_rms"] = float(out["ee_err_rms"][0])
+        row["max_rotor_speed"] = float(out["max_rotor_speed"][0])
+        row["saturated_time_s"] = float(int(out["saturated_steps"][0]) * cfg.dt)
+        return _finish_row(row, rollout, K * cfg.dt)
 
 
 def _gains(base: Gains, sample: Mapping) -> Gains:
@@ -226,12 +367,17 @@ def run_metrics(cfg: SimConfig, rollout: Rollout, desired: np.ndarray,
     if cfg.saturation:
         saturated = saturated | (rec["W_cmd_max"][0] > cfg.plant.W_max)
     row["saturated_time_s"] = float(np.sum(saturated) * step)
+    return _finish_row(row, rollout, K * step)
+
+
+def _finish_row(row: dict, rollout: Rollout, sim_time_s: float) -> dict:
+    """``row`` with status, reason, simulated and wall time."""
     if rollout.bad is not None:
         row["status"], row["reason"] = "diverged", rollout.bad
     else:
         row["status"] = "saturated" if row["saturated_time_s"] > 0 else "ok"
         row["reason"] = ""
-    row["sim_time_s"] = K * step
+    row["sim_time_s"] = sim_time_s
     row["wall_time_s"] = rollout.wall_time_s
     return row
 
