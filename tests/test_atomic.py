@@ -203,8 +203,9 @@ def test_a_failed_optimisation_keeps_the_previous_optimum(tmp_path):
     optimize(canonical(knots=10), "gn", tmp_path, html=False)
     before = {n: (tmp_path / n).read_bytes() for n in _files(tmp_path)}
     assert sorted(before) == ["summary.json", "trajectory.npz", "trajectory.png"]
+    # 40 m: inside the workspace bound (50.0 m in 2 s), so the solver runs and fails
     with pytest.raises(OcpError, match="trajectory.partial.npz"):
-        optimize(canonical(knots=10, target=(50.0, 0.0, 0.0)), "gn", tmp_path, html=False)
+        optimize(canonical(knots=10, target=(40.0, 0.0, 0.0)), "gn", tmp_path, html=False)
     assert {n: (tmp_path / n).read_bytes() for n in before} == before
     partial = json.loads((tmp_path / "summary.partial.json").read_text())
     assert partial["status"] == "failed" and partial["solver_status"]
