@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled
+from qm_pin.compile import InPlaceCall, compiled
 
 from . import costs
 from .csolver.core import TOL_FEASIBILITY, Kkt
@@ -298,16 +298,12 @@ class _Buffers:
         self.J, self.gap = np.zeros(1), np.zeros(1)
         self.stage = np.zeros((N, stage_length(NDX, NU)))
         self.term = np.zeros(NDX * NDX + NDX + 1)
-        self._buf, self._eval = f.buffer()
-        ins = [self.X, self.U, self.dX, self.dU, self.alpha, self.dt, self.P, self.lb, self.ub]
-        outs = [self.Xn, self.Un, self.J, self.gap, self.stage, self.term]
-        for i, a in enumerate(ins):
-            self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(outs):
-            self._buf.set_res(i, memoryview(a))
+        self._call = InPlaceCall(
+            f, [self.X, self.U, self.dX, self.dU, self.alpha, self.dt, self.P, self.lb, self.ub],
+            [self.Xn, self.Un, self.J, self.gap, self.stage, self.term])
 
     def __call__(self) -> None:
-        self._eval()
+        self._call()
 
 
 class _Iterate:

@@ -206,3 +206,24 @@ def compiled_c_library(source: Path, flags: tuple[str, ...] = ("-O3",)):
         except OSError as exc:
             why = str(exc)[:200]
     raise QmPinError(f"cannot load the compiled {Path(source).name} ({why})")
+
+
+class InPlaceCall:
+    """``f`` evaluated in place on preallocated numpy arrays (CasADi ``Function.buffer``).
+
+    ``ins`` / ``outs``: one C-contiguous float64 array per input / output of ``f``, in order
+    (a stage-major (N, n) array is CasADi's n x N column-major matrix).  Calling evaluates
+    ``f`` on the arrays' current contents and writes its outputs into ``outs``: no copy, no
+    allocation.  The arrays are kept alive by this object.
+    """
+
+    def __init__(self, f: ca.Function, ins, outs) -> None:
+        self.ins, self.outs = list(ins), list(outs)
+        self._buf, self._eval = f.buffer()
+        for i, a in enumerate(self.ins):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self) -> None:
+        self._eval()

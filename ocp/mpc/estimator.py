@@ -20,7 +20,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled
+from qm_pin.compile import InPlaceCall, compiled
 
 from .. import lie
 from ..vehicle import Vehicle
@@ -60,10 +60,7 @@ class DisturbanceEstimator:
         self.d = np.zeros(Mo.disturbance_size(vehicle))
         self._in = [np.zeros(vehicle.nx), np.zeros(act.nu), self.d, np.zeros(vehicle.nx)]
         self._out = np.zeros(Mo.disturbance_size(vehicle))
-        self._buf, self._eval = f.buffer()
-        for i, a in enumerate(self._in):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self._out))
+        self._eval = InPlaceCall(f, self._in, [self._out])
 
     def update(self, x_prev: np.ndarray, u: np.ndarray, x_now: np.ndarray) -> np.ndarray:
         """One period's correction; returns the new estimate (a view, do not keep)."""

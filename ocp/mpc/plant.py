@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from qm_pin import checks as C
-from qm_pin.compile import compiled
+from qm_pin.compile import InPlaceCall, compiled
 from qm_pin.params import Params
 from qm_pin.sim.layout import PLANT
 from qm_pin.sim.plant import PlantConfig, plant_inputs, runtime_step
@@ -125,13 +125,10 @@ class Plant:
         f = _period_function(n_sub, dt)
         if compile_c:
             f = compiled(f, "mpc-plant", ("-O2",), fallback=True)
-        self._buf, self._eval = f.buffer()
         self.s = np.zeros(NS)
         self.W, self.tau = np.zeros(4), np.zeros(2)
         self.traj = np.zeros((n_sub, NS))
-        for i, a in enumerate((self.s, self.W, self.tau, self.theta)):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self.traj))
+        self._eval = InPlaceCall(f, [self.s, self.W, self.tau, self.theta], [self.traj])
         self.W_max = self.params.W_max if error.saturation else np.inf
 
     def reset(self, q: np.ndarray, v: np.ndarray, W: np.ndarray) -> None:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled
+from qm_pin.compile import InPlaceCall, compiled
 
 from ..riccati import RiccatiSolver, stage_length
 from . import model as Mo
@@ -41,20 +41,6 @@ class StepInfo:
     iterations: int
     solve_time_s: float
     message: str = ""
-
-
-class _Call:
-    """A CasADi Function evaluated in place on preallocated numpy arrays."""
-
-    def __init__(self, f: ca.Function, ins: list[np.ndarray], outs: list[np.ndarray]) -> None:
-        self._buf, self._eval = f.buffer()
-        for i, a in enumerate(ins):
-            self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(outs):
-            self._buf.set_res(i, memoryview(a))
-
-    def __call__(self) -> None:
-        self._eval()
 
 
 _FUNCTIONS: dict[tuple[str, bool], tuple[ca.Function, ca.Function]] = {}
@@ -90,8 +76,8 @@ class RecedingHorizon:
         self.Xn = np.zeros((N + 1, NX))
         self.riccati = RiccatiSolver(N, NDX, NU)
         ev, rt = functions(st, compile_c)
-        self._eval = _Call(ev, [self.X, self.U, self.R, self.G], [self.stage, self.term])
-        self._retract = _Call(rt, [self.X, self.riccati.dX], [self.Xn])
+        self._eval = InPlaceCall(ev, [self.X, self.U, self.R, self.G], [self.stage, self.term])
+        self._retract = InPlaceCall(rt, [self.X, self.riccati.dX], [self.Xn])
         self.lb = self.GL.part(self.G, "u_min").copy()
         self.ub = self.GL.part(self.G, "u_max").copy()
         self._d = self.GL.slices["d"]
