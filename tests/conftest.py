@@ -1,6 +1,8 @@
-"""Shared fixtures: the Table II robot and a seeded random generator."""
+"""Shared fixtures: the Table II robot, a seeded random generator, and the browser check."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import pytest
@@ -17,3 +19,15 @@ def robot():
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def chromium() -> None:
+    """Skip without Debian's Chromium; fail instead when CI requires the browser tests
+    (QM_PIN_REQUIRE_BROWSER=1, set by .ci/run)."""
+    from qm_pin.viewer.browser import CHROMIUM, chromium_available
+
+    if not chromium_available():
+        if os.environ.get("QM_PIN_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"QM_PIN_REQUIRE_BROWSER=1 but there is no Chromium at {CHROMIUM}")
+        pytest.skip(f"no Chromium at {CHROMIUM}")

@@ -6,13 +6,11 @@ Skipped without /usr/bin/chromium unless QM_PIN_REQUIRE_BROWSER=1 (CI), then it 
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
 from qm_pin.cli import main
-from qm_pin.viewer.browser import CHROMIUM, chromium_available, chromium_page, scene_matrices
+from qm_pin.viewer.browser import chromium_page, scene_matrices
 from qm_pin.viewer.browser import projected_share, seek, wait_for_scene
 
 LINK2 = "/meshcat/pinocchio/visuals/link2_0"
@@ -21,11 +19,7 @@ NODES = ["/meshcat/pinocchio/visuals/base_0", LINK2, "/meshcat/qm_pin/ee_path/<o
          "/meshcat/qm_pin/mpc_horizons/0/<object>", "/meshcat/qm_pin/mpc_horizons/3/<object>"]
 
 
-def test_mpc_page_shows_actual_and_reference_paths(tmp_path):
-    if not chromium_available():
-        if os.environ.get("QM_PIN_REQUIRE_BROWSER") == "1":
-            pytest.fail(f"QM_PIN_REQUIRE_BROWSER=1 but there is no Chromium at {CHROMIUM}")
-        pytest.skip(f"no Chromium at {CHROMIUM}")
+def test_mpc_page_shows_actual_and_reference_paths(tmp_path, chromium):
     out = tmp_path / "mpc"
     # the canonical optimum tracked for its 2 s and 0.5 s of hold, Euler prediction model
     assert main(["mpc", "--step", "euler", "--hold", "0.5", "--out", str(out),

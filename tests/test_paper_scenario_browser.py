@@ -6,13 +6,11 @@ Skipped without /usr/bin/chromium unless QM_PIN_REQUIRE_BROWSER=1 (CI), then it 
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
 from qm_pin.cli import main
-from qm_pin.viewer.browser import CHROMIUM, chromium_available, chromium_page, scene_matrices
+from qm_pin.viewer.browser import chromium_page, scene_matrices
 from qm_pin.viewer.browser import projected_share, seek, wait_for_scene
 
 #: Least share of the 1024 x 768 picture that the robot's projected bounding box covers at
@@ -26,11 +24,7 @@ NODES = ["/meshcat/pinocchio/visuals/base_0", "/meshcat/pinocchio/visuals/link1_
          "/meshcat/qm_pin/ee_path/<object>", "/meshcat/qm_pin/ee_desired/<object>"]
 
 
-def test_paper_scenario_html_plays_in_chromium(tmp_path):
-    if not chromium_available():
-        if os.environ.get("QM_PIN_REQUIRE_BROWSER") == "1":
-            pytest.fail(f"QM_PIN_REQUIRE_BROWSER=1 but there is no Chromium at {CHROMIUM}")
-        pytest.skip(f"no Chromium at {CHROMIUM}")
+def test_paper_scenario_html_plays_in_chromium(tmp_path, chromium):
     out = tmp_path / "paper"
     assert main(["simulate", "--scenario", "paper", "--controller", "exact", "--out", str(out),
                  "--no-progress"]) == 0
