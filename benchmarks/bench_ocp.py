@@ -88,9 +88,9 @@ def urdf_config(vehicle) -> dict:
 
     path = Path(tempfile.gettempdir()) / f"qm_pin_bench_{vehicle.urdf_sha256[:16]}.urdf"
     if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(vehicle.urdf_xml, encoding="utf-8")
-        os.replace(tmp, path)
+        from qm_pin.atomic import write_text  # temp name, fsync, rename: never half a file
+
+        write_text(path, vehicle.urdf_xml)
     return {"urdf": str(path), "ee_frame": vehicle.ee_frame}
 
 
