@@ -15,6 +15,11 @@ Two constructors:
   the DH chain of :func:`qm_pin.kinematics.ee_pose_I_from_q`);
 * :meth:`Vehicle.from_urdf`: any URDF through :mod:`qm_pin.pincasadi` (Pinocchio's ABA and
   frame kinematics as CasADi Functions; builds the generator on first use).
+
+A URDF vehicle builds its CasADi Functions (``fd``, ``nle``, ``ee_pose``) only when a solver
+first reads them: its numeric queries at a given configuration (:meth:`Vehicle.gravity`,
+:meth:`Vehicle.ee_position` of a numpy ``q``, :meth:`Vehicle.extent`) run on Pinocchio
+directly, so a problem is checked, and bad input refused, before any build.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import hashlib
 import os
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -50,21 +56,45 @@ class Vehicle:
     name: str
     nq: int
     nv: int
-    fd: ca.Function
-    nle: ca.Function
-    ee_pose: ca.Function
+    #: () -> (fd, nle, ee_pose): called once, on the first read of one of the three
+    functions: Callable[[], tuple[ca.Function, ca.Function, ca.Function]]
     ee_frame: str
     q0: tuple[float, ...]
     torque_max: tuple[float, ...]
     key: str
     urdf_xml: str = ""
     params: Params | None = None   #: set for the paper's hand-derived model
+    #: Pinocchio model of the URDF (numeric queries without building ``functions``)
+    pin_model: object | None = None
 
     def __post_init__(self) -> None:
         if self.nv < lie.BASE_NV or self.nq != self.nv + 1:
             raise ModelError(f"vehicle '{self.name}': the OCP needs a free-flyer root and "
                              f"one-dof joints (nq = nv + 1), got nq = {self.nq}, "
                              f"nv = {self.nv}")
+
+    # ------------------------------------------------------------------ dynamics
+    def _built(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        built = self.__dict__.get("_functions_built")
+        if built is None:
+            built = tuple(self.functions())
+            object.__setattr__(self, "_functions_built", built)
+        return built
+
+    @property
+    def fd(self) -> ca.Function:
+        """Forward dynamics ``fd(q, v, tau) -> a``."""
+        return self._built()[0]
+
+    @property
+    def nle(self) -> ca.Function:
+        """Bias forces ``nle(q, v) -> b`` (M a + b = tau)."""
+        return self._built()[1]
+
+    @property
+    def ee_pose(self) -> ca.Function:
+        """End-effector pose ``ee_pose(q) -> (R_I_ee, p_ee_I)``."""
+        return self._built()[2]
 
     # ------------------------------------------------------------------ dimensions
     @property
@@ -111,7 +141,9 @@ class Vehicle:
 
     # ------------------------------------------------------------------ frames
     def ee_position(self, q):
-        """p_ee_I(q), m."""
+        """p_ee_I(q), m (a numpy q of a URDF vehicle: evaluated by Pinocchio, no build)."""
+        if isinstance(q, np.ndarray) and self.pin_model is not None:
+            return _pin_frame_position(self.pin_model, self.ee_frame, q)
         return self.ee_pose(q)[1]
 
     def ee_jacobian(self, q):
@@ -129,6 +161,8 @@ class Vehicle:
 
     def gravity(self, q) -> np.ndarray:
         """Generalised gravity g(q) = nle(q, 0) (nv), N and N m."""
+        if self.pin_model is not None:
+            return _pin_gravity(self.pin_model, np.asarray(q, dtype=float))
         return np.array(self.nle(q, np.zeros(self.nv))).ravel()
 
     # ------------------------------------------------------------------ constructors
@@ -166,6 +200,20 @@ def _extent(urdf_xml: str, ee_frame: str) -> tuple[float, float, float]:
     return float(pin.computeTotalMass(model)), float(r_body), float(r_ee)
 
 
+def _pin_gravity(model, q: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    return np.array(pin.computeGeneralizedGravity(model, model.createData(), q))
+
+
+def _pin_frame_position(model, frame: str, q: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.asarray(q, dtype=float).ravel())
+    return np.array(data.oMf[model.getFrameId(frame)].translation)
+
+
 #: Joint torque limit of the paper's arm (N m), the OCP's default |tau_i| bound.
 PAPER_TORQUE_MAX = 0.5
 
@@ -183,7 +231,8 @@ def _paper_vehicle(p: Params) -> Vehicle:
     ee = ca.Function("ee_pose", [q], [R_I_ee, p_ee_I], ["q"], ["R_I_ee", "p_ee_I"])
     q0 = np.zeros(nq)
     q0[lie.BASE_NQ - 1] = 1.0      # identity quaternion (x, y, z, w)
-    return Vehicle(name="paper quadrotor", nq=nq, nv=nv, fd=f["fd"], nle=f["b"], ee_pose=ee,
+    functions = (f["fd"], f["b"], ee)
+    return Vehicle(name="paper quadrotor", nq=nq, nv=nv, functions=lambda: functions,
                    ee_frame="ee", q0=tuple(q0),
                    torque_max=(PAPER_TORQUE_MAX,) * (nv - lie.BASE_NV),
                    key=f"params:{p!r}", urdf_xml=load_robot(p).urdf_xml, params=p)
@@ -232,17 +281,22 @@ def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
         if model.joints[j].nq != 1 or model.joints[j].nv != 1:
             raise ModelError(f"{label}: joint '{model.names[j]}' is not a one-dof revolute "
                              f"or prismatic joint (the OCP's joints are Euclidean)")
-    funcs = pinocchio_functions(xml, "free-flyer", (ee_frame,))
-    q = ca.SX.sym("q", funcs.nq)
-    p_W, R_WF = funcs.frames[ee_frame](q)[0:2]
-    ee = ca.Function("ee_pose", [q], [R_WF, p_W], ["q"], ["R_I_ee", "p_ee_I"])
-    n_j = funcs.nv - lie.BASE_NV
+    n_j = model.nv - lie.BASE_NV
     tmax = (np.asarray(model.effortLimit[lie.BASE_NV:], dtype=float) if torque_max is None
             else np.broadcast_to(np.asarray(torque_max, dtype=float), (n_j,)))
     if np.any(~np.isfinite(tmax)) or np.any(tmax <= 0):
         raise ModelError(f"{label}: joint effort limits must be positive and finite, got "
                          f"{tmax.tolist()} N m (pass torque_max)")
-    return Vehicle(name=name or model.name or Path(urdf).stem, nq=funcs.nq, nv=funcs.nv,
-                   fd=funcs.aba, nle=funcs.nle, ee_pose=ee, ee_frame=ee_frame,
+
+    def functions() -> tuple[ca.Function, ca.Function, ca.Function]:
+        funcs = pinocchio_functions(xml, "free-flyer", (ee_frame,))
+        q = ca.SX.sym("q", funcs.nq)
+        p_W, R_WF = funcs.frames[ee_frame](q)[0:2]
+        ee = ca.Function("ee_pose", [q], [R_WF, p_W], ["q"], ["R_I_ee", "p_ee_I"])
+        return funcs.aba, funcs.nle, ee
+
+    sha = hashlib.sha256(xml.encode()).hexdigest()
+    return Vehicle(name=name or model.name or Path(urdf).stem, nq=model.nq, nv=model.nv,
+                   functions=functions, ee_frame=ee_frame,
                    q0=tuple(pin.neutral(model)), torque_max=tuple(float(t) for t in tmax),
-                   key=f"urdf:{funcs.urdf_sha256}:{ee_frame}", urdf_xml=xml)
+                   key=f"urdf:{sha}:{ee_frame}", urdf_xml=xml, pin_model=model)

@@ -91,10 +91,24 @@ def test_command_line_api_and_benchmark_share_one_stopping_rule(tmp_path):
 
 
 @pytest.mark.parametrize("vehicle, x", [([], "50"), (["--vehicle", "borinot"], "100")])
-def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys, vehicle, x):
+def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys, monkeypatch,
+                                                               vehicle, x):
     """A physics bound (thrust limits, mass, vehicle size, horizon), not a guess: in 2 s the
     paper's vehicle (4 x 3.7 N on 0.606 kg) reaches at most 50.0 m, Borinot (6 x 19.2 N on
-    2.91 kg) 80.8 m."""
+    2.91 kg) 80.8 m.  Refused before anything is built: neither the Pinocchio-CasADi
+    generator nor any compiled code is asked for, whatever the cache holds."""
+    import qm_pin.compile
+    import qm_pin.pincasadi
+    from ocp.vehicle import _urdf_vehicle
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("a build was started before the target was checked")
+
+    _urdf_vehicle.cache_clear()      # a vehicle built by an earlier test must not hide a build
+    for module, name in ((qm_pin.pincasadi, "pinocchio_functions"),
+                         (qm_pin.pincasadi, "generator"),
+                         (qm_pin.compile, "_library")):
+        monkeypatch.setattr(module, name, no_build)
     out = tmp_path / "o"
     rc = main(["optimize", *vehicle, "--target", x, "0", "0", "--out", str(out),
                "--no-html"])
