@@ -1,6 +1,6 @@
-"""The canonical problem of the README, solved three ways, and Euler against RK4.
+"""The canonical problem (docs/optimisation.md), solved three ways, and Euler against RK4.
 
-    /tmp/venv/bin/python examples/optimize_canonical.py [--out DIR]
+    python examples/optimize_canonical.py [--out DIR]
 
 Prints each solver's status, iterations, time, cost and final end-effector error (the
 Gauss-Newton solver, IPOPT and fatrop find the same optimum), then the distance between the

@@ -1,6 +1,6 @@
 """The demining reach (end effector on a ground point, body kept above it), with IPOPT.
 
-    /tmp/venv/bin/python examples/optimize_demining.py [--out DIR]
+    python examples/optimize_demining.py [--out DIR]
 
 Prints the solver report, the active bounds, and the lowest body and end-effector heights
 measured on the solution, and writes the results to DIR.

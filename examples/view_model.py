@@ -1,4 +1,4 @@
-"""View the quadrotor with its arm in the browser, or make the README screenshot.
+"""View the quadrotor with its arm in the browser, or make the screenshot docs/viewer.png.
 
     python examples/view_model.py                      # live viewer of a demo motion
     python examples/view_model.py --html demo.html     # standalone page, plays offline
