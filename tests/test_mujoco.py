@@ -153,10 +153,10 @@ def test_cli_engine_mujoco(tmp_path, capsys):
     assert report["engine"] == "mujoco" and report["passed"]
     assert len(report["checks"]) == 10
     assert 1.8 < report["rollout"]["order"] < 2.2
-    # the README's table: the same rows, and the rollout's figures (independent of the
-    # samples; truncation error, not round-off, so stable to 3 digits)
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
-    block = readme.split("### A third engine: MuJoCo")[1].split("```")[1]
+    # the table of docs/validation.md: the same rows, and the rollout's figures (independent
+    # of the samples; truncation error, not round-off, so stable to 3 digits)
+    page = Path(__file__).resolve().parent.parent / "docs" / "validation.md"
+    block = page.read_text(encoding="utf-8").split("## A third engine: MuJoCo")[1].split("```")[1]
     rows = {line[:71].strip(): line[71:].split() for line in block.strip().splitlines()[1:]}
     assert list(rows) == [c["name"] for c in report["checks"]]
     for c in report["checks"][-2:]:

@@ -1,5 +1,5 @@
 """The tutorial notebook: committed without outputs, runs top to bottom, shows the viewer
-inline, and prints the README's figures."""
+inline, and prints the documentation's figures (docs/simulation.md, docs/optimisation.md)."""
 
 from __future__ import annotations
 
@@ -27,13 +27,13 @@ def test_committed_notebook_has_no_outputs():
         assert cell.outputs == [] and cell.execution_count is None, cell.source[:60]
 
 
-def _readme_exact_row() -> dict[str, str]:
-    """The README's tracking table, row `exact`: max |error| per channel."""
-    for line in (ROOT / "README.md").read_text(encoding="utf-8").splitlines():
+def _documented_exact_row() -> dict[str, str]:
+    """The tracking table of docs/simulation.md, row `exact`: max |error| per channel."""
+    for line in (ROOT / "docs" / "simulation.md").read_text(encoding="utf-8").splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if cells and cells[0] == "exact" and len(cells) == 7:
             return dict(zip(CHANNELS, cells[1:]))
-    raise AssertionError("README lost its tracking table")
+    raise AssertionError("docs/simulation.md lost its tracking table")
 
 
 def _text(cell) -> str:
@@ -47,7 +47,7 @@ def _text(cell) -> str:
 @pytest.fixture(scope="module")
 def executed(tmp_path_factory):
     """The notebook run once (about 30 s, most of it building the compiled closed loop and
-    running the paper's full 7 s scenario, so that its figures are the README's)."""
+    running the paper's full 7 s scenario, so that its figures are the documentation's)."""
     work = tmp_path_factory.mktemp("tutorial")
     nb = nbformat.read(NOTEBOOK, as_version=4)
     saved = os.environ.get("PYTHONPATH")
@@ -64,16 +64,20 @@ def executed(tmp_path_factory):
     return nb, work
 
 
-def test_notebook_runs_and_prints_the_readme_figures(executed):
+def test_notebook_runs_and_prints_the_documented_figures(executed):
     nb, work = executed
     text = "\n".join(_text(c) for c in nb.cells if c.cell_type == "code")
     assert "Traceback" not in text
     m = re.search(r"max \|error\| for t >= 0.1 s \(m or rad\): (.*)", text)
     assert m, "the simulation cell printed no tracking errors"
     got = dict(zip(m.group(1).split()[::2], map(float, m.group(1).split()[1::2])))
-    # the notebook's Fig. 7 run is the README's (both printed to 3 digits)
-    assert got == {c: float(v) for c, v in _readme_exact_row().items()}
-    assert "end-effector error 6.5e-06 m" in text  # the README's canonical optimum
+    # the notebook's Fig. 7 run is the documented one (both printed to 3 digits)
+    assert got == {c: float(v) for c, v in _documented_exact_row().items()}
+    # the canonical optimum's end-effector error, as docs/optimisation.md gives it
+    page = " ".join((ROOT / "docs" / "optimisation.md").read_text(encoding="utf-8").split())
+    documented = re.search(r"\*\*end-effector error ([0-9.e+-]+) m\*\*", page)
+    printed = {float(v) for v in re.findall(r"end-effector error ([0-9.e+-]+) m", text)}
+    assert documented and float(documented[1]) in printed, (documented, printed)
     assert "rnea: inverse dynamics" in text and "mj_inverse: inverse dynamics" in text
     for name in ("paper/fig7.png", "paper/results.html", "reach/trajectory.png",
                  "reach/trajectory.html"):

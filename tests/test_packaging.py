@@ -32,7 +32,9 @@ WHEEL_FILES = ("ocp/riccati.c", "ocp/csolver/csolver.c", "qm_pin/pincasadi/gener
                "qm_pin-0.1.0.data/data/share/qm-pin/urdf/qm_pin.urdf")
 SDIST_FILES = ("urdf/qm_pin.urdf", "ocp/riccati.c", "ocp/csolver/csolver.c",
                "qm_pin/pincasadi/generator.cpp",
-               "docs/conventions.md", "tests/test_packaging.py", "MANIFEST.in")
+               "docs/conventions.md", "tests/test_packaging.py", "MANIFEST.in",
+               "LICENSE", "CITATION.cff", "CHANGELOG.md", "mkdocs.yml", "docs/index.md",
+               "examples/README.md")
 
 
 def _run(cmd, **kw) -> subprocess.CompletedProcess:
@@ -54,7 +56,8 @@ def dists(tmp_path_factory):
     ignore = shutil.ignore_patterns(".git", ".venv", "__pycache__", "*.egg-info", "build",
                                     "dist", "out", ".pytest_cache", ".hypothesis", "*.so",
                                     "*_out")
-    for name in ("pyproject.toml", "MANIFEST.in", "README.md"):
+    for name in ("pyproject.toml", "MANIFEST.in", "README.md", "LICENSE", "CITATION.cff",
+                 "CHANGELOG.md", "mkdocs.yml"):
         shutil.copy2(ROOT / name, src / name)
     for name in ("qm_pin", "ocp", "urdf", "tests", "docs", "examples", "benchmarks"):
         shutil.copytree(ROOT / name, src / name, ignore=ignore)
@@ -72,6 +75,7 @@ def test_wheel_and_sdist_carry_the_data(dists):
     for f in WHEEL_FILES:
         assert f in names, f
     assert not any(n.startswith(("tests/", "urdf/")) for n in names)  # no stray top level
+    assert any(n.endswith("/LICENSE") and ".dist-info/" in n for n in names)  # the licence
     with tarfile.open(sdist) as tar:
         top = tar.getnames()[0].split("/")[0]
         snames = {n.split("/", 1)[1] for n in tar.getnames() if "/" in n}
