@@ -80,6 +80,8 @@ def _handler(signum, frame) -> None:
     global _received, _received_at, _rearmed
     now = time.monotonic()
     if _rearmed:
+        if _in_hook:      # still inside the hook that rearmed it: raised here, it is lost
+            return
         _rearmed = False
         raise Interrupted(_received or signum)
     if _received is not None and now - _received_at < CLEANUP_WINDOW:
@@ -96,23 +98,37 @@ def _unraisable(hook):
     ordinary line instead of being lost (or printed as 'Exception ignored')."""
 
     def quiet(unraisable) -> None:
-        global _rearmed
+        global _rearmed, _in_hook
         if not isinstance(unraisable.exc_value, Interrupted):
             hook(unraisable)
             return
-        _rearmed = True
-        # the signal again, from another thread a moment later: sent from here, the handler
-        # would run at once, inside this hook, where its exception is ignored again
-        threading.Thread(target=_resend, args=(unraisable.exc_value.signum,),
-                         daemon=True).start()
+        _in_hook = True
+        try:
+            _rearmed = True
+            # the signal again, from another thread, once this hook has returned: handled
+            # inside the hook, its exception would be ignored again (the handler lets a
+            # signal that arrives meanwhile pass and the thread sends it again)
+            threading.Thread(target=_resend, args=(unraisable.exc_value.signum,),
+                             daemon=True).start()
+        finally:
+            _in_hook = False
 
     return quiet
 
 
-def _resend(signum: int) -> None:
-    time.sleep(0.005)
-    if _rearmed:  # still wanted: handling_signals has not ended meanwhile
-        os.kill(os.getpid(), signum)
+#: True while :func:`_unraisable`'s hook runs (a signal handled then would be lost)
+_in_hook = False
+
+
+def _resend(signum: int, period: float = 0.005, attempts: int = 400) -> None:
+    """Send ``signum`` again until the handler has raised it outside the hook (or
+    :func:`handling_signals` ended meanwhile), at most ``attempts`` times."""
+    for _ in range(attempts):
+        time.sleep(period)
+        if not _rearmed:
+            return
+        if not _in_hook:
+            os.kill(os.getpid(), signum)
 
 
 @contextlib.contextmanager
