@@ -47,6 +47,8 @@ def demining(knots: int = 50, horizon: float = 2.0, target=DEMINING_TARGET,
                    name="demining", **changes)
 
 
+#: The problems by name (``qm-pin optimize --problem``): each a function of knots, horizon,
+#: target, step and Problem fields (params, vehicle, actuation, ...) that returns the Problem.
 PROBLEMS = {"canonical": canonical, "demining": demining}
 
 

@@ -39,6 +39,8 @@ class Solution:
     iterations: int
     solve_time_s: float
     extra: dict = field(default_factory=dict)
+    #: how it was reached, for the reader (e.g. solver auto's hand-over); not in summary()
+    notes: list[str] = field(default_factory=list)
 
     @property
     def t(self) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Python binding (ctypes) of riccati.c: the Gauss-Newton LQ solve of :mod:`ocp.gauss_newton`.
 
 The C code is compiled once with gcc -O3 -march=native (reassociating) and cached on disk
-(:mod:`ocp.compiled`).
+(:func:`qm_pin.compile.compiled_c_library`).
 """
 
 from __future__ import annotations

@@ -16,11 +16,9 @@ from pathlib import Path
 from qm_pin import checks as C
 from qm_pin.errors import InputError
 
-from .csolver.adapter import supports as csolver_supports
-from .gauss_newton import supports
 from .problem import OcpError, Problem
 from .results import Solution, save
-from .solvers import SOLVERS, solve
+from .solvers import AUTO, DEFAULT_MAX_ITER, SOLVERS, choose_solver, solve
 
 #: End-effector error (m) above which a target counts as not reached.
 EE_TOLERANCE = 1e-3
@@ -30,23 +28,11 @@ FEASIBILITY_TOLERANCE = 1e-6
 
 @dataclass
 class Outcome:
+    """What :func:`optimize` returns: the solution, the files written, notes for the reader."""
+
     solution: Solution
     paths: dict[str, Path]
     notes: list[str]
-
-
-def choose_solver(pb: Problem, solver: str, method: str = "shooting") -> str:
-    """'auto': gn when it supports the problem (fixed time, no state or path bound, no
-    stationary end; :func:`optimize` hands over to csolver when gn ends on a control
-    bound), else csolver (every fixed-time shooting problem of any vehicle), else IPOPT
-    (collocation, free final time)."""
-    if solver != "auto":
-        return solver
-    if method != "shooting":
-        return "ipopt"
-    if supports(pb):
-        return "gn"
-    return "csolver" if csolver_supports(pb) else "ipopt"
 
 
 def state_bounds_on(pb: Problem) -> list[str]:
@@ -92,34 +78,29 @@ def check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance) -> 
                          "or --solver ipopt/fatrop for collocation")
 
 
-def optimize(pb: Problem, solver: str = "auto", out_dir: str | Path = "optimize_out",
-             method: str = "shooting", max_iter: int = 300, html: bool = True,
+def optimize(pb: Problem, solver: str = AUTO, out_dir: str | Path = "optimize_out",
+             method: str = "shooting", max_iter: int = DEFAULT_MAX_ITER, html: bool = True,
              ee_tolerance: float = EE_TOLERANCE, hard_target: bool = False) -> Outcome:
-    """Solve ``pb``, save the results in ``out_dir``; OcpError (after saving) on failure.
+    """Solve ``pb`` (:func:`ocp.solvers.solve`), save the results in ``out_dir``; OcpError
+    (after saving) on failure.
 
     ``hard_target``: the final end-effector target as an equality (csolver only).
     """
     check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance)
     C.flag("hard_target", hard_target)
-    name = "csolver" if hard_target and solver == "auto" else choose_solver(pb, solver, method)
-    kwargs = {"max_iter": max_iter}
-    if hard_target:
-        if name != "csolver":
-            raise OcpError(f"--hard-target needs --solver csolver (or auto), not {name}")
-        kwargs["hard_target"] = True
+    name = choose_solver(pb, solver, method, hard_target)
+    if hard_target and name != "csolver":
+        raise OcpError(f"--hard-target needs --solver csolver (or auto), not {name}")
     if name == "gn":
         _refuse_gn(pb)
-    else:
+    kwargs: dict = {"max_iter": max_iter}
+    if hard_target:
+        kwargs["hard_target"] = True
+    if solver == AUTO or name != "gn":
         kwargs["method"] = method
-    sol = solve(pb, name, **kwargs)
-    notes = []
-    if solver == "auto" and name == "gn" and not sol.success:
-        again = "csolver" if method == "shooting" and csolver_supports(pb) else "ipopt"
-        why = ("on a control bound" if sol.status == "control_bound_active"
-               else f"with status '{sol.status}'")
-        notes.append(f"gn ended {why}: solved again by {again} from its result")
-        sol = solve(pb, again, warm=sol, max_iter=max_iter, method=method)
-        name = again
+    sol = solve(pb, solver, **kwargs)
+    name = sol.solver
+    notes = list(sol.notes)
     summary = sol.summary()
     err, viol = summary["ee_final_error_m"], summary["max_constraint_violation"]
     worst = max(summary["ee_target_errors_m"])

@@ -1,5 +1,8 @@
-"""NLP solvers for :class:`ocp.problem.Problem`: IPOPT and fatrop (CasADi plugins), and the
-Gauss-Newton Riccati solver of :mod:`ocp.gauss_newton`.
+"""The solvers of :class:`ocp.problem.Problem` behind one entry, :func:`solve`: ``auto``
+(:func:`choose_solver`), the Gauss-Newton Riccati solver of :mod:`ocp.gauss_newton` (``gn``),
+the constrained Riccati interior point of :mod:`ocp.csolver` (``csolver``), and IPOPT and
+fatrop (CasADi plugins).  :func:`solve` returns the :class:`ocp.results.Solution` and writes
+no file (:func:`ocp.run.optimize` solves with it, then checks and saves).
 
 IPOPT and fatrop get exact first and second derivatives from CasADi.  fatrop runs with
 ``structure_detection='auto'``: it finds the stage structure (x_k, u_k, gap constraints)
@@ -18,7 +21,12 @@ from .problem import OcpError, Problem
 from .results import Solution
 from .transcription import Nlp, initial_guess, transcribe
 
+#: The solvers by name.
 SOLVERS = ("ipopt", "fatrop", "gn", "csolver")
+#: The name that lets :func:`choose_solver` pick one of :data:`SOLVERS` for the problem.
+AUTO = "auto"
+#: Iterations of one solve by ``auto`` (and by ``qm-pin optimize``).
+DEFAULT_MAX_ITER = 300
 #: IPOPT return statuses that count as success.
 _SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "success", "Converged"}
 
@@ -83,17 +91,78 @@ def solve_nlp(pb: Problem, solver: str = "ipopt", method: str = "shooting",
                     solve_time_s=elapsed, extra={"transcription": method})
 
 
-def solve(pb: Problem, solver: str = "ipopt", **kwargs) -> Solution:
-    """Solve ``pb`` with ``solver`` in ('ipopt', 'fatrop', 'gn')."""
+def choose_solver(pb: Problem, solver: str = AUTO, method: str = "shooting",
+                  hard_target: bool = False) -> str:
+    """The solver that ``solver`` names; for ``"auto"``: csolver for a ``hard_target``, IPOPT
+    for collocation, else gn when it supports ``pb`` (fixed time, no state or path bound, no
+    stationary end; :func:`solve` hands over to csolver when gn ends on a control bound),
+    else csolver (every fixed-time shooting problem of any vehicle), else IPOPT (free final
+    time)."""
+    if solver != AUTO:
+        return solver
+    if hard_target:
+        return "csolver"
+    if method != "shooting":
+        return "ipopt"
+    from .csolver.adapter import supports as csolver_supports
+    from .gauss_newton import supports as gn_supports
+
+    if gn_supports(pb):
+        return "gn"
+    return "csolver" if csolver_supports(pb) else "ipopt"
+
+
+def solve(pb: Problem, solver: str = AUTO, **kwargs) -> Solution:
+    """Solve ``pb`` and return the :class:`~ocp.results.Solution`; no file is written.
+
+    ``solver``: ``"auto"`` (:func:`choose_solver`, as ``qm-pin optimize``), ``"gn"``,
+    ``"csolver"``, ``"ipopt"`` or ``"fatrop"``.  ``kwargs`` go to that solver
+    (:func:`ocp.gauss_newton.solve_gn`, :func:`ocp.csolver.solve_csolver`, :func:`solve_nlp`:
+    ``max_iter``, ``warm``, ``method``, ``hard_target``, ...).  ``"auto"`` takes ``method``
+    ('shooting' or 'collocation'), ``max_iter`` (default :data:`DEFAULT_MAX_ITER`), ``warm``,
+    ``hard_target`` and ``compile_c``; when gn ends without its certificate (e.g. on a thrust
+    bound) it solves again with csolver (IPOPT for a free final time) from gn's result, and
+    says so in ``Solution.notes``.  The figures of the Solution are recomputed from its X, U.
+    """
+    if solver == AUTO:
+        return _solve_auto(pb, **kwargs)
     if solver not in SOLVERS:
-        raise OcpError(f"unknown solver '{solver}' (choose {', '.join(SOLVERS)})")
+        raise OcpError(f"unknown solver '{solver}' (choose {AUTO}, {', '.join(SOLVERS)})")
+    if kwargs.get("hard_target") and solver != "csolver":
+        raise OcpError(f"a hard target needs the csolver solver (or auto), not {solver}")
     if solver == "gn":
         from .gauss_newton import solve_gn
 
         return solve_gn(pb, **kwargs)
-    if solver == "csolver":        # the constrained Riccati interior point (issue 11)
+    if solver == "csolver":        # the constrained Riccati interior point
         from .csolver import solve_csolver
 
         return solve_csolver(pb, **kwargs)
     return solve_nlp(pb, solver, **kwargs)
 
+
+def _solve_auto(pb: Problem, method: str = "shooting", max_iter: int = DEFAULT_MAX_ITER,
+                warm: Solution | None = None, hard_target: bool = False,
+                compile_c: bool = True) -> Solution:
+    name = choose_solver(pb, AUTO, method, hard_target)
+    opts: dict = {"max_iter": max_iter, "warm": warm}
+    if name in ("gn", "csolver"):
+        opts["compile_c"] = compile_c
+    if name != "gn":
+        opts["method"] = method
+    if hard_target:
+        opts["hard_target"] = True
+    sol = solve(pb, name, **opts)
+    if name != "gn" or sol.success:
+        return sol
+    from .csolver.adapter import supports as csolver_supports
+
+    again = "csolver" if csolver_supports(pb) else "ipopt"
+    why = ("on a control bound" if sol.status == "control_bound_active"
+           else f"with status '{sol.status}'")
+    retry: dict = {"max_iter": max_iter, "warm": sol, "method": method}
+    if again == "csolver":
+        retry["compile_c"] = compile_c
+    out = solve(pb, again, **retry)
+    out.notes.append(f"gn ended {why}: solved again by {again} from its result")
+    return out

@@ -20,6 +20,9 @@ from qm_pin.thrusters import borinot_layout, layout_from_toml
 from .actuation import ActuationError, ThrusterActuation, actuation_for, paper_actuation
 from .vehicle import Vehicle
 
+__all__ = ["VEHICLES", "from_files", "vehicle_named"]
+
+#: The names :func:`vehicle_named` knows.
 VEHICLES = ("paper", "borinot")
 
 

@@ -174,7 +174,7 @@ def _version(dist: str) -> str:
 
 @lru_cache(maxsize=1)
 def _base_stamp() -> tuple[tuple[str, str], ...]:
-    from . import __version__
+    from ._version import __version__
 
     import casadi
 

@@ -305,13 +305,15 @@ def _path(name: str, value: Any) -> Path:
     return Path(value)
 
 
-def as_option(exc: InputError) -> InputError:
+def as_option(exc: InputError, names: dict[str, str] | None = None) -> InputError:
     """The same error naming the command-line option (``dt must ...`` -> ``--dt must ...``)
-    when the message starts with an API field name."""
+    when the message starts with an API field name; ``names`` maps the fields whose option
+    is spelled otherwise (``{"horizon": "--prediction-horizon"}``)."""
     text = str(exc)
     head, sep, rest = text.partition(" ")
     if sep and head.isidentifier() and rest.startswith(("must", "would")):
-        text = f"--{head.replace('_', '-')} {rest}"
+        option = (names or {}).get(head, f"--{head.replace('_', '-')}")
+        text = f"{option} {rest}"
     return type(exc)(text)
 
 

@@ -19,12 +19,18 @@ import importlib
 import os
 import sys
 
+from ._version import __version__
+from .commands.options import HelpFormatter
 from .errors import QmPinError
 from .interrupt import exit_status, handling_signals, received
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (no usage block), exit status 2."""
+    """An ArgumentParser whose errors are one line (no usage block), exit status 2, and whose
+    ``--help`` shows every option's default (:class:`qm_pin.commands.options.HelpFormatter`)."""
+
+    def __init__(self, *args, formatter_class=HelpFormatter, **kwargs):
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)
 
     def error(self, message: str):  # noqa: D401 - argparse's signature
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -41,6 +47,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="qm-pin",
         description="Quadrotor manipulation system: URDF, Pinocchio cross-validation of the "
                     "paper's Newton-Euler model, simulation, optimal trajectories, viewer.")
+    parser.add_argument("--version", action="version", version=f"qm-pin {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS if only not in COMMANDS else (only,):
         try:

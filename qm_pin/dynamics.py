@@ -30,6 +30,8 @@ from .kinematics import R_IB_from_euler
 from .checks import choice, instance
 from .params import TABLE_II, Params
 
+__all__ = ["exact_functions", "functions", "paper_functions"]
+
 NQ, NV = 9, 8
 
 

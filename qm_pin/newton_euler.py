@@ -32,6 +32,10 @@ from .checks import instance, vector
 from .kinematics import A_0B, A_10, A_21, DH_THETA1_OFFSET, R_IB_from_euler
 from .params import Params
 
+__all__ = ["CORRECTED", "Misprints", "arm_rnea", "interaction_wrench_exact",
+           "interaction_wrench_paper", "inverse_dynamics_exact", "inverse_dynamics_paper",
+           "quadrotor_wrench_exact", "split_q"]
+
 
 @dataclass(frozen=True)
 class Misprints:
@@ -55,6 +59,7 @@ class Misprints:
         return [f.name for f in fields(cls)]
 
 
+#: The corrected model: no printed form restored.
 CORRECTED = Misprints()
 _E3 = (0.0, 0.0, 1.0)
 

@@ -148,17 +148,6 @@ def generate_urdf(p: Params = TABLE_II) -> str:
 """
 
 
-def in_source_checkout() -> bool:
-    """True when the package runs from the repository (its urdf/ folder next to it)."""
-    return (REPO_ROOT / "pyproject.toml").is_file() and URDF_PATH.parent.is_dir()
-
-
-def default_urdf_path() -> Path:
-    """Default output of ``qm-pin urdf``: the repository's urdf/qm_pin.urdf in a source
-    checkout, else qm_pin.urdf in the current folder (never inside site-packages)."""
-    return URDF_PATH if in_source_checkout() else Path("qm_pin.urdf")
-
-
 def shipped_urdf_path() -> Path | None:
     """The committed URDF of Table II: urdf/ of a checkout, or the copy a wheel installs in
     ``<prefix>/share/qm-pin/urdf``; None if neither exists.  The package itself never reads
@@ -171,8 +160,8 @@ def shipped_urdf_path() -> Path | None:
     return None
 
 
-def write_urdf(path: str | Path = URDF_PATH, p: Params = TABLE_II) -> Path:
-    """Write the generated URDF to ``path`` and return it."""
+def write_urdf(path: str | Path, p: Params = TABLE_II) -> Path:
+    """Write the generated URDF of ``p`` to ``path`` (atomically) and return the path."""
     from .atomic import write_text
 
     path = output_file("path", path)

@@ -108,7 +108,7 @@ def test_a_plant_that_cannot_hover_ends_failed_with_partial_files(tmp_path, caps
     # than the rotors' 3.7 N
     TABLE_II.replace(m=3 * TABLE_II.m).to_toml(tmp_path / "heavy.toml")
     rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--plant-params",
-               str(tmp_path / "heavy.toml"), "--mass-scale", "1.2", "--duration", "5",
+               str(tmp_path / "heavy.toml"), "--mass-scale", "1.2", "--t-final", "5",
                "--out", str(out), "--no-html"])
     assert rc == 2
     err = capsys.readouterr().err
@@ -140,7 +140,7 @@ def test_bad_input_one_clear_error(optimum, tmp_path):
 
 def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path, capsys):
     out = tmp_path / "mpc"
-    rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--duration", "0.3",
+    rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--t-final", "0.3",
                "--noise", "1e-4", "1e-4", "1e-4", "1e-3", "--out", str(out),
                "--json", str(tmp_path / "s.json")])
     assert rc == 0

@@ -27,6 +27,13 @@ import pytest
 from qm_pin.urdf import generate_urdf
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _project_version() -> str:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+
 #: Files the package reads at run time, and where they must be in the wheel.
 WHEEL_FILES = ("ocp/riccati.c", "ocp/csolver/csolver.c", "qm_pin/pincasadi/generator.cpp",
                "qm_pin-0.1.0.data/data/share/qm-pin/urdf/qm_pin.urdf")
@@ -109,6 +116,10 @@ def test_installed_wheel_validates_from_another_folder(dists, tmp_path):
     assert where[3].startswith(str(venv)) and where[3].endswith("share/qm-pin/urdf/qm_pin.urdf")
     res = _run([str(venv / "bin" / "qm-pin"), "validate", "--samples", "50"], cwd=work, env=env)
     assert "PASS" in res.stdout and "rnea: inverse dynamics" in res.stdout
-    # `qm-pin urdf` of an installed package writes into the current folder, not site-packages
-    _run([str(venv / "bin" / "qm-pin"), "urdf"], cwd=work, env=env)
+    # `qm-pin urdf` of an installed package prints the URDF, or writes it where --out says
+    res = _run([str(venv / "bin" / "qm-pin"), "urdf"], cwd=work, env=env)
+    assert res.stdout == generate_urdf() and not (work / "qm_pin.urdf").exists()
+    _run([str(venv / "bin" / "qm-pin"), "urdf", "--out", "qm_pin.urdf"], cwd=work, env=env)
     assert (work / "qm_pin.urdf").read_text() == generate_urdf()
+    res = _run([str(venv / "bin" / "qm-pin"), "--version"], cwd=work, env=env)
+    assert res.stdout.strip() == f"qm-pin {_project_version()}"

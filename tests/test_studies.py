@@ -306,7 +306,7 @@ def test_example_study_file_and_command_line_overrides():
     ns = dict(kind="robustness", file=str(REPO / "examples" / "study_robustness.toml"),
               vary=["b=normal(0,0.01)"], runs=None, seed=None, controller=None, t_final=3.0,
               duration=None, dt=None, saturation=None, motor_lag=None, payload=None,
-              problem=None, knots=None, horizon=None, max_iter=None)
+              problem=None, knots=None, horizon=None, max_iter=None, params=None)
     d = definition(argparse.Namespace(**ns))
     assert d.runs == 200 and d.seed == 1 and d.scenario == {"t_final": 3.0,
                                                             "controller": "exact"}

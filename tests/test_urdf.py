@@ -15,7 +15,7 @@ from qm_pin.urdf import URDF_PATH, generate_urdf
 
 def test_committed_urdf_equals_generator():
     assert URDF_PATH.read_text(encoding="utf-8") == generate_urdf(TABLE_II), (
-        "urdf/qm_pin.urdf is stale: run `qm-pin urdf`")
+        "urdf/qm_pin.urdf is stale: run `qm-pin urdf --out urdf/qm_pin.urdf`")
 
 
 def test_parses_in_yourdfpy():

@@ -147,6 +147,9 @@ class MpcConfig:
 
 @dataclass
 class MpcResult:
+    """One episode: ``arrays`` (results.npz), ``summary`` (summary.json), ``log`` (one line
+    per failed controller step)."""
+
     arrays: dict
     summary: dict
     log: list[str]

@@ -2,12 +2,14 @@
 
 The reference: an optimum of ``--problem canonical|demining`` (solved first), a
 ``--trajectory trajectory.npz`` of ``qm-pin optimize``, or an end-effector ``--target X Y Z``
-alone (regulation).  Plant errors unknown to the controller: ``--mass-scale``,
-``--inertia-scale``, ``--payload``, ``--b-scale``, ``--motor-lag``; measurement noise
-``--noise``.  Writes results.npz, summary.json, mpc.png/.svg and results.html to ``--out``
-as one set; a diverged episode writes its partial results under their own names and exits
-2.  ``--compare-fl`` runs the paper's controller on the same reference and plant errors too
-and prints a table (also in summary.json under "comparison").
+alone (regulation).  ``--params`` is the controller's model, and the plant's unless
+``--plant-params``.  Plant errors unknown to the controller: ``--plant-params``,
+``--mass-scale``, ``--inertia-scale``, ``--payload``, ``--b-scale``, ``--motor-lag``,
+``--no-saturation``; measurement noise ``--noise``.  Writes results.npz, summary.json,
+mpc.png/.svg and results.html to ``--out`` as one set; a diverged episode writes its partial
+results under their own names and exits 2.  ``--compare-fl`` runs the paper's controller on
+the same reference and plant errors too and prints a table (also in summary.json under
+"comparison").
 """
 
 from __future__ import annotations
@@ -16,31 +18,33 @@ import argparse
 
 from ..checks import arg_float, arg_int, as_option, output_dir
 from ..errors import InputError, QmPinError
+from . import options as O
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mpc", help="model-predictive control in closed loop (plant, model "
                                    "error, real-time statistics)",
-                       description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__)
     ref = p.add_argument_group("reference (default: the canonical optimum)")
-    ref.add_argument("--problem", choices=("canonical", "demining"), default="canonical",
-                     help="the optimum to track, and the bounds (tilt, floors) the MPC keeps")
+    O.add(ref, "--problem", default="canonical",
+          detail="its optimum is the reference, and the MPC keeps its bounds (tilt, floors)")
     ref.add_argument("--trajectory", metavar="NPZ",
-                     help="track this trajectory.npz of qm-pin optimize instead of solving")
-    ref.add_argument("--target", nargs=3, type=arg_float(), metavar=("X", "Y", "Z"),
-                     help="regulation: hold the end effector at this point (m, in I)")
+                     help="track this trajectory.npz of qm-pin optimize instead of solving "
+                          "(default: solve --problem)")
+    O.add(ref, "--target", detail="regulation: the end effector held there from the start, "
+          "no motion reference", default_text="none")
     ref.add_argument("--quintics", action="store_true",
                      help="the paper's scenario: X, Y, Z, psi, th1, th2 along their quintics "
                           "over 5 s (body level), the end effector where they put it")
     mpc = p.add_argument_group("controller")
     mpc.add_argument("--period", type=arg_float(), default=0.01, help="control period, s")
-    mpc.add_argument("--horizon", type=arg_float(), default=0.5, help="prediction horizon, s")
-    mpc.add_argument("--knots", type=arg_int(), default=25, help="knots of the horizon")
+    horizon = mpc.add_argument("--prediction-horizon", type=arg_float(), default=0.5,
+                               metavar="S", help="prediction horizon, s")
+    knots = mpc.add_argument("--prediction-knots", type=arg_int(), default=25, metavar="N",
+                             help="knots of the prediction horizon")
     mpc.add_argument("--iterations", type=arg_int(), default=1,
                      help="Gauss-Newton iterations per control step")
-    mpc.add_argument("--step", choices=("euler", "rk4"), default="rk4",
-                     help="the prediction model's integrator per knot")
+    O.add(mpc, "--step", default="rk4", detail="of the prediction model")
     mpc.add_argument("--fine-knots", type=arg_int(), default=6,
                      help="with --step rk4: RK4 on the first knots, semi-implicit Euler on "
                           "the rest (0: RK4 on all)")
@@ -53,35 +57,49 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "unmodelled motor lag (docs/mpc.md)")
     mpc.add_argument("--control-box", choices=("actuator", "problem"), default="actuator",
                      help="thrust/torque limits: the actuators' own, or the problem's bounds")
-    mpc.add_argument("--duration", type=arg_float(),
-                     help="simulated time, s (default: the reference's end + --hold)")
+    t_final = O.add(mpc, "--t-final", default_text="the reference's end + --hold")
     mpc.add_argument("--hold", type=arg_float(), default=1.0,
                      help="time after the reference's end, s")
+    for old, new in (("--horizon", horizon), ("--knots", knots), ("--duration", t_final)):
+        O.add_alias(mpc, "mpc", old, new)
+    O.add(mpc, "--params", detail="the controller's model and, without --plant-params, the "
+          "plant", default_text="Table II")
     plant = p.add_argument_group("plant errors, unknown to the controller")
-    plant.add_argument("--plant-params", metavar="TOML",
-                       help="the plant's parameters (masses, inertias, lengths, rotor "
-                            "constants; default Table II), before the scales below")
-    plant.add_argument("--mass-scale", type=arg_float(), default=1.0)
-    plant.add_argument("--inertia-scale", type=arg_float(), default=1.0)
-    plant.add_argument("--payload", type=arg_float(), default=0.0, help="kg at the EE")
+    O.add(plant, "--plant-params", detail="before the scales below",
+          default_text="the same as --params")
+    plant.add_argument("--mass-scale", type=arg_float(), default=1.0,
+                       help="every mass of the plant times this")
+    plant.add_argument("--inertia-scale", type=arg_float(), default=1.0,
+                       help="every inertia of the plant times this")
+    O.add(plant, "--payload", default=0.0)
     plant.add_argument("--b-scale", type=arg_float(), default=1.0,
                        help="rotor thrust constant b times this")
-    plant.add_argument("--motor-lag", type=arg_float(), help="rotor lag time constant, s")
-    plant.add_argument("--no-saturation", action="store_true",
-                       help="rotor speeds not clipped to [0, W_max]")
+    O.add(plant, "--motor-lag", default_text="no lag")
+    O.add(plant, "--saturation", default=True)
     plant.add_argument("--noise", nargs=4, type=arg_float(), metavar=("POS", "ATT", "JOINT",
                                                                      "VEL"),
-                       help="measurement noise std: m, rad, rad, m/s and rad/s")
-    plant.add_argument("--seed", type=arg_int(), default=0, help="noise seed")
+                       help="measurement noise std: m, rad, rad, m/s and rad/s "
+                            "(default: no noise)")
+    O.add(plant, "--seed", default=0, detail="of the measurement noise")
     p.add_argument("--compare-fl", action="store_true",
                    help="also run the paper's FL controller on the same reference and plant")
-    p.add_argument("--out", default="mpc_out", metavar="DIR",
-                   help="output folder (default mpc_out)")
-    p.add_argument("--no-html", action="store_true", help="skip the viewer's HTML page")
-    p.add_argument("--json", metavar="FILE",
-                   help="also write the summary as JSON to FILE; '-' prints it on stdout")
-    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    O.add(p, "--out", default="mpc_out", detail="a folder")
+    O.add(p, "--no-html")
+    O.add(p, "--json", default_text="none")
+    O.add(p, "--quiet")
     p.set_defaults(func=run)
+
+
+#: MpcConfig's fields as the options of qm-pin mpc name them (in its one-line errors).
+_OPTION_NAMES = {"horizon": "--prediction-horizon", "knots": "--prediction-knots",
+                 "duration": "--t-final"}
+
+
+def _params(args):
+    """The controller's model (--params), also the plant's without --plant-params."""
+    from ..params import TABLE_II, Params
+
+    return Params.from_toml(args.params) if args.params else TABLE_II
 
 
 def _config(args):
@@ -92,19 +110,20 @@ def _config(args):
     base = Params.from_toml(args.plant_params) if args.plant_params else None
     try:
         weights = MpcWeights(ee=args.ee_weight, ee_terminal=10 * args.ee_weight)
-        cfg = MpcConfig(weights=weights, period=args.period, horizon=args.horizon, knots=args.knots,
-                        iterations=args.iterations, step=args.step, duration=args.duration,
+        cfg = MpcConfig(weights=weights, period=args.period, horizon=args.prediction_horizon,
+                        knots=args.prediction_knots, iterations=args.iterations,
+                        step=args.step, duration=args.t_final,
                         fine_knots=args.fine_knots or None,
                         hold=args.hold, estimator_gain=args.estimator_gain,
                         control_box=args.control_box)
         err = PlantError(base=base, mass_scale=args.mass_scale, inertia_scale=args.inertia_scale,
                          payload=args.payload, b_scale=args.b_scale,
-                         motor_lag=args.motor_lag, saturation=not args.no_saturation)
+                         motor_lag=args.motor_lag, saturation=args.saturation)
         n = args.noise or (0.0, 0.0, 0.0, 0.0)
         noise = Noise(position=n[0], attitude=n[1], joints=n[2], velocity=n[3],
                       seed=args.seed)
     except InputError as exc:
-        raise as_option(exc) from None
+        raise as_option(exc, _OPTION_NAMES) from None
     return cfg, err, noise
 
 
@@ -120,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                          "--quintics; qm-pin simulate runs the paper's controller on the "
                          "quintics)")
     cfg, err, noise = _config(args)
-    pb = PROBLEMS[args.problem]()
+    pb = PROBLEMS[args.problem](params=_params(args))
     sol = None
     if args.quintics:
         from ocp.mpc.reference import QuinticReference
@@ -157,15 +176,9 @@ def run(args: argparse.Namespace) -> int:
 
 def solve_reference(pb):
     """The optimum of ``pb`` (solver auto, as qm-pin optimize); QmPinError if not reached."""
-    from ocp.run import choose_solver
-    from ocp.solvers import solve
+    from ocp import solve
 
-    name = choose_solver(pb, "auto")
-    sol = solve(pb, name, max_iter=300)
-    if not sol.success and name == "gn":
-        from ocp.csolver import solve_csolver
-
-        sol = solve_csolver(pb, warm=sol)
+    sol = solve(pb, "auto")
     if not sol.success:
         raise QmPinError(f"the reference optimum of problem '{pb.name}' was not found "
                          f"({sol.status})")

@@ -5,10 +5,15 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..checks import (MAX_HORIZON, MAX_KNOTS, MAX_LENGTH, arg_float, arg_int, as_option,
+from ..checks import (MAX_HORIZON, MAX_KNOTS, MAX_LENGTH, arg_float, as_option,
                       integer, number, output_dir)
 from ..errors import InputError, QmPinError
 from ..params import TABLE_II, Params
+from . import options as O
+
+#: Iterations of one solve (ocp.solvers.DEFAULT_MAX_ITER, not imported here: ocp takes a
+#: second to import; tests/test_cli_options.py checks that they agree).
+DEFAULT_MAX_ITER = 300
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,59 +22,67 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Solve an optimal control problem of the whole system (states q, v; "
                     "controls the four rotor thrusts and two joint torques). No options: "
                     "the canonical benchmark problem of the README.")
-    p.add_argument("--problem", choices=("canonical", "demining"), default="canonical")
-    p.add_argument("--target", nargs=3, type=arg_float(), metavar=("X", "Y", "Z"),
-                   help="end-effector target at the final time, m in I")
+    O.add(p, "--problem", default="canonical")
+    O.add(p, "--target", detail="reached at the final time", default_text="the problem's")
     p.add_argument("--orientation", nargs=3, type=arg_float(), metavar=("ROLL", "PITCH", "YAW"),
-                   help="end-effector orientation at the final time, ZYX angles in degrees")
+                   help="end-effector orientation at the final time, ZYX angles in degrees "
+                        "(default: free)")
     p.add_argument("--via", nargs=4, type=arg_float(), action="append",
                    metavar=("T", "X", "Y", "Z"),
-                   help="via-point: end effector at (X, Y, Z) m at time T s (repeatable)")
-    p.add_argument("--horizon", type=arg_float(), help="final time T, s (default 2)")
-    p.add_argument("--knots", type=arg_int(), help="number of steps N (default 50)")
+                   help="via-point: end effector at (X, Y, Z) m at time T s (repeatable) "
+                        "(default: none)")
+    O.add(p, "--horizon", default_text="2")
+    O.add(p, "--knots", default_text="50")
     p.add_argument("--solver", choices=("auto", "gn", "csolver", "ipopt", "fatrop"),
                    default="auto",
                    help="auto: the fast Gauss-Newton Riccati solver when the problem has "
                         "no tilt, floor or --stationary (handing over to csolver if it ends "
                         "on a thrust or torque bound), else csolver (constrained Riccati "
                         "interior point, any vehicle), IPOPT for collocation or --free-time")
-    p.add_argument("--step", choices=("euler", "rk4"), default="euler",
-                   help="discretisation: semi-implicit Euler (as Crocoddyl's) or RK4")
-    p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting")
+    O.add(p, "--step", default="euler", detail="the discretisation of the problem")
+    p.add_argument("--transcription", choices=("shooting", "collocation"), default="shooting",
+                   help="multiple shooting or direct collocation")
     p.add_argument("--free-time", action="store_true", help="optimise the final time too")
     p.add_argument("--stationary", action="store_true", help="impose v_N = 0")
     p.add_argument("--hard-target", action="store_true",
                    help="reach the final end-effector target exactly (an equality "
                         "constraint instead of the weighted cost; solver csolver)")
-    p.add_argument("--thrust-max", type=arg_float(), help="upper rotor thrust, N")
-    p.add_argument("--tilt-max", type=arg_float(), help="largest tilt of z_B from Z, degrees")
-    p.add_argument("--floor", type=arg_float(), help="lowest body height, m")
-    p.add_argument("--ee-floor", type=arg_float(), help="lowest end-effector height, m")
-    p.add_argument("--max-iter", type=arg_int(), default=300)
-    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--out", default="optimize_out", metavar="DIR",
-                   help="output folder (default optimize_out)")
-    p.add_argument("--no-html", action="store_true", help="skip the viewer's HTML page")
-    p.add_argument("--json", metavar="FILE",
-                   help="also write the summary as JSON to FILE; '-' prints it on stdout "
-                        "instead of the table")
-    p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    p.add_argument("--thrust-max", type=arg_float(),
+                   help="upper rotor thrust, N (default: the problem's)")
+    p.add_argument("--tilt-max", type=arg_float(),
+                   help="largest tilt of z_B from Z, degrees (default: the problem's)")
+    p.add_argument("--floor", type=arg_float(),
+                   help="lowest body height, m (default: the problem's)")
+    p.add_argument("--ee-floor", type=arg_float(),
+                   help="lowest end-effector height, m (default: the problem's)")
+    O.add(p, "--max-iter", default=DEFAULT_MAX_ITER)
+    O.add(p, "--params", detail="not with --urdf or --vehicle", default_text="Table II")
+    O.add(p, "--out", default="optimize_out", detail="a folder")
+    O.add(p, "--no-html")
+    O.add(p, "--json", default_text="none")
+    O.add(p, "--quiet")
     p.add_argument("--track", nargs="?", const="fl", choices=("fl", "mpc"),
                    help="track the optimal motion in closed loop on the Pinocchio plant and "
-                        "report the EE error: 'fl' (alone: --track) the paper's controller, "
-                        "'mpc' the model-predictive controller of qm-pin mpc (out/track_mpc)")
-    p.add_argument("--xy-feedback", nargs=2, type=arg_float(), metavar=("KP", "KD"),
-                   help="with --track: outer X/Y position loop gains (paper: none)")
+                        "report the EE error: 'fl' (alone: --track) the paper's controller "
+                        "(its files in OUT/track), 'mpc' the model-predictive controller of "
+                        "qm-pin mpc with its defaults (in OUT/track_mpc) (default: no "
+                        "tracking)")
+    O.add(p, "--xy-feedback", detail="with --track fl", default_text="none, open loop as in "
+          "the paper")
     other = p.add_argument_group(
         "the vehicle (default: the paper's quadrotor on its hand-derived model); every option "
         "above applies to every vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; "
         "builds the generator on first use)")
-    other.add_argument("--urdf", metavar="FILE", help="URDF of the vehicle (free-flyer root)")
+    other.add_argument("--urdf", metavar="FILE",
+                       help="URDF of the vehicle (free-flyer root) (default: the paper's)")
     other.add_argument("--thrusters", metavar="TOML",
-                       help="its thruster layout (see qm_pin.thrusters.layout_from_toml)")
-    other.add_argument("--ee", metavar="FRAME", help="end-effector frame of the URDF")
+                       help="its thruster layout (see qm_pin.thrusters.layout_from_toml) "
+                            "(default: the paper's)")
+    other.add_argument("--ee", metavar="FRAME",
+                       help="end-effector frame of the URDF (default: the paper's)")
     other.add_argument("--vehicle", choices=("borinot",),
-                       help="a vehicle of example-robot-data with a known layout")
+                       help="a vehicle of example-robot-data with a known layout "
+                            "(default: the paper's)")
     p.set_defaults(func=run)
 
 
@@ -206,7 +219,7 @@ def track_mpc_config():
 
 
 def _track_mpc(sol, out_dir):
-    """The MPC of :mod:`ocp.mpc` tracking ``sol`` on the nominal plant (out/track_mpc)."""
+    """The MPC of :mod:`ocp.mpc` tracking ``sol`` on the nominal plant (OUT/track_mpc)."""
     from pathlib import Path
 
     from ocp.mpc import run_mpc

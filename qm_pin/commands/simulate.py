@@ -14,51 +14,45 @@ import sys
 from ..checks import arg_float, arg_int, as_option, output_dir, output_file
 from ..errors import InputError, SimulationError
 from ..params import TABLE_II, Params
+from . import options as O
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="closed-loop simulation of the paper's controller",
-                       description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default="paper", choices=["paper"])
-    p.add_argument("--controller", default="exact", choices=["paper", "exact"],
-                   help="controller's internal model (default: %(default)s)")
-    p.add_argument("--out", default="sim_out", help="output folder (default: %(default)s)")
-    p.add_argument("--duration", type=arg_float(), default=5.0, help="quintic duration, s")
+                       description=__doc__)
+    p.add_argument("--scenario", default="paper", choices=["paper"],
+                   help="the reference scenario: the paper's quintics")
+    O.add(p, "--controller", default="exact")
+    O.add(p, "--out", default="sim_out", detail="a folder")
+    O.add(p, "--duration", default=5.0)
     p.add_argument("--t-start", type=arg_float(), default=0.0, help="quintic start time, s")
-    p.add_argument("--t-final", type=arg_float(), default=7.0, help="simulated time, s")
-    p.add_argument("--dt", type=arg_float(), default=1e-3, help="RK4 step, s (default 1e-3)")
+    O.add(p, "--t-final", default=7.0)
+    O.add(p, "--dt", default=1e-3)
     p.add_argument("--control-every", type=arg_int(), default=1,
-                   help="plant steps per controller sample (default 1)")
-    p.add_argument("--integrator", default="rk4", choices=["rk4", "adaptive"])
-    p.add_argument("--engine", default=None, choices=["casadi", "pinocchio"],
-                   help="compiled CasADi closed loop or plain Python loop on pin.aba "
-                        "(default: casadi; pinocchio with --integrator adaptive, which only "
-                        "it honours)")
+                   help="plant steps per controller sample")
+    p.add_argument("--integrator", default="rk4", choices=["rk4", "adaptive"],
+                   help="the plant's integrator: fixed-step RK4 or adaptive step doubling")
+    O.add(p, "--engine", choices=("casadi", "pinocchio"),
+          detail="of the closed loop: compiled, or a plain Python loop on pin.aba",
+          default_text="casadi; pinocchio with --integrator adaptive, which only it honours")
     p.add_argument("--start", default="reference", choices=["reference", "rest"],
                    help="initial state: on the reference at t=0, or at rest")
-    p.add_argument("--xy-feedback", type=arg_float(), nargs=2, metavar=("KP", "KD"),
-                   help="outer X/Y position loop gains (the paper: open loop)")
-    p.add_argument("--saturation", action="store_true", help="limit rotor speeds to W_max")
-    p.add_argument("--motor-lag", type=arg_float(), help="first-order rotor lag time constant, s")
-    p.add_argument("--payload", type=arg_float(), default=0.0,
-                   help="end-effector payload unknown to the controller, kg")
-    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--plant-params", metavar="TOML",
-                   help="parameters of the simulated plant, unknown to the controller, which "
-                        "keeps --params (default: the same as --params)")
+    O.add(p, "--xy-feedback", default_text="none, open loop as in the paper")
+    O.add(p, "--saturation", default=False)
+    O.add(p, "--motor-lag", default_text="no lag")
+    O.add(p, "--payload", default=0.0)
+    O.add(p, "--params", detail="the controller's model and, without --plant-params, the "
+          "plant", default_text="Table II")
+    O.add(p, "--plant-params", default_text="the same as --params")
     p.add_argument("--rate-jump-window", type=arg_float(), default=None, metavar="S",
                    help="duration of the pulse that realises each jump of the attitude-rate "
                         "reference (default: qm_pin.sim.reference.RATE_JUMP_WINDOW)")
     p.add_argument("--no-rate-jumps", action="store_true",
                    help="drop the attitude-rate jumps (the attitude then lags the reference)")
-    p.add_argument("--no-html", action="store_true", help="do not write the viewer HTML")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--json", metavar="FILE",
-                   help="also write the summary as JSON to FILE; '-' prints it on stdout "
-                        "instead of the table")
-    p.add_argument("--quiet", "-q", action="store_true",
-                   help="print nothing but errors (no table, no progress bar)")
+    O.add(p, "--no-html")
+    O.add(p, "--no-progress")
+    O.add(p, "--json", default_text="none")
+    O.add(p, "--quiet", detail="no table, no progress bar")
     p.set_defaults(func=run)
 
 

@@ -4,11 +4,11 @@ Kinds: robustness (the paper scenario under sampled plant uncertainty), reach-ma
 end-effector targets solved with qm-pin optimize's problem), gains (Table III gains).
 Factors: --vary NAME=KIND(args), KIND one of normal(MEAN,STD), uniform(LO,HI), fixed(V),
 grid(LO,HI,N), values(a,b,...); robustness factors m Ix Iy Iz I_body L0 L1 L2 m0 m1 m2 b Kd Ir are
-relative errors (0.05 = +5 %), payload in kg, motor_lag in s (all of the plant only: the
-controller keeps the nominal model), initial-state errors x0_position (m, frame I),
-x0_velocity (m/s, frame I), x0_attitude (rad, rotation vector in B), x0_arm (rad), each
-component drawn in turn; gains CHANNEL.Kp|Kd|Ki; reach-map x y z in m.  Without factors,
-the defaults of qm_pin.studies.default_factors.
+relative errors (0.05 = +5 %) of the nominal model (--params, Table II by default), payload
+in kg, motor_lag in s (all of the plant only: the controller keeps the nominal model),
+initial-state errors x0_position (m, frame I), x0_velocity (m/s, frame I), x0_attitude (rad,
+rotation vector in B), x0_arm (rad), each component drawn in turn; gains CHANNEL.Kp|Kd|Ki;
+reach-map x y z in m.  Without factors, the defaults of qm_pin.studies.default_factors.
 Writes OUT/rows/chunk-*.parquet (one row per run), OUT/study.json and the figures.
 """
 
@@ -16,45 +16,53 @@ from __future__ import annotations
 
 import argparse
 
+from ..checks import arg_int
 from ..errors import QmPinError
+from . import options as O
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("study", help="robustness / reach-map / gains studies on Dask",
-                       description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__)
     p.add_argument("kind", choices=("robustness", "reach-map", "gains"))
     p.add_argument("--file", metavar="TOML", help="study file (kind, runs, seed, [scenario], "
-                   "[factors]); command-line options override it")
+                   "[factors]); command-line options override it (default: none)")
     p.add_argument("--vary", action="append", default=[], metavar="NAME=KIND(ARGS)",
-                   help="a varied factor (repeatable), e.g. m=normal(0,0.05)")
-    p.add_argument("--runs", type=int, help="samples (per grid point); default 100 for "
-                   "robustness, 1 otherwise")
-    p.add_argument("--seed", type=int, help="study seed (default 0)")
-    p.add_argument("--out", help="output folder (default study_out/KIND)")
+                   help="a varied factor (repeatable), e.g. m=normal(0,0.05) (default: the "
+                        "file's, else qm_pin.studies.default_factors)")
+    p.add_argument("--runs", type=arg_int(1), help="samples (per grid point) (default: the "
+                   "file's, else 100 for robustness, 1 otherwise)")
+    O.add(p, "--seed", detail="of the sampled factors", default_text="the file's, else 0")
+    O.add(p, "--out", detail="a folder", default_text="study_out/KIND")
     p.add_argument("--resume", action="store_true", help="complete the study in --out")
     p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="existing Dask scheduler (tcp://HOST:PORT; default "
+                   help="existing Dask scheduler, tcp://HOST:PORT (default: "
                         "$DASK_SCHEDULER_ADDRESS, else an embedded cluster on 127.0.0.1)")
-    p.add_argument("--workers", type=int, help="embedded cluster: worker processes "
+    p.add_argument("--workers", type=arg_int(1), help="embedded cluster: worker processes "
                    "(default: one per core)")
-    p.add_argument("--chunk", type=int, help="rows per task (default: sized from the "
+    p.add_argument("--chunk", type=arg_int(1), help="rows per task (default: sized from the "
                    "measured row cost to ~10 s per task)")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--no-figures", action="store_true")
-    sim = p.add_argument_group("scenario of robustness and gains (SimConfig)")
-    sim.add_argument("--controller", choices=("exact", "paper"))
-    sim.add_argument("--t-final", type=float, help="simulated time, s (default 7)")
-    sim.add_argument("--duration", type=float, help="quintic duration, s (default 5)")
-    sim.add_argument("--dt", type=float, help="RK4 step, s")
-    sim.add_argument("--saturation", action="store_true", default=None)
-    sim.add_argument("--motor-lag", type=float, help="rotor lag of every run, s")
-    sim.add_argument("--payload", type=float, help="payload of every run, kg")
-    reach = p.add_argument_group("scenario of reach-map (qm-pin optimize's problem)")
-    reach.add_argument("--problem", choices=("canonical", "demining"))
-    reach.add_argument("--knots", type=int)
-    reach.add_argument("--horizon", type=float)
-    reach.add_argument("--max-iter", type=int)
+    O.add(p, "--no-progress")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    O.add(p, "--params", detail="the nominal model of every run: the controller's, and the "
+          "plant's before the sampled relative errors", default_text="the file's, else Table II")
+    sim = p.add_argument_group("scenario of robustness and gains (SimConfig; default: the "
+                               "file's [scenario], else SimConfig's)")
+    file_or = "the file's, else qm-pin simulate's"
+    O.add(sim, "--controller", default_text=file_or)
+    O.add(sim, "--t-final", default_text=file_or)
+    O.add(sim, "--duration", default_text=file_or)
+    O.add(sim, "--dt", default_text=file_or)
+    O.add(sim, "--saturation", default_text=file_or)
+    O.add(sim, "--motor-lag", detail="of every run", default_text="the file's, else no lag")
+    O.add(sim, "--payload", detail="of every run", default_text=file_or)
+    reach = p.add_argument_group("scenario of reach-map (qm-pin optimize's problem; default: "
+                                 "the file's [scenario], else qm-pin optimize's)")
+    file_or = "the file's, else qm-pin optimize's"
+    O.add(reach, "--problem", default_text=file_or)
+    O.add(reach, "--knots", default_text=file_or)
+    O.add(reach, "--horizon", default_text=file_or)
+    O.add(reach, "--max-iter", default_text=file_or)
     p.set_defaults(func=run)
 
 
@@ -75,6 +83,10 @@ def definition(args: argparse.Namespace):
         if getattr(args, name) is not None:
             raise QmPinError(f"--{name.replace('_', '-')} does not apply to a {args.kind} study")
     scenario.update({n: getattr(args, n) for n in own if getattr(args, n) is not None})
+    if args.params:  # the values themselves: they are part of the study's id
+        from ..params import Params
+
+        scenario["params"] = Params.from_toml(args.params).as_dict()
     factors = {f.name: f for f in base.get("factors", ())}
     factors.update({f.name: f for f in map(parse_factor, args.vary)})
     if not factors:

@@ -1,25 +1,35 @@
-"""``qm-pin urdf``: write the URDF generated from a parameter set."""
+"""``qm-pin urdf``: the URDF generated from a parameter set, on stdout or into ``--out FILE``.
+
+Never over the committed ``urdf/qm_pin.urdf`` unless asked: ``qm-pin urdf --out
+urdf/qm_pin.urdf`` regenerates it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from ..checks import output_file
 from ..params import TABLE_II, Params
-from ..urdf import default_urdf_path, write_urdf
+from ..urdf import generate_urdf, write_urdf
+from . import options as O
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("urdf", help="generate the URDF from a parameter set (Table II by default)")
-    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--out", default=str(default_urdf_path()),
-                   help="output file (default: %(default)s)")
+    p = sub.add_parser("urdf", help="generate the URDF from a parameter set (Table II by default)",
+                       description=__doc__)
+    O.add(p, "--params", default_text="Table II")
+    O.add(p, "--out", metavar="FILE", detail="a file", default_text="stdout")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    output_file("--out", args.out)
+    if args.out is not None:
+        output_file("--out", args.out)
     params = Params.from_toml(args.params) if args.params else TABLE_II
+    if args.out is None:
+        sys.stdout.write(generate_urdf(params))
+        return 0
     path = write_urdf(args.out, params)
     print(f"wrote {path}")
     return 0

@@ -7,23 +7,21 @@ import argparse
 from ..checks import arg_int, output_file
 from ..errors import QmPinError
 from ..params import TABLE_II, Params
+from . import options as O
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="cross-validate the paper's model against Pinocchio")
-    p.add_argument("--samples", type=arg_int(), default=1000, help="random states (default 1000)")
-    p.add_argument("--seed", type=arg_int(), default=0, help="random seed (default 0)")
-    p.add_argument("--json", metavar="FILE",
-                   help="also write the figures as JSON to FILE; '-' prints them on stdout "
-                        "instead of the tables")
-    p.add_argument("--quiet", "-q", action="store_true",
-                   help="print nothing but errors: the exit status says pass (0) or fail (1)")
-    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
-    p.add_argument("--engine", choices=("pinocchio", "pinocchio-casadi", "mujoco"),
-                   default="pinocchio",
-                   help="reference: the pin bindings (default), the Pinocchio-CasADi "
-                        "Functions of qm_pin.pincasadi (builds its generator on first use), "
-                        "or MuJoCo (pip install 'qm-pin[mujoco]') against both")
+    p.add_argument("--samples", type=arg_int(), default=1000, help="random states")
+    O.add(p, "--seed", default=0, detail="of the random states")
+    O.add(p, "--json", default_text="none")
+    O.add(p, "--quiet", detail="the exit status says pass (0) or fail (1)")
+    O.add(p, "--params", default_text="Table II")
+    O.add(p, "--engine", choices=("pinocchio", "pinocchio-casadi", "mujoco"),
+          default="pinocchio",
+          detail="the reference the paper's model is checked against (pinocchio-casadi builds "
+                 "its generator on first use; mujoco needs pip install 'qm-pin[mujoco]' and "
+                 "is checked against both others)")
     p.set_defaults(func=run)
 
 

@@ -20,6 +20,7 @@ from ..checks import arg_float, arg_int, host, number, output_file
 from ..errors import QmPinError
 from ..interrupt import handled
 from ..params import TABLE_II, Params
+from . import options as O
 
 # The viewer (meshcat, pinocchio.visualize) takes ~2 s to import: it is imported inside the
 # functions that need it, so that `qm-pin validate` and the others start fast.
@@ -29,11 +30,12 @@ ANGLES = ("th1", "th2", "roll", "pitch", "yaw")
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "view", help="3-D browser viewer (Meshcat): play a results file or show a configuration",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=__doc__)
     p.add_argument("results", nargs="?", metavar="RESULTS",
                    help="results .npz (t, q, optional ee_position, ee_desired, targets, "
-                        "rotor_speed or thrust); omit to show one configuration")
-    p.add_argument("--html", metavar="FILE", help="write a standalone HTML file and exit")
+                        "rotor_speed or thrust) (default: none, show one configuration)")
+    p.add_argument("--html", metavar="FILE", help="write a standalone HTML file and exit "
+                   "(default: serve the page live)")
     p.add_argument("--open", action="store_true", help="open the page in the web browser")
     p.add_argument("--speed", type=arg_float(), default=1.0,
                    help="playback speed, 1 = real time (default: %(default)s)")
@@ -49,10 +51,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--follow", action="store_true",
                    help="the camera follows the vehicle (results only): the orbit centre "
                         "rides on the body and the robot fills the view")
-    p.add_argument("--params", metavar="TOML", help="parameter file (default: Table II)")
+    O.add(p, "--params", default_text="Table II")
     for name in ANGLES:
         p.add_argument(f"--{name}", type=arg_float(), default=None, metavar="DEG",
-                       help=f"{name} in degrees (configuration view only; default 0)")
+                       help=f"{name} in degrees (configuration view only) (default: 0)")
     p.set_defaults(func=run)
 
 

@@ -315,7 +315,7 @@ def controller_function(p: Params, cfg: ControllerConfig) -> ca.Function:
 
 # ----------------------------------------------------------------------------- errata
 def controller_errata() -> list:
-    """Errata of the controller equations (eqs. 56-71) as :class:`qm_pin.checks.Erratum`."""
+    """Errata of the controller equations (eqs. 56-71) as :class:`qm_pin.comparison.Erratum`."""
     return [
         Erratum("eqs. 62, 64", False, None,
                 "the gyroscopic-coupling terms print 'theta_dot psi' and 'phi_dot psi'; the "

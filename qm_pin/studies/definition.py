@@ -45,6 +45,7 @@ import numpy as np
 
 from ..errors import QmPinError
 
+#: The kinds of study (``qm-pin study KIND``).
 KINDS = ("robustness", "reach-map", "gains")
 PARAM_FACTORS = ("m", "Ix", "Iy", "Iz", "L0", "L1", "L2", "m0", "m1", "m2", "b", "Kd", "Ir")
 #: Relative error of the three body inertias together (Table II's body is flat, Iz = Ix + Iy:

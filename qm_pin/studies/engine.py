@@ -113,7 +113,7 @@ def versions() -> dict:
     import pinocchio
     import pyarrow
 
-    from .. import __version__
+    from .._version import __version__
 
     return {"qm_pin": __version__, "python": platform.python_version(),
             "numpy": numpy.__version__, "pinocchio": pinocchio.__version__,

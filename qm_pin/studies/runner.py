@@ -11,7 +11,8 @@ adapter to the simulator: every row runs on the worker's
 :class:`qm_pin.sim.batch.BatchSimulator` of the scenario (built or loaded from
 ``$QM_PIN_CACHE_DIR`` once per process by :func:`qm_pin.sim.batch.batch_simulator`: one
 compiled closed loop for every sample, no per-row compile).  The controller keeps the
-scenario's nominal model (Table II, Table III unless a gains study sets the gains); the
+scenario's nominal model (its ``params``, Table II by default; Table III unless a gains
+study sets the gains); the
 sampled parameters, payload and motor lag are the PLANT's only (unknown to the controller),
 and the initial-state errors offset the plant's initial state (:func:`plant_sample`).
 """
@@ -39,11 +40,12 @@ REACH_METRICS = ("success", "cost", "ee_final_error_m", "max_constraint_violatio
 #: error (the run raised: e.g. a sampled parameter set that is not physical).
 STATUSES = ("ok", "diverged", "saturated", "failed", "error")
 
-#: SimConfig fields a study's scenario may set (engine and params are the study's own).
+#: SimConfig fields a study's scenario may set (the engine is the study's own); ``params``:
+#: the nominal model as a mapping of Params fields (``qm-pin study --params TOML``).
 SIM_SCENARIO_KEYS = ("controller", "duration", "t_start", "t_final", "dt", "control_every",
                      "start", "xy_feedback", "saturation", "motor_lag", "payload",
-                     "rate_jumps", "hold_lead", "settle", "tilt_min")
-REACH_SCENARIO_KEYS = ("problem", "knots", "horizon", "step", "solver", "max_iter")
+                     "rate_jumps", "hold_lead", "settle", "tilt_min", "params")
+REACH_SCENARIO_KEYS = ("problem", "knots", "horizon", "step", "solver", "max_iter", "params")
 
 def worker_name() -> str:
     try:
@@ -72,26 +74,39 @@ def check_scenario(kind: str, scenario: dict) -> None:
 
 # ----------------------------------------------------------------------------- simulation
 def base_config(scenario: dict):
-    """The scenario's nominal SimConfig (compiled ``casadi`` engine, Table II and III): the
-    controller's model of every row, and the plant of a row that samples nothing."""
+    """The scenario's nominal SimConfig (compiled ``casadi`` engine, the scenario's params
+    (Table II by default) and Table III): the controller's model of every row, and the plant
+    of a row that samples nothing."""
     from ..sim import SimConfig
 
     opts = dict(scenario)
     if opts.get("xy_feedback") is not None:
         opts["xy_feedback"] = tuple(opts["xy_feedback"])
+    if "params" in opts:
+        opts["params"] = nominal_params(scenario)
     return SimConfig(engine="casadi", integrator="rk4", **opts)
 
 
-def plant_values(values: dict) -> dict:
-    """The row's plant parameters (Params fields: Table II value x (1 + e)), plant options
-    (payload, motor_lag) and gains (``<channel>_<K>``) as a batch sample's keys; the
-    initial-state factors are left to :func:`plant_sample`."""
+def nominal_params(scenario: dict):
+    """The scenario's nominal Params: its ``params`` mapping over Table II."""
+    from ..params import TABLE_II, Params
+
+    if "params" not in scenario:
+        return TABLE_II
+    return Params.from_dict(scenario["params"], source="scenario params")
+
+
+def plant_values(values: dict, nominal=None) -> dict:
+    """The row's plant parameters (Params fields: the ``nominal`` value, Table II by default,
+    x (1 + e)), plant options (payload, motor_lag) and gains (``<channel>_<K>``) as a batch
+    sample's keys; the initial-state factors are left to :func:`plant_sample`."""
     from ..params import TABLE_II
 
-    out = {k: getattr(TABLE_II, k) * (1.0 + v) for k, v in values.items() if k in PARAM_FACTORS}
+    p = TABLE_II if nominal is None else nominal
+    out = {k: getattr(p, k) * (1.0 + v) for k, v in values.items() if k in PARAM_FACTORS}
     if INERTIA_FACTOR in values:
         for k in ("Ix", "Iy", "Iz"):
-            out[k] = out.get(k, getattr(TABLE_II, k)) * (1.0 + values[INERTIA_FACTOR])
+            out[k] = out.get(k, getattr(p, k)) * (1.0 + values[INERTIA_FACTOR])
     for k in ("payload", "motor_lag"):
         if k in values:
             out[k] = values[k]
@@ -126,9 +141,10 @@ def initial_offsets(values: dict, q0: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return dq, dv
 
 
-def plant_sample(values: dict, q0: np.ndarray) -> dict:
-    """The :mod:`qm_pin.sim.batch` sample of a row (plant, gains, initial-state offsets)."""
-    sample = plant_values(values)
+def plant_sample(values: dict, q0: np.ndarray, nominal=None) -> dict:
+    """The :mod:`qm_pin.sim.batch` sample of a row (plant, gains, initial-state offsets);
+    ``nominal``: the scenario's Params (Table II by default)."""
+    sample = plant_values(values, nominal)
     offsets = initial_offsets(values, q0)
     if offsets is not None:
         sample["dq0"], sample["dv0"] = offsets
@@ -142,7 +158,7 @@ def sim_config(scenario: dict, values: dict):
     if any(c.split(".")[0] in STATE_FACTORS for c in values):
         raise StudyError("a row with an initial-state error has no simulate() equivalent")
     base = base_config(scenario)
-    sample = plant_values(values)
+    sample = plant_values(values, base.params)
     changes = {k: sample[k] for k in sample if k in base.params.__dataclass_fields__}
     opts = {k: sample[k] for k in ("payload", "motor_lag") if k in sample}
     plant = base.params.replace(**changes) if changes else None
@@ -184,7 +200,8 @@ def simulate_rows(scenario: dict, rows: list[dict]) -> list[dict]:
     from ..sim.layout import STATE
 
     try:
-        sim = batch_simulator(base_config(scenario))  # once per process (memoised)
+        base = base_config(scenario)
+        sim = batch_simulator(base)  # once per process (memoised)
         q0 = STATE.part(sim.x0, "q")
     except Exception as exc:  # noqa: BLE001 - no simulator: every row says why
         sim, why = None, _one_line(exc)
@@ -194,7 +211,7 @@ def simulate_rows(scenario: dict, rows: list[dict]) -> list[dict]:
         try:
             if sim is None:
                 raise QmPinError(why)
-            (r,) = sim.run([plant_sample(row["values"], q0)], threads=1)
+            (r,) = sim.run([plant_sample(row["values"], q0, base.params)], threads=1)
             m, status, detail = _batch_metrics(r)
         except Exception as exc:  # noqa: BLE001 - a failed run is a row, never a crash
             m, status, detail = {k: math.nan for k in SIM_METRICS}, "error", _one_line(exc)
@@ -219,23 +236,21 @@ def reach_problem(scenario: dict, target):
     if not (math.isfinite(horizon) and horizon > 0):
         raise OcpError(f"horizon must be > 0 s, got {horizon}")
     return PROBLEMS[name](knots=knots, horizon=horizon, step=scenario.get("step", "euler"),
-                          target=tuple(float(c) for c in target))
+                          target=tuple(float(c) for c in target),
+                          params=nominal_params(scenario))
 
 
 def _solve_reach(scenario: dict, target) -> tuple[dict, str, str]:
-    """Solve as ``qm-pin optimize`` does (auto: gn, IPOPT after gn ends on a control bound
-    or without its certificate)."""
+    """Solve as ``qm-pin optimize`` does (:func:`ocp.solve`: auto by default, gn handing
+    over to csolver when it ends on a control bound or without its certificate)."""
     from ocp import solve
-    from ocp.run import EE_TOLERANCE, FEASIBILITY_TOLERANCE, choose_solver
+    from ocp.run import EE_TOLERANCE, FEASIBILITY_TOLERANCE
+    from ocp.solvers import DEFAULT_MAX_ITER
 
     pb = reach_problem(scenario, target)
-    asked = scenario.get("solver", "auto")
-    max_iter = int(scenario.get("max_iter", 300))
-    name = choose_solver(pb, asked)
-    sol = solve(pb, name, max_iter=max_iter)
-    if asked == "auto" and name == "gn" and not sol.success:
-        sol = solve(pb, "ipopt", warm=sol, max_iter=max_iter)
-        name = "ipopt"
+    sol = solve(pb, scenario.get("solver", "auto"),
+                max_iter=int(scenario.get("max_iter", DEFAULT_MAX_ITER)))
+    name = sol.solver
     s = sol.summary()
     ok = (s["success"] and max(s["ee_target_errors_m"]) <= EE_TOLERANCE
           and s["max_constraint_violation"] <= FEASIBILITY_TOLERANCE)
