@@ -45,7 +45,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     (the viewer's and the optimiser's imports take seconds; `qm-pin validate` need not pay)."""
     parser = OneLineParser(
         prog="qm-pin",
-        description="Quadrotor manipulation system: URDF, Pinocchio cross-validation of the "
+        description="Quadrotor manipulation system: URDF, Pinocchio cross-validation of the\n"
                     "paper's Newton-Euler model, simulation, optimal trajectories, viewer.")
     parser.add_argument("--version", action="version", version=f"qm-pin {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

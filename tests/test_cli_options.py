@@ -106,6 +106,7 @@ def test_the_registry_holds_shared_options_only(commands):
 def test_every_option_shows_its_default(commands):
     missing = []
     for name, parser in commands.items():
+        assert "(default: " in parser.format_help()
         for action in parser._actions:
             if action.help == argparse.SUPPRESS or isinstance(action, argparse._HelpAction):
                 continue

@@ -19,8 +19,8 @@ DEFAULT_MAX_ITER = 300
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "optimize", help="optimal end-effector trajectory (CasADi OCP)",
-        description="Solve an optimal control problem of the whole system (states q, v; "
-                    "controls the four rotor thrusts and two joint torques). No options: "
+        description="Solve an optimal control problem of the whole system (states q, v;\n"
+                    "controls the four rotor thrusts and two joint torques). No options:\n"
                     "the canonical benchmark problem of the README.")
     O.add(p, "--problem", default="canonical")
     O.add(p, "--target", detail="reached at the final time", default_text="the problem's")
