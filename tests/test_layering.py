@@ -242,7 +242,8 @@ _IMPORT_EACH_ALONE = textwrap.dedent("""
 
 def test_every_module_imports_alone_in_a_fresh_interpreter():
     names = sorted(MODULES)
-    assert len(names) > 30 and "qm_pin.cache" in names and "ocp.results" in names
+    assert len(names) > 30 and {"qm_pin.cache", "ocp.results", "ocp.vehicle",
+                                "qm_pin.thrusters"} <= set(names)
     res = subprocess.run([sys.executable, "-c", _IMPORT_EACH_ALONE, json.dumps(names)],
                          capture_output=True, text=True, timeout=300, cwd=REPO,
                          env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
