@@ -377,21 +377,19 @@ def test_unstamped_generator_that_does_not_run_is_rebuilt(fake_toolchain):
 # ------------------------------------------------------------ real serialised Functions
 @pytest.fixture(scope="module")
 def real_generator():
-    """The real generator executable, reused from the user's cache (never rebuilt here
-    unless QM_PIN_REQUIRE_PINCASADI=1: a build takes minutes)."""
+    """The real generator executable of the cache, built now if it is not there (minutes,
+    once; tests/test_pincasadi.py uses the same one).  Skipped only where it cannot be built
+    (no C++ compiler or headers), and then a failure under QM_PIN_REQUIRE_PINCASADI=1."""
     from qm_pin.pincasadi import build
 
     try:
         tc = build.toolchain()
     except build.PinCasadiUnavailable as exc:
+        if os.environ.get("QM_PIN_REQUIRE_PINCASADI") == "1":
+            pytest.fail(f"QM_PIN_REQUIRE_PINCASADI=1 but {exc}")
         pytest.skip(str(exc))
     name = f"generator-{build.generator_key(tc, build._opt_level())}"
-    found = cache.cache_root() / name / build.EXECUTABLE
-    if not found.is_file():
-        if os.environ.get("QM_PIN_REQUIRE_PINCASADI") != "1":
-            pytest.skip(f"no built generator at {found} (run tests/test_pincasadi.py first)")
-        found = build.generator()
-    return build, tc, name, found
+    return build, tc, name, build.generator()
 
 
 def test_corrupt_serialised_functions_are_regenerated(real_generator, tmp_path, monkeypatch,
