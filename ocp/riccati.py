@@ -1,7 +1,8 @@
 """Python binding (ctypes) of riccati.c: the Gauss-Newton LQ solve of :mod:`ocp.gauss_newton`.
 
 The C code is compiled once with gcc -O3 -march=native (reassociating) and cached on disk
-(:mod:`ocp.compiled`).
+(:mod:`qm_pin.compile`).  Without a C compiler the same recursion runs in numpy
+(:mod:`ocp.riccati_numpy`: the same results up to rounding, slower).
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from qm_pin.compile import compiled_c_library
+from qm_pin.compile import compiled_c_library, compiler, note_no_compiler
+
+from . import riccati_numpy
 
 _SOURCE = Path(__file__).with_name("riccati.c")
 #: Reassociation lets gcc vectorise the dot products.  Not -ffast-math: a shared library
@@ -30,6 +33,11 @@ def stage_length(nx: int, nu: int) -> int:
 
 @lru_cache(maxsize=1)
 def _library():
+    """(gn_riccati, gn_stationarity): riccati.c's, or their numpy counterparts without a C
+    compiler."""
+    if compiler() is None:
+        note_no_compiler()
+        return riccati_numpy.gn_riccati, riccati_numpy.gn_stationarity
     lib = compiled_c_library(_SOURCE, _FLAGS)
     fn = lib.gn_riccati
     fn.restype = ctypes.c_int

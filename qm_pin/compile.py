@@ -14,6 +14,13 @@ CasADi's virtual machine (``fallback=True``) or a :class:`QmPinError` is raised.
 write to a temporary name and rename it under a lock, so concurrent processes never load a
 partial file (see ``docs/reliability.md``).
 
+Without any C compiler (:func:`compiler` is None) nothing is built: :func:`compiled` returns
+the Function itself (CasADi's virtual machine) whatever ``fallback`` says, and the project's
+own C sources have exact numpy counterparts chosen by their callers
+(``ocp/riccati_numpy.py``, ``ocp/csolver/kernels_numpy.py``, the metrics of
+:mod:`qm_pin.sim.metrics_c`); :func:`note_no_compiler` says so once per process
+(``docs/requirements.md``).
+
 Never compile with ``-ffast-math`` here: a shared library linked with it switches the whole
 process to flush-to-zero when it is loaded.
 """
@@ -69,6 +76,21 @@ def compiler() -> str | None:
         if name and shutil.which(name):
             return name
     return None
+
+
+#: The one line printed (once per process) when the uncompiled counterparts run.
+NO_COMPILER_NOTE = ("no C compiler (gcc or cc) on PATH: the simulator, optimiser and MPC run "
+                    "uncompiled (numpy, CasADi's virtual machine): same results, slower; "
+                    "install gcc to make them fast (docs/requirements.md)")
+_noted = False
+
+
+def note_no_compiler() -> None:
+    """Print :data:`NO_COMPILER_NOTE` on stderr, once per process."""
+    global _noted
+    if not _noted:
+        _noted = True
+        print(f"qm-pin: note: {NO_COMPILER_NOTE}", file=sys.stderr)
 
 
 def _versions(cc: str, flags: tuple[str, ...]) -> dict[str, str]:
@@ -153,10 +175,15 @@ def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
              fallback: bool = False, quiet: bool = False) -> ca.Function:
     """``f`` as a compiled ``casadi.external`` Function with the same inputs and outputs.
 
-    Without a C compiler or a usable cache folder, or if the build fails, ``fallback=True``
-    returns ``f`` itself (CasADi's virtual machine, slower; a one-line note unless
-    ``quiet``), and ``fallback=False`` raises :class:`QmPinError`.
+    Without a C compiler: ``f`` itself (CasADi's virtual machine, slower), whatever
+    ``fallback`` says, and :func:`note_no_compiler` unless ``quiet``.  Without a usable cache
+    folder, or if the build fails, ``fallback=True`` returns ``f`` itself too (a one-line
+    note unless ``quiet``), and ``fallback=False`` raises :class:`QmPinError`.
     """
+    if compiler() is None:
+        if not quiet:
+            note_no_compiler()
+        return f
     why = ""
     for attempt in range(2):
         try:

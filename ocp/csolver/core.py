@@ -48,10 +48,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled, compiled_c_library
+from qm_pin.compile import compiled, compiled_c_library, compiler, note_no_compiler
 from qm_pin.errors import QmPinError
 
 from ..riccati import RiccatiSolver, stage_length
+from . import kernels_numpy
 
 #: Documented tolerances of the certificate (docs/solver.md, "Stopping rule").
 TOL_STATIONARITY = 1e-6   #: max |grad_u L| (cost units per control unit)
@@ -351,7 +352,11 @@ _DOUBLE_P = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 
 @lru_cache(maxsize=1)
 def _clib():
-    """csolver.c, built once (same flags as ocp/riccati.c, no -ffast-math)."""
+    """csolver.c, built once (same flags as ocp/riccati.c, no -ffast-math); without a C
+    compiler its numpy counterpart (:mod:`ocp.csolver.kernels_numpy`)."""
+    if compiler() is None:
+        note_no_compiler()
+        return kernels_numpy
     lib = compiled_c_library(_SOURCE, _C_FLAGS)
     I, P = ctypes.c_int, _DOUBLE_P
     lib.cs_condense.restype = None

@@ -6,7 +6,9 @@ state.  One compiled loop serves every sample (the plant is a runtime input, see
 :mod:`qm_pin.sim.closed_loop`); the runs go through threads (the compiled C releases the
 GIL), and each returns a flat row of metrics, computed in compiled C in the thread that ran
 the loop (:mod:`qm_pin.sim.metrics_c`; :func:`run_metrics` is the numpy reference it equals),
-so studies can write it to a table::
+so studies can write it to a table.  Without a C compiler the loop runs on CasADi's virtual
+machine (:class:`~qm_pin.sim.engines.VmLoop`) and the metrics in numpy
+(:func:`~qm_pin.sim.metrics_c.numpy_metrics`): the same rows, slower::
 
     from qm_pin.sim import SimConfig
     from qm_pin.sim.batch import simulate_batch
@@ -54,8 +56,8 @@ from ..params import PID, Gains, Params
 from ..robot import load_robot
 from .api import (SimConfig, control_reference, reference_configurations, time_grid,
                   initial_state)
-from .closed_loop import gain_inputs, rollout_library
-from .engines import CompiledLoop, Rollout, compiled_loop
+from .closed_loop import gain_inputs
+from .engines import CompiledLoop, Rollout, loop_for
 from .layout import GAIN_CHANNELS, GAINS, RECORD, STATE
 from .metrics_c import OUT, MetricsKernel
 from .outputs import ee_positions
@@ -203,12 +205,11 @@ class BatchSimulator:
         self.spec = base.loop_spec(len(self.R))
         self._refs: dict = {}
         self._k_base = gain_inputs(base.gains)
-        loop = compiled_loop(self.spec)
-        if loop is None:
-            raise QmPinError("batch runs need a C compiler (gcc or cc) for the closed loop")
+        loop = loop_for(self.spec)   # a VmLoop without a C compiler (same rows, slower)
         # compiled loops (one workspace and record buffer each) kept between calls: a run
         # takes one from this free list and gives it back (threads never share one)
         self._free_loops: list[CompiledLoop] = [loop]
+        self._first_loop = loop
         self._loops_lock = threading.Lock()
         self._kernel = MetricsKernel(self.desired, self.ee_desired)
 
@@ -276,11 +277,8 @@ class BatchSimulator:
     def _take_loops(self, n: int) -> list[CompiledLoop]:
         with self._loops_lock:
             loops = [self._free_loops.pop() for _ in range(min(n, len(self._free_loops)))]
-        library = None
         while len(loops) < n:
-            if library is None:
-                library = rollout_library(self.spec)
-            loops.append(CompiledLoop(self.spec, library))
+            loops.append(self._first_loop.sibling())
         return loops
 
     def _run_one(self, loop: CompiledLoop, job) -> dict:

@@ -10,8 +10,8 @@ compilation).
 The compiled engine calls the generated C of :func:`qm_pin.sim.closed_loop.chunk_function`
 through ``ctypes`` (:class:`CompiledLoop`) on numpy buffers: no conversion to CasADi DM, the
 records written in place, and the GIL released during each call, so threads run several
-loops at once (:func:`run_casadi_batch`).  Without a C compiler it falls back to CasADi's
-virtual machine.
+loops at once (:func:`run_casadi_batch`).  Without a C compiler the same function runs on
+CasADi's virtual machine (:class:`VmLoop`, same interface and results, slower).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
+from ..compile import compiler, note_no_compiler
 from ..errors import QmPinError
 from ..params import Params
 from ..robot import load_robot
@@ -99,7 +100,6 @@ class CompiledLoop:
             lib = _LIBS.get(str(library))
             if lib is None:
                 lib = _LIBS[str(library)] = ctypes.CDLL(str(library))
-        self.spec = spec
         self._fn = getattr(lib, ROLLOUT_NAME)
         self._fn.restype = ctypes.c_int
         self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
@@ -114,11 +114,34 @@ class CompiledLoop:
         checkout = getattr(lib, ROLLOUT_NAME + "_checkout")
         checkout.restype = ctypes.c_int
         self._mem = checkout()
+        self._library = library
+        self._setup(spec)
+
+    def _setup(self, spec: LoopSpec) -> None:
+        self.spec = spec
         self._X = np.empty((spec.chunk, STATE.size))
         self._theta: np.ndarray | None = None
         self._gains: np.ndarray | None = None
         self._default_gains = gain_inputs(spec.controller.gains)
         self._rec: np.ndarray | None = None
+
+    def sibling(self) -> "CompiledLoop":
+        """A new loop of the same function with its own workspace (for another thread)."""
+        return CompiledLoop(self.spec, self._library)
+
+    def _bind(self, x: np.ndarray) -> None:
+        """Point the inputs that stay fixed over a run at x0, theta, the gains, X."""
+        arg, res = self._arg, self._res
+        arg[0], arg[2], res[0] = x.ctypes.data, self._theta.ctypes.data, self._X.ctypes.data
+        arg[3] = self._gains.ctypes.data
+
+    def _call(self, block: np.ndarray, rec: np.ndarray) -> None:
+        """One chunk: reference ``block`` (chunk, N_REF) -> records into ``rec``, the states
+        into ``self._X``, from the state bound by :meth:`_bind`."""
+        self._arg[1], self._res[1] = block.ctypes.data, rec.ctypes.data
+        if self._fn(self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data,
+                    self._mem):
+            raise QmPinError("the compiled closed loop failed")
 
     def run(self, theta: np.ndarray, x0: np.ndarray, R: np.ndarray, tilt_min: float,
             progress: Progress | None = None, reuse: bool = False,
@@ -158,17 +181,13 @@ class CompiledLoop:
         X = self._X
         x = np.array(_state_vector(x0), dtype=float)
         t_ctrl = n_sub * spec.dt
-        arg, res, iw, w = self._arg, self._res, self._iw.ctypes.data, self._w.ctypes.data
-        arg[0], arg[2], res[0] = x.ctypes.data, self._theta.ctypes.data, X.ctypes.data
-        arg[3] = self._gains.ctypes.data
+        self._bind(x)
         done = 0
         for call in range(n_calls):
             start = call * chunk
-            block = tail if (tail is not None and call == n_calls - 1) else R[start:]
-            arg[1] = block.ctypes.data
-            res[1] = rec[start * n_sub:].ctypes.data
-            if self._fn(arg, res, iw, w, self._mem):
-                raise QmPinError("the compiled closed loop failed")
+            block = tail if (tail is not None and call == n_calls - 1) \
+                else R[start:start + chunk]
+            self._call(block, rec[start * n_sub:(start + chunk) * n_sub])
             x[:] = X[-1]
             done = min(n_ctrl, start + chunk)
             if progress:
@@ -179,6 +198,34 @@ class CompiledLoop:
         out = _truncate(np.arange(rec.shape[0]) * spec.dt, rec, tilt_min, 0.0)
         out.wall_time_s = time.perf_counter() - tic
         return out
+
+
+class VmLoop(CompiledLoop):
+    """:class:`CompiledLoop`'s runs on CasADi's virtual machine (no C compiler): the same
+    chunk function, evaluated in place on the same numpy buffers (``Function.buffer``), so
+    the same records up to rounding.  One instance per thread, as a CompiledLoop."""
+
+    def __init__(self, spec: LoopSpec) -> None:
+        self._f = rollout_function(spec, native=False)
+        self._buf, self._eval = self._f.buffer()
+        self._setup(spec)
+
+    def sibling(self) -> "VmLoop":
+        return VmLoop(self.spec)
+
+    def _bind(self, x: np.ndarray) -> None:
+        self._views = [memoryview(x), memoryview(self._theta), memoryview(self._gains),
+                       memoryview(self._X)]
+        self._buf.set_arg(0, self._views[0])
+        self._buf.set_arg(2, self._views[1])
+        self._buf.set_arg(3, self._views[2])
+        self._buf.set_res(0, self._views[3])
+
+    def _call(self, block: np.ndarray, rec: np.ndarray) -> None:
+        views = memoryview(block), memoryview(rec)   # kept alive until the call returns
+        self._buf.set_arg(1, views[0])
+        self._buf.set_res(1, views[1])
+        self._eval()
 
 
 def _layout_vector(name: str, value, layout) -> np.ndarray:
@@ -204,7 +251,11 @@ def _state_vector(x0) -> np.ndarray:
 
 def compiled_loop(spec: LoopSpec) -> CompiledLoop | None:
     """A :class:`CompiledLoop` of ``spec`` (library built or loaded), None without a C
-    compiler."""
+    compiler or a usable library (:func:`qm_pin.compile.note_no_compiler` says the
+    former)."""
+    if compiler() is None:
+        note_no_compiler()
+        return None
     for attempt in range(2):
         try:
             return CompiledLoop(spec, rollout_library(spec, force=attempt > 0))
@@ -213,6 +264,12 @@ def compiled_loop(spec: LoopSpec) -> CompiledLoop | None:
         except OSError:  # verified against its stamp, yet not loadable: rebuild once
             continue
     return None
+
+
+def loop_for(spec: LoopSpec) -> CompiledLoop:
+    """:func:`compiled_loop` of ``spec``, else a :class:`VmLoop` (same interface, slower)."""
+    loop = compiled_loop(spec)
+    return VmLoop(spec) if loop is None else loop
 
 
 def run_casadi(spec: LoopSpec, theta: np.ndarray, x0: np.ndarray, R: np.ndarray,
@@ -271,18 +328,16 @@ def run_casadi_batch(spec: LoopSpec, thetas: Sequence[np.ndarray], x0s: Sequence
 
     if len(thetas) != len(x0s):
         raise ValueError(f"{len(thetas)} plants but {len(x0s)} initial states")
-    loop0 = compiled_loop(spec)
-    if loop0 is None:
-        raise QmPinError("run_casadi_batch needs a C compiler (gcc or cc) for the closed loop")
+    loop0 = loop_for(spec)
     n_threads = threads if threads > 0 else (os.cpu_count() or 1)
     n_threads = max(1, min(n_threads, len(thetas)))
     local = threading.local()
-    library = rollout_library(spec)
+    new_loop = loop0.sibling
 
     def one(i: int):
         loop = getattr(local, "loop", None)
         if loop is None:
-            loop = local.loop = CompiledLoop(spec, library)
+            loop = local.loop = new_loop()
         R_i = R if isinstance(R, np.ndarray) else R[i]
         k_i = None if gains is None else gains[i]
         if reduce is None:

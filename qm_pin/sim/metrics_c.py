@@ -12,6 +12,9 @@ docs/conventions.md, the plant's lengths, against the desired end effector), max
 speed and the number of saturated steps over rows ``0 .. K-1``.  NaN propagates into a max
 as in numpy.  Column offsets come from :data:`qm_pin.sim.layout.RECORD` (no index typed
 here); ``q`` is Pinocchio's configuration (p_B, quaternion x y z w, th1, th2).
+
+Without a C compiler the kernel runs :func:`numpy_metrics`, the same formulas in numpy (the
+same parenthesisation, no FMA on either side: equal to within 1e-12, tested).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..compile import compiled_c_library
+from ..compile import compiled_c_library, compiler, note_no_compiler
 from .layout import Layout, RECORD
 
 #: Outputs of the kernel, in order.
@@ -103,6 +106,49 @@ int qm_run_metrics(const double *rec, long n_rows, long rec_size, const long *co
 FLAGS = ("-O2", "-ffp-contract=off")
 
 
+def numpy_metrics(records: np.ndarray, k0: int, desired: np.ndarray, ee_desired: np.ndarray,
+                  L0: float, L1: float, L2: float, W_max: float, saturation: bool) -> np.ndarray:
+    """:data:`OUT` of ``records`` (K x RECORD.size) in numpy: ``qm_run_metrics`` of the C
+    source above, line for line (NaN propagating into the maxima, NaN for empty ranges)."""
+    n_rows = records.shape[0]
+    k0 = max(int(k0), 0)
+    n = max(n_rows - k0, 0)
+    nan1 = np.full(1, np.nan)
+    out = {"err_max": np.full(6, np.nan), "err_rms": np.full(6, np.nan), "ee_err_max": nan1,
+           "ee_err_rms": nan1, "max_rotor_speed": nan1}
+    rs = records[:, RECORD.slices["rotor_speed"]]
+    if n_rows and rs.shape[1]:
+        out["max_rotor_speed"] = np.max(rs, keepdims=True).ravel()
+    saturated = records[:, RECORD.index("W2_min")] < 0.0
+    if saturation:
+        saturated = saturated | (records[:, RECORD.index("W_cmd_max")] > W_max)
+    out["saturated_steps"] = float(np.count_nonzero(saturated))
+    if n == 0:
+        return OUT.pack(**out)
+    q = records[k0:, RECORD.slices["q"]]
+    d, ed = desired[k0:n_rows], ee_desired[k0:n_rows]
+    qx, qy, qz, qw = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
+    psi = np.arctan2(2 * (qx * qy + qz * qw), 1 - 2 * (qy * qy + qz * qz))
+    e = np.column_stack((q[:, 0], q[:, 1], q[:, 2], psi, q[:, 7], q[:, 8])) - d
+    out["err_max"] = np.max(np.abs(e), axis=0)
+    out["err_rms"] = np.sqrt(np.sum(e * e, axis=0) / n)
+    # p_ee_B = (0, 0, -L0) + Rx(th1) [(-L1, 0, 0) + Ry(th2) (0, 0, -L2)], p_ee_I = p_B + R_IB p_ee_B
+    s1, c1, s2, c2 = np.sin(q[:, 7]), np.cos(q[:, 7]), np.sin(q[:, 8]), np.cos(q[:, 8])
+    a_z = -L2 * c2
+    b_x, b_y, b_z = -L1 - L2 * s2, -s1 * a_z, c1 * a_z - L0
+    px = q[:, 0] + (((1 - 2 * (qy * qy + qz * qz)) * b_x + 2 * (qx * qy - qz * qw) * b_y)
+                    + 2 * (qx * qz + qy * qw) * b_z)
+    py = q[:, 1] + ((2 * (qx * qy + qz * qw) * b_x + (1 - 2 * (qx * qx + qz * qz)) * b_y)
+                    + 2 * (qy * qz - qx * qw) * b_z)
+    pz = q[:, 2] + ((2 * (qx * qz - qy * qw) * b_x + 2 * (qy * qz + qx * qw) * b_y)
+                    + (1 - 2 * (qx * qx + qy * qy)) * b_z)
+    dx, dy, dz = px - ed[:, 0], py - ed[:, 1], pz - ed[:, 2]
+    ee = np.sqrt((dx * dx + dy * dy) + dz * dz)
+    out["ee_err_max"] = np.max(ee, keepdims=True)
+    out["ee_err_rms"] = np.sqrt(np.sum(ee * ee, keepdims=True) / n)
+    return OUT.pack(**out)
+
+
 @lru_cache(maxsize=1)
 def _library() -> ctypes.CDLL:
     with tempfile.TemporaryDirectory() as tmp:
@@ -119,11 +165,15 @@ def _library() -> ctypes.CDLL:
 
 class MetricsKernel:
     """The compiled metrics of runs against one desired trajectory (built once, reused;
-    thread-safe: each call has its own output buffer).  Raises QmPinError without a C
-    compiler."""
+    thread-safe: each call has its own output buffer); :func:`numpy_metrics` without a C
+    compiler (``native=False``: always)."""
 
-    def __init__(self, desired: np.ndarray, ee_desired: np.ndarray) -> None:
-        self._fn = _library().qm_run_metrics
+    def __init__(self, desired: np.ndarray, ee_desired: np.ndarray,
+                 native: bool = True) -> None:
+        if native and compiler() is None:
+            note_no_compiler()
+            native = False
+        self._fn = _library().qm_run_metrics if native else None
         self.desired = np.ascontiguousarray(desired, dtype=float)
         self.ee_desired = np.ascontiguousarray(ee_desired, dtype=float)
         if self.desired.shape[1:] != (6,) or self.ee_desired.shape != (len(self.desired), 3):
@@ -146,6 +196,9 @@ class MetricsKernel:
         n = records.shape[0]
         if n > len(self.desired):
             raise ValueError(f"{n} records but a desired trajectory of {len(self.desired)}")
+        if self._fn is None:
+            return numpy_metrics(records, k0, self.desired, self.ee_desired, L0, L1, L2,
+                                 W_max, saturation)
         par = np.array([L0, L1, L2, W_max, 1.0 if saturation else 0.0])
         out = np.empty(OUT.size)
         self._fn(records.ctypes.data, n, RECORD.size, self._col.ctypes.data, int(k0),
