@@ -86,9 +86,10 @@ def test_numpy_riccati_reports_the_same_indefinite_stage():
     w = np.zeros_like(c.work)
     code = riccati_numpy.gn_riccati(N, nx, nu, stage, term, 1e-9, c.dX.copy(), c.dU.copy(), w)
     assert code == c.solve(stage, term, 1e-9) == 5      # k + 1 of the stage
-    stage[2, 0] = np.nan                                 # NaN data: the stage above it fails
+    stage, term = _lq_data(np.random.default_rng(4), N, nx, nu)
+    stage[6, 0] = np.nan           # NaN in A_6: P_6, then Q_uu of stage 5 are NaN: code 6
     code = riccati_numpy.gn_riccati(N, nx, nu, stage, term, 1e-9, c.dX.copy(), c.dU.copy(), w)
-    assert code == c.solve(stage, term, 1e-9) != 0
+    assert code == c.solve(stage, term, 1e-9) == 6
 
 
 @needs_cc
@@ -103,12 +104,13 @@ def test_numpy_condensing_and_costates_equal_csolver_c(m):
     off_C = L + m
     stage = rng.standard_normal((N, off_C + m * (nx + nu) + 4))
     sig, w = rng.uniform(0, 5, (N, m)), rng.standard_normal((N, m))
-    sig[3], w[3] = 0.0, 0.0                        # rows skipped by both
+    sig[3], w[3] = 0.0, 0.0                        # rows skipped by both: even an inf
+    stage[3, off_C] = np.inf                       # in them changes nothing
     cond0 = rng.standard_normal((N, L))
     cond_c, cond_np = cond0.copy(), cond0.copy()
     lib.cs_condense(N, nx, nu, m, stage, stage.shape[1], off_C, sig, w, cond_c, L)
     kernels_numpy.cs_condense(N, nx, nu, m, stage, stage.shape[1], off_C, sig, w, cond_np, L)
-    assert _rel(cond_np - cond0, cond_c - cond0) < 1e-12
+    assert np.all(np.isfinite(cond_c)) and _rel(cond_np - cond0, cond_c - cond0) < 1e-12
     gx, gu, piN = rng.standard_normal((N, nx)), rng.standard_normal((N, nu)), rng.normal(size=nx)
     out_c = np.zeros((N, nx)), np.zeros((N, nu))
     out_np = np.zeros((N, nx)), np.zeros((N, nu))
