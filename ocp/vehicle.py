@@ -260,7 +260,7 @@ def _captured_stderr():
 def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
     import pinocchio as pin
 
-    from qm_pin.pincasadi import parse_model, pinocchio_functions, read_urdf
+    from qm_pin.pincasadi import parse_model, read_urdf
 
     xml = read_urdf(urdf)
     label = "URDF text" if urdf.lstrip().startswith("<") else urdf
@@ -289,6 +289,8 @@ def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
                          f"{tmax.tolist()} N m (pass torque_max)")
 
     def functions() -> tuple[ca.Function, ca.Function, ca.Function]:
+        from qm_pin.pincasadi import pinocchio_functions
+
         funcs = pinocchio_functions(xml, "free-flyer", (ee_frame,))
         q = ca.SX.sym("q", funcs.nq)
         p_W, R_WF = funcs.frames[ee_frame](q)[0:2]

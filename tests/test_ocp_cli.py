@@ -92,7 +92,7 @@ def test_command_line_api_and_benchmark_share_one_stopping_rule(tmp_path):
 
 @pytest.mark.parametrize("vehicle, x", [([], "50"), (["--vehicle", "borinot"], "100")])
 def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys, monkeypatch,
-                                                               vehicle, x):
+                                                               request, vehicle, x):
     """A physics bound (thrust limits, mass, vehicle size, horizon), not a guess: in 2 s the
     paper's vehicle (4 x 3.7 N on 0.606 kg) reaches at most 50.0 m, Borinot (6 x 19.2 N on
     2.91 kg) 80.8 m.  Refused before anything is built: neither the Pinocchio-CasADi
@@ -105,6 +105,7 @@ def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys
         raise AssertionError("a build was started before the target was checked")
 
     _urdf_vehicle.cache_clear()      # a vehicle built by an earlier test must not hide a build
+    request.addfinalizer(_urdf_vehicle.cache_clear)   # nor one built here serve later tests
     for module, name in ((qm_pin.pincasadi, "pinocchio_functions"),
                          (qm_pin.pincasadi, "generator"),
                          (qm_pin.compile, "_library")):
