@@ -120,6 +120,19 @@ def _library(name: str, cc: str, flags: tuple[str, ...], build, force: bool) -> 
     return lib
 
 
+def named_mapaccum(f: ca.Function, name: str, n: int) -> ca.Function:
+    """``f.mapaccum(name, n)``, named ``name`` for every ``n``.
+
+    CasADi returns ``f`` itself (its own name) for ``n = 1``; a caller that looks the
+    compiled symbol up by ``name`` (ctypes) would then find none.
+    """
+    F = f.mapaccum(name, n)
+    if F.name() == name:
+        return F
+    args = F.mx_in()
+    return ca.Function(name, args, F.call(args), F.name_in(), F.name_out())
+
+
 def compiled_library(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
                      force: bool = False) -> Path:
     """Path of the shared library of ``f``, checked against its stamp (built if needed).

@@ -25,7 +25,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..compile import compiled, compiled_library
+from ..compile import compiled, compiled_library, named_mapaccum
 from ..params import PID, TABLE_III, Gains, Params
 from .controller import ControllerConfig, casadi_mass_bias, control, predict_half_period
 from .layout import GAIN_CHANNELS, GAINS, PLANT, RECORD as RECORD_LAYOUT, STATE
@@ -116,7 +116,7 @@ def chunk_function(spec: LoopSpec) -> ca.Function:
 
 @lru_cache(maxsize=8)
 def _chunk_function(spec: LoopSpec) -> ca.Function:
-    return control_step(spec).mapaccum(ROLLOUT_NAME, spec.chunk)
+    return named_mapaccum(control_step(spec), ROLLOUT_NAME, spec.chunk)
 
 
 def rollout_function(spec: LoopSpec, native: bool = True) -> ca.Function:
