@@ -25,12 +25,14 @@ generator's usage line, else rebuilt.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -47,6 +49,14 @@ EXECUTABLE = "qm_pin_pincasadi_gen"
 #: Optimisation level of the generator (it runs once per URDF, in well under a second, so
 #: a cheap build matters more than a fast executable).  Override with QM_PIN_PINCASADI_OPT.
 DEFAULT_OPT = "-O1"
+#: What a build of the generator takes, as measured with ``nice python
+#: benchmarks/bench_pincasadi.py --rebuild`` (benchmarks/README.md: 249 s wall, 4.6 GB peak
+#: on a shared 2-core Xeon; the bare compiler run 3:17 and 4.7 GB under /usr/bin/time -v).
+#: The estimate printed before a build is the last build on this machine when one was
+#: recorded (``build_seconds.txt`` beside an executable), else this.
+TYPICAL_BUILD_S, BUILD_PEAK_GB = 249.0, 4.7
+#: Seconds between two progress lines while the compiler runs.
+PROGRESS_EVERY = 20.0
 #: Definitions of pinocchioTargets.cmake that the generator must not take (no collision
 #: support is compiled in; generator expressions are CMake-only).
 _SKIPPED_DEFINITIONS = ("PINOCCHIO_WITH_COLLISION", "PINOCCHIO_WITH_HPP_FCL")
@@ -270,18 +280,74 @@ def _answers_like_the_generator(exe: Path) -> bool:
     return res.returncode == 2 and res.stderr.startswith("usage: ") and "OUT_DIR" in res.stderr
 
 
+def estimated_build_seconds() -> float:
+    """The last recorded build time of the generator on this machine (any version), else
+    :data:`TYPICAL_BUILD_S`."""
+    times = []
+    for record in cache.cache_root().glob("generator-*/build_seconds.txt"):
+        with contextlib.suppress(OSError, ValueError):
+            times.append((record.stat().st_mtime, float(record.read_text().strip())))
+    good = [t for _, t in sorted(times) if t > 0]
+    return good[-1] if good else TYPICAL_BUILD_S
+
+
+def duration_text(seconds: float) -> str:
+    """'45 s', '3 min 20 s'."""
+    seconds = int(round(seconds))
+    if seconds < 60:
+        return f"{seconds} s"
+    minutes, rest = divmod(seconds, 60)
+    return f"{minutes} min {rest} s" if rest else f"{minutes} min"
+
+
+@contextlib.contextmanager
+def elapsed_reporter(what: str, estimate_s: float | None, every: float | None = None,
+                     stream=None):
+    """While the block runs, a line on stderr every ``every`` seconds (default
+    :data:`PROGRESS_EVERY`): ``qm-pin: <what>: 1 min 20 s elapsed (about 4 min in all)``."""
+    every = PROGRESS_EVERY if every is None else every
+    stop = threading.Event()
+    t0 = time.monotonic()
+
+    def report() -> None:
+        while not stop.wait(every):
+            elapsed = time.monotonic() - t0
+            if estimate_s is None:
+                tail = ""
+            elif elapsed <= estimate_s:
+                tail = f" (about {duration_text(estimate_s)} in all)"
+            else:
+                tail = (f" (longer than the {duration_text(estimate_s)} expected: the machine "
+                        "is busy or short of memory)")
+            print(f"qm-pin: {what}: {duration_text(elapsed)} elapsed{tail}",
+                  file=stream or sys.stderr, flush=True)
+
+    thread = threading.Thread(target=report, name="qm-pin progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 def _compile(tc: Toolchain, opt: str, exe: Path, verbose: bool) -> None:
     """Compile generator.cpp to ``exe`` (atomically: a temporary file renamed at the end)."""
     tmp = cache.temp_path(exe)
     cmd = [tc.compiler, str(GENERATOR_SOURCE), "-o", str(tmp), *tc.flags(opt)]
     if shutil.which("nice"):
         cmd = ["nice", "-n", "10", *cmd]
+    estimate = estimated_build_seconds()
     if verbose:
-        print(f"qm-pin: building the Pinocchio-CasADi generator once ({opt}; a few minutes "
-              f"and several GB of memory) into {exe.parent}", file=sys.stderr, flush=True)
+        print(f"qm-pin: building the Pinocchio-CasADi generator once ({opt}) into "
+              f"{exe.parent}: about {duration_text(estimate)} and {BUILD_PEAK_GB:g} GB of "
+              "memory; later runs reuse it", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
+    progress = elapsed_reporter("building the Pinocchio-CasADi generator", estimate) \
+        if verbose else contextlib.nullcontext()
     try:  # the compiler dies with us on a signal; no partial executable is left
-        res = run_child(cmd)
+        with progress:
+            res = run_child(cmd)
         log = exe.with_name("build.log")
         write_text(log, " ".join(cmd) + "\n\n" + res.stdout + res.stderr)
         if res.returncode != 0:
