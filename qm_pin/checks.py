@@ -299,6 +299,46 @@ def read_text(path: Any, what: str, error: type[QmPinError] = InputError,
         raise error(f"{what} {path} is not UTF-8 text (byte {exc.start})") from None
 
 
+def read_npz(path: Any, what: str, error: type[QmPinError] = InputError,
+             numeric: Iterable[str] = ()) -> dict[str, np.ndarray]:
+    """All arrays of a NumPy ``.npz`` file given by the user; ``error`` (one line) for a
+    missing file, a folder or special file, a single ``.npy`` array, a pickle or any other
+    format, a damaged or truncated archive, arrays that need pickle, or a ``numeric`` key
+    whose array is not numbers.  ``what`` names the file ("results file")."""
+    import zipfile
+    import zlib
+
+    path = Path(path)
+    if not path.exists():
+        raise error(f"{what} {path} not found")
+    if not path.is_file():
+        raise error(f"cannot read {what} {path}: "
+                    f"{'it is a folder' if path.is_dir() else 'not a regular file'}")
+    failures = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except failures as exc:
+        raise error(f"{path} is not a readable NumPy .npz {what} ({_first_line(exc)})"
+                    ) from None
+    if not isinstance(data, np.lib.npyio.NpzFile):  # a .npy file loads as one array
+        raise error(f"{path} is a single .npy array, not an .npz {what} of named arrays")
+    try:
+        with data:
+            arrays = {key: data[key] for key in data.files}
+    except failures as exc:
+        raise error(f"{path} is not a readable NumPy .npz {what} ({_first_line(exc)})"
+                    ) from None
+    for key in numeric:
+        if key in arrays and not (np.issubdtype(arrays[key].dtype, np.number)
+                                  or arrays[key].dtype == bool):
+            raise error(f"{path}: array '{key}' is not numeric ({arrays[key].dtype})")
+    return arrays
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
 def _path(name: str, value: Any) -> Path:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (str, os.PathLike)):
         raise InputTypeError(f"{name} must be a path, got {_short(value)}")

@@ -17,6 +17,8 @@ neglected (as in :func:`qm_pin.dynamics.exact_functions`'s ``fd_u``).
 
 from __future__ import annotations
 
+import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -44,12 +46,32 @@ class Thruster:
     f_max: float
 
     def __post_init__(self) -> None:
-        if self.spin not in (-1, 1):
-            raise ValueError(f"spin must be +1 or -1, got {self.spin}")
+        """Types and ranges (qm_pin.checks: InputError, a ValueError, naming the field)."""
+        from . import checks as C
+        from .errors import InputError
+
+        spin = self.spin
+        if isinstance(spin, (bool, np.bool_)) or not isinstance(spin, numbers.Integral) \
+                or spin not in (-1, 1):
+            raise InputError(f"spin must be +1 (counter-clockwise about the axis) or -1 "
+                             f"(clockwise), got {spin!r}")
+        for name in ("position_B", "axis_B"):
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) \
+                    or len(value) != 3:
+                raise InputError(f"{name} must be 3 numbers, got {value!r}")
+            object.__setattr__(self, name, tuple(
+                C.number(f"{name}[{i}]", x, unit="m" if name == "position_B" else "")
+                for i, x in enumerate(value)))
         if not abs(np.linalg.norm(self.axis_B) - 1.0) < 1e-9:
-            raise ValueError(f"axis_B must be a unit vector, got {self.axis_B}")
-        if not (self.c_f > 0 and self.c_m >= 0 and self.f_min <= self.f_max):
-            raise ValueError("need c_f > 0, c_m >= 0 and f_min <= f_max")
+            raise InputError(f"axis_B must be a unit vector, got {self.axis_B}")
+        object.__setattr__(self, "spin", int(spin))
+        for name, lo, lo_open, unit in (("c_f", 0.0, True, "N s^2"), ("c_m", 0.0, False, "N m s^2"),
+                                        ("f_min", None, False, "N")):
+            object.__setattr__(self, name, C.number(name, getattr(self, name), lo,
+                                                    lo_open=lo_open, unit=unit))
+        object.__setattr__(self, "f_max", C.number("f_max", self.f_max, self.f_min,
+                                                   unit="N (at least f_min)"))
 
 
 @dataclass(frozen=True)
@@ -170,16 +192,10 @@ def layout_from_toml(path) -> ThrusterLayout:
         if missing or unknown:
             raise ParameterError(f"{path}: thruster {j}: missing {sorted(missing)} / "
                                  f"unknown {sorted(unknown)} keys")
-        try:
-            vec = {k: tuple(float(x) for x in row[k]) for k in ("position", "axis")}
-            if any(len(v) != 3 or not np.all(np.isfinite(v)) for v in vec.values()):
-                raise ValueError("position and axis must be 3 finite numbers")
-            nums = {k: float(row[k]) for k in ("c_f", "c_m", "f_min", "f_max")}
-            if not all(np.isfinite(list(nums.values()))):
-                raise ValueError("c_f, c_m, f_min, f_max must be finite")
-            thrusters.append(Thruster(vec["position"], vec["axis"], int(row["spin"]),
-                                      nums["c_f"], nums["c_m"], nums["f_min"], nums["f_max"]))
-        except (TypeError, ValueError) as exc:
+        try:  # the values as written: no conversion (1.5 is not a spin, "3" not a length)
+            thrusters.append(Thruster(row["position"], row["axis"], row["spin"], row["c_f"],
+                                      row["c_m"], row["f_min"], row["f_max"]))
+        except (TypeError, ValueError) as exc:  # InputError(TypeError) of qm_pin.checks
             raise ParameterError(f"{path}: thruster {j}: {exc}") from None
     return ThrusterLayout(str(data.get("name", path.stem)), tuple(thrusters))
 

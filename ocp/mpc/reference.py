@@ -149,15 +149,11 @@ def load_trajectory(path: str | Path, problem: Problem) -> TrajectoryReference:
     :class:`InputError` (one line) for a missing or unreadable file, a file of another
     vehicle, or arrays of the wrong shape.
     """
+    from qm_pin.checks import read_npz
+
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"trajectory file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"cannot read the trajectory file {path}: {exc}") from None
     need = ("t", "q", "v", "thrust", "joint_torque", "ee_position")
+    data = read_npz(path, "trajectory file", InputError, numeric=need)
     missing = [k for k in need if k not in data]
     if missing:
         raise InputError(f"{path} is not a trajectory of qm-pin optimize: it lacks "

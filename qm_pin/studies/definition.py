@@ -286,11 +286,11 @@ def load_study_file(path: str | Path) -> dict:
     """Read a TOML study file: ``kind``, ``runs``, ``seed``, ``[scenario]`` (SimConfig or
     problem options), ``[factors]`` (see :func:`factor_from_toml`).  Returns the fields
     of a :class:`StudyDefinition` found in it."""
+    from ..checks import read_text
+
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StudyError(f"cannot read study file {path}: {exc.strerror}") from None
+        data = tomllib.loads(read_text(path, "study file", StudyError))
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{path}: not valid TOML ({exc})") from None
     unknown = sorted(set(data) - set(STUDY_FILE_KEYS))
@@ -298,6 +298,10 @@ def load_study_file(path: str | Path) -> dict:
         raise StudyError(f"{path}: unknown key(s) {', '.join(unknown)} "
                          f"(known: {', '.join(STUDY_FILE_KEYS)})")
     out = {k: data[k] for k in ("kind", "runs", "seed") if k in data}
+    for table in ("scenario", "factors"):
+        if table in data and not isinstance(data[table], dict):
+            raise StudyError(f"{path}: [{table}] must be a table of name = value lines, got "
+                             f"{type(data[table]).__name__} {data[table]!r}")
     if "scenario" in data:
         out["scenario"] = dict(data["scenario"])
     if "factors" in data:

@@ -24,8 +24,6 @@ Other arrays (``v``, ``joint_torque``, ``desired``, ...) are ignored.
 
 from __future__ import annotations
 
-import zipfile
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -118,19 +116,12 @@ def _other_vehicle(arrays: Mapping[str, Any], name: str, t: np.ndarray) -> Motio
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` file (one-line errors for missing or foreign files)."""
-    if not path.is_file():
+    from ..checks import read_npz
+
+    if not path.exists():
         raise ResultsError(f"results file {path} not found (run qm-pin simulate or "
                            "qm-pin optimize first, or give the right path)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise ResultsError(f"{path} is a single .npy array, not an .npz results "
-                                   "file with arrays 't' and 'q'")
-            return {key: data[key] for key in data.files}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, zlib.error, EOFError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ResultsError(f"{path} is not a readable NumPy .npz results file ({first})"
-                           ) from None
+    return read_npz(path, "results file", ResultsError)
 
 
 def _array(arrays: Mapping[str, Any], key: str, name: str) -> np.ndarray:
