@@ -158,6 +158,9 @@ def bound_report(pb: Problem, X: np.ndarray, U: np.ndarray) -> tuple[float, list
 NAMES = {"npz": "trajectory.npz", "summary": "summary.json", "figure": "trajectory.png",
          "html": "trajectory.html"}
 PARTIAL_NAMES = {k: v.replace(".", ".partial.", 1) for k, v in NAMES.items()}
+#: Folders of the closed-loop runs of a trajectory (``qm-pin optimize --track``): they
+#: describe that trajectory, so a new optimum drops those of the old one.
+TRACKING_FOLDERS = ("track", "track_mpc")
 
 
 def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
@@ -169,7 +172,8 @@ def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
     ``out_dir`` as it was.  ``failed``: the best-found motion goes under ``PARTIAL_NAMES``
     (summary ``"status": "failed"``, the solver's word in ``"solver_status"``), never over
     a previous optimum.  A successful save removes the files of earlier runs that it does
-    not write itself (a failed run's partial files, the HTML after ``html=None``).
+    not write itself (a failed run's partial files, the HTML after ``html=None``, the
+    closed-loop runs ``track``/``track_mpc`` of an earlier trajectory).
     ``html(arrays, path)``, when given, writes the viewer's page of the trajectory.
     """
     from qm_pin.atomic import OutputSet, save_json, save_npz
@@ -188,7 +192,8 @@ def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
                       thruster_position_B=np.array([t.position_B for t in layout.thrusters]),
                       thruster_axis_B=np.array([t.axis_B for t in layout.thrusters]))
     keys = ("npz", "summary", "figure") + (("html",) if html is not None else ())
-    stale = tuple(PARTIAL_NAMES.values()) + (() if failed else tuple(NAMES.values()))
+    stale = tuple(PARTIAL_NAMES.values()) + (() if failed else tuple(NAMES.values())
+                                             + TRACKING_FOLDERS)
     with OutputSet(out_dir, stale=stale) as outs:
         save_npz(outs.stage(names["npz"]), arrays)
         save_json(outs.stage(names["summary"]), summary)

@@ -86,6 +86,7 @@ class TrackingReport:
     ee_error_rms: float
     ee_error_final: float
     paths: dict[str, Path] = field(default_factory=dict)
+    reason: str = ""   #: why the status is not ok (qm_pin.status), "" for ok
 
     def text(self) -> str:
         return (f"closed-loop tracking ({self.status}): end-effector error against the "
@@ -99,8 +100,9 @@ class TrackingReport:
 
 def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
           xy_feedback: tuple[float, float] | None = None) -> TrackingReport:
-    """Simulate the paper's controller tracking ``sol``; save the run in out_dir/track."""
-    from qm_pin.atomic import save_json
+    """Simulate the paper's controller tracking ``sol``; save the run in out_dir/track (one
+    set: the simulation's files and tracking.json)."""
+    from qm_pin.atomic import OutputSet, save_json
     from qm_pin.sim import SimConfig, save_results, simulate
 
     if sol.problem.vehicle.params is None:
@@ -118,11 +120,13 @@ def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
                   xy_feedback=xy_feedback, params=sol.problem.vehicle.params)
     result = simulate(cfg)
     report = _compare(sol, result.arrays, result.summary["status"])
+    report.reason = result.summary["status_reason"]
     if out_dir is not None:
         folder = Path(out_dir) / "track"
-        report.paths = save_results(result, folder, html=False)
-        save_json(folder / "tracking.json", report.as_dict())
-        report.paths["tracking"] = folder / "tracking.json"
+        with OutputSet(folder) as outs:
+            report.paths = save_results(result, folder, html=False)
+            save_json(outs.stage("tracking.json"), report.as_dict())
+        report.paths["tracking"] = outs.final("tracking.json")
     return report
 
 

@@ -4,10 +4,15 @@ Each sub-command lives in :mod:`qm_pin.commands` as a module with ``register(sub
 (adds its parser and sets ``func``).  User errors (:class:`qm_pin.errors.QmPinError`) are
 printed as one line and give exit status 2; no traceback.  Bad option values and option
 conflicts are refused by argparse or :mod:`qm_pin.checks` in one line, also with status 2.
+A run that completed but failed its purpose (:class:`qm_pin.errors.RunFailed`: a simulation
+that diverged, saturated or did not track) is one line and exit status 3.
 Any other exception is a bug: one line with its type and a request for a bug report, exit
 status 1 (``QM_PIN_DEBUG=1`` shows the traceback).  SIGINT and SIGTERM stop a command
 cleanly (:mod:`qm_pin.interrupt`): temporary files removed, child processes ended, one line
-on stderr, exit status 130 (SIGINT) or 143 (SIGTERM); see ``docs/reliability.md``.
+on stderr, exit status 130 (SIGINT) or 143 (SIGTERM): ``interrupted before writing: earlier
+results untouched``; a signal that arrives once the outputs are committed lets the run
+finish: ``finished: results written``, with the run's own exit status (never both lines);
+see ``docs/reliability.md``.
 Run as a program (``argv`` None), ``main`` leaves SIGINT and SIGTERM at their default
 actions when it returns, so a signal during interpreter exit prints no traceback.
 """
@@ -20,7 +25,7 @@ import os
 import sys
 
 from .errors import QmPinError
-from .interrupt import exit_status, handling_signals, received
+from .interrupt import committed, exit_status, handling_signals, kept, received
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -64,16 +69,17 @@ def main(argv: list[str] | None = None) -> int:
                 parser.print_help()
                 return 2
             status = int(args.func(args) or 0)
-            if received() is not None:  # a library swallowed the interrupt and went on
-                return _stopped(None)
+            if received() is not None:  # a library swallowed the interrupt and went on,
+                return _stopped(None, status)  # or it came once the outputs were in place
             return status
         except KeyboardInterrupt as exc:
-            return _stopped(exc)
+            return _stopped(exc, 0)
         except QmPinError as exc:
-            if received() is not None:  # a signal turned into an error deep inside
+            if received() is not None and not committed():  # a signal turned into an error
                 return _stopped(exc)
             print(f"qm-pin: error: {_one_line(exc)}", file=sys.stderr)
-            return 2
+            status = getattr(exc, "exit_status", 2)
+            return _stopped(None, status) if received() is not None else status
         except MemoryError:
             print("qm-pin: error: out of memory (ask for a smaller run)", file=sys.stderr)
             return 1
@@ -99,14 +105,24 @@ def _one_line(exc: BaseException) -> str:
     return text if len(text) <= 500 else text[:497] + "..."
 
 
-def _stopped(exc: BaseException | None) -> int:
+def _stopped(exc: BaseException | None, status: int | None = None) -> int:
+    """The one line after a signal, and the exit status: the run's own (``status``) when its
+    outputs were already committed, else 128 + the signal."""
     import signal
 
-    status = exit_status(exc)
-    name = signal.Signals(status - 128).name if status > 128 else "signal"
-    print(f"qm-pin: interrupted by {name}; no partial output written over earlier results",
-          file=sys.stderr)
-    return status
+    code = exit_status(exc)
+    name = signal.Signals(code - 128).name if code > 128 else "signal"
+    done = committed()
+    if done:
+        print(f"qm-pin: finished: results written in {', '.join(done)} ({name} held until "
+              "they were complete)", file=sys.stderr)
+        return 0 if status is None else status
+    if kept() is not None:
+        print(f"qm-pin: interrupted by {name}: {kept()}", file=sys.stderr)
+    else:
+        print(f"qm-pin: interrupted by {name} before writing: earlier results untouched",
+              file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

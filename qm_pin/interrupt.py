@@ -9,7 +9,14 @@ wherever Python is running, so every ``finally`` and ``with`` block on the way o
 swallows the exception and carries on, :func:`check` (called by :mod:`qm_pin.atomic` before
 any write) raises it again, so nothing is written after a signal; where Python itself
 ignores it (``__del__``, weakref callbacks) it is raised again at the next line.  The CLI then exits
-with 128 + the signal number (130 for SIGINT, 143 for SIGTERM).
+with 128 + the signal number (130 for SIGINT, 143 for SIGTERM) and says that nothing was
+written.
+
+Once a run's outputs are committed (:class:`qm_pin.atomic.OutputSet` calls
+:func:`note_committed` inside the renames, which run with the signals deferred), a signal no
+longer stops the run: the results are complete and what is left is printing; the CLI then
+says "finished: results written" and exits with the run's own status.  What a run keeps
+when it is stopped part-way (a study's finished rows) is stated with :func:`note_kept`.
 
 :func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
 :mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
@@ -42,6 +49,13 @@ class Interrupted(KeyboardInterrupt):
 #: The first signal received while :func:`handling_signals` is active (None: none yet).
 _received: int | None = None
 _received_at = 0.0
+#: Outputs committed in this run (folders or files, as the user named them).
+_committed: list[str] = []
+#: What an interrupted run keeps (None: nothing; the CLI then says "before writing").
+_kept: str | None = None
+#: The last signal received in the previous :func:`handling_signals` block (time, for the
+#: clean-up window during interpreter exit).
+_last_signal_at: float | None = None
 
 #: Seconds after the first signal during which further ones are ignored (the
 #: clean-up: temporary files, the compiler group's grace time); later ones raise again.
@@ -58,6 +72,28 @@ def handled() -> None:
     server): the CLI then returns the command's own status, not 130 / 143."""
     global _received, _rearmed
     _received, _rearmed = None, False
+
+
+def note_committed(what: str) -> None:
+    """A set of outputs is in place (called inside its renames, signals deferred): from now
+    on a signal no longer interrupts the run (:func:`_handler`)."""
+    _committed.append(str(what))
+
+
+def committed() -> list[str]:
+    """The outputs committed in this run (empty: nothing written yet)."""
+    return list(_committed)
+
+
+def note_kept(what: str | None) -> None:
+    """What the run keeps if it is stopped from now on (``None``: nothing), for the CLI's
+    line, e.g. a study's finished rows."""
+    global _kept
+    _kept = what
+
+
+def kept() -> str | None:
+    return _kept
 
 
 def check() -> None:
@@ -82,6 +118,10 @@ def _handler(signum, frame) -> None:
     if _rearmed:
         _rearmed = False
         raise Interrupted(_received or signum)
+    if _committed:  # the outputs are complete: finish (print), the CLI says so
+        if _received is None:
+            _received, _received_at = int(signum), now
+        return
     if _received is not None and now - _received_at < CLEANUP_WINDOW:
         return  # already stopping: let the clean-up finish
     if _received is None:
@@ -121,10 +161,14 @@ def handling_signals(then_default: bool = False) -> Iterator[None]:
 
     At the end the previous handlers are put back, or with ``then_default`` (a program
     about to exit) the default actions, so that a signal during interpreter exit ends the
-    process quietly instead of printing a KeyboardInterrupt traceback.
+    process quietly instead of printing a KeyboardInterrupt traceback.  If a signal already
+    arrived in the block, further ones during the exit are ignored for the rest of the
+    clean-up window (:func:`_exiting`): a second Ctrl-C or SIGTERM right after the first
+    must not kill the process by the default action while it reports and exits.
     """
-    global _received, _rearmed
-    _received, _rearmed = None, False
+    global _received, _rearmed, _kept, _last_signal_at
+    _received, _rearmed, _kept = None, False, None
+    _committed.clear()
     try:
         previous = {s: signal.signal(s, _handler) for s in EXIT_STATUS}
     except ValueError:  # not the main thread: leave the process's handlers alone
@@ -135,10 +179,22 @@ def handling_signals(then_default: bool = False) -> Iterator[None]:
     try:
         yield
     finally:
+        _last_signal_at = _received_at if _received is not None else None
+        final = _exiting if _last_signal_at is not None else signal.SIG_DFL
         for s, h in previous.items():
-            signal.signal(s, signal.SIG_DFL if then_default else h)
+            signal.signal(s, final if then_default else h)
         sys.unraisablehook = hook
-        _received, _rearmed = None, False
+        _received, _rearmed, _kept = None, False, None
+        _committed.clear()
+
+
+def _exiting(signum, frame) -> None:
+    """Handler during interpreter exit after a signal: ignore further ones in the clean-up
+    window, then the default action (a process stuck in its exit can still be stopped)."""
+    if _last_signal_at is not None and time.monotonic() - _last_signal_at < CLEANUP_WINDOW:
+        return
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
 
 
 @contextlib.contextmanager

@@ -68,7 +68,8 @@ def simulation_table(summary: Mapping[str, Any], paths: Mapping[str, Any]) -> st
     rows = [(ch, unit, tracking.get(ch, {}).get("rms"), tracking.get(ch, {}).get("max"))
             for ch, unit in CHANNELS if ch in tracking]
     since = summary.get("tracking_from_s")
-    head = [f"status: {summary['status']}",
+    reason = summary.get("status_reason")
+    head = [f"status: {summary['status']}" + (f" ({reason})" if reason else ""),
             f"simulated {fmt(summary.get('sim_time_s'))} s in "
             f"{fmt(summary.get('wall_time_s'))} s wall "
             f"({fmt(summary.get('real_time_factor'))}x real time); max rotor speed "

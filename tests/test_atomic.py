@@ -3,6 +3,7 @@ process groups, the CLI's exit status on SIGTERM (docs/reliability.md)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -72,7 +73,7 @@ def test_output_set_commits_all_or_nothing(tmp_path):
     with OutputSet(tmp_path) as outs:
         save_json(outs.stage("summary.json"), {"run": 1})
         save_npz(outs.stage("results.npz"), {"t": np.zeros(2)})
-        assert _files(tmp_path) == sorted(p.name for p in outs._staged.values())
+        assert _files(tmp_path) == []  # written aside: nothing shows before the commit
     assert _files(tmp_path) == ["results.npz", "summary.json"]
     with pytest.raises(RuntimeError):
         with OutputSet(tmp_path) as outs:
@@ -170,8 +171,8 @@ def test_cli_exits_143_or_130_with_one_line(tmp_path, signum):
     _, err = proc.communicate(timeout=60)
     lines = err.decode().strip().splitlines()
     assert proc.returncode == 128 + signum, err.decode()
-    assert lines == [f"qm-pin: interrupted by {signal.Signals(signum).name}; no partial "
-                     "output written over earlier results"]
+    assert lines == [f"qm-pin: interrupted by {signal.Signals(signum).name} before writing: "
+                     "earlier results untouched"]
     assert _files(tmp_path) == []
 
 
@@ -288,4 +289,211 @@ def test_a_signal_after_the_command_has_finished_ends_the_program_quietly(tmp_pa
                          PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert res.returncode == -signal.SIGINT and "Traceback" not in res.stderr, res.stderr
+    assert (tmp_path / "r.urdf").read_text().rstrip().endswith("</robot>")
+
+
+# ----------------------------------------------------------------------------- whole sets
+def _state(folder: Path, sets: dict[str, dict[str, str]]) -> str:
+    """Which of ``sets`` (name -> {file: text}) the folder holds, exactly; else 'mixed'."""
+    if not folder.is_dir():
+        return "missing"
+    here = {p.name: p.read_text() for p in folder.iterdir() if p.is_file()}
+    return next((k for k, v in sets.items() if v == here), f"mixed: {here}")
+
+
+def test_a_set_replaces_the_folder_at_one_rename(tmp_path, monkeypatch):
+    """Read at every rename of the commit (before and after it): the folder always holds the
+    whole old set or the whole new one, and a single rename turns it from old to new."""
+    import qm_pin.atomic as atomic
+
+    out = tmp_path / "out"
+    old = {"summary.json": "old summary", "results.npz": "old results", "fig.png": "old fig"}
+    new = {"summary.json": "new summary", "results.npz": "new results", "fig.png": "new fig"}
+    with OutputSet(out) as outs:
+        for name, text in old.items():
+            write_text(outs.stage(name), text)
+    seen = []
+    real = atomic._rename
+
+    def spy(src, dst, how="replace"):
+        seen.append(_state(out, {"old": old, "new": new}))
+        real(src, dst, how)
+        seen.append(_state(out, {"old": old, "new": new}))
+
+    monkeypatch.setattr(atomic, "_rename", spy)
+    with OutputSet(out) as outs:
+        for name, text in new.items():
+            write_text(outs.stage(name), text)
+    assert len(seen) == 2 * (len(new) + 1)   # one per file (aside) + the folder's exchange
+    assert set(seen) == {"old", "new"}, seen
+    assert seen.index("new") == len(seen) - 1  # only the last rename shows the new set
+    assert not [p for p in tmp_path.iterdir() if p.name != "out"]  # no sibling left
+
+
+def test_the_entries_a_set_does_not_write_are_kept_as_they_were(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "data").mkdir()
+    (out / "data" / "raw.csv").write_text("1,2")
+    (out / "results.partial.npz").write_text("an older failed run")
+    (out / ".summary.json.999999-0123abcd.tmp.json").write_text("a killed writer's")
+    inode = (out / "notes.txt").stat().st_ino
+    with OutputSet(out, stale=("results.partial.npz",)) as outs:
+        write_text(outs.stage("results.npz"), "good")
+    assert _files(out) == ["data", "notes.txt", "results.npz"]
+    assert (out / "notes.txt").stat().st_ino == inode  # the same file, not a copy
+    assert (out / "data" / "raw.csv").read_text() == "1,2"
+
+
+def test_nested_sets_and_extra_files_commit_with_the_outer_set(tmp_path):
+    out, report = tmp_path / "out", tmp_path / "report.json"
+    write_text(out / "summary.json", "old")
+    write_text(report, "old report")
+    for fail in (True, False):
+        with pytest.raises(RuntimeError) if fail else contextlib.nullcontext():
+            with OutputSet(out, files=(report,)) as outs:
+                write_text(outs.stage("summary.json"), "new")
+                with OutputSet(out / "track") as track:
+                    write_text(track.stage("tracking.json"), "track")
+                write_text(out / "routed.txt", "a plain write into the folder joins the set")
+                write_text(report, "new report")
+                assert (out / "summary.json").read_text() == "old" and \
+                    report.read_text() == "old report"
+                if fail:
+                    raise RuntimeError("a bug after everything was written")
+        if fail:
+            assert _files(out) == ["summary.json"] and report.read_text() == "old report"
+    assert _files(out) == ["routed.txt", "summary.json", "track"]
+    assert (out / "track" / "tracking.json").read_text() == "track"
+    assert report.read_text() == "new report"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "report.json"]
+    assert not live_temporaries()
+
+
+def test_a_failed_run_commits_what_it_wrote_before_raising(tmp_path):
+    from qm_pin.errors import QmPinError
+
+    out = tmp_path / "out"
+    with pytest.raises(QmPinError):
+        with OutputSet(out) as outs:
+            write_text(outs.stage("summary.partial.json"), "failed run")
+            raise QmPinError("target not reached (best-found motion written)")
+    assert _files(out) == ["summary.partial.json"]
+    with pytest.raises(OutputError):  # a write that failed: the set is not complete
+        with OutputSet(out) as outs:
+            write_text(outs.stage("summary.json"), "x")
+            raise OutputError("disk full")
+    assert _files(out) == ["summary.partial.json"]
+
+
+@pytest.mark.parametrize("how", ["current folder", "too many entries"])
+def test_a_folder_that_cannot_be_swapped_is_committed_file_by_file(tmp_path, monkeypatch,
+                                                                    how):
+    import qm_pin.atomic as atomic
+
+    out = tmp_path / "out"
+    write_text(out / "summary.json", "old")
+    write_text(out / "results.partial.npz", "stale")
+    if how == "current folder":  # a shell there would be left in a removed folder
+        monkeypatch.chdir(out)
+    else:
+        monkeypatch.setattr(atomic, "MAX_CARRIED", 0)
+    folder = out.stat().st_ino
+    with OutputSet(out, stale=("results.partial.npz",)) as outs:
+        write_text(outs.stage("summary.json"), "new")
+        write_text(outs.stage("results.npz"), "new")
+    assert _files(out) == ["results.npz", "summary.json"]
+    assert (out / "summary.json").read_text() == "new" and out.stat().st_ino == folder
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+KILL_BETWEEN_RENAMES = """
+import errno, os, sys
+import qm_pin.atomic as atomic
+from qm_pin.atomic import OutputSet, write_text
+real, moves = atomic._rename, []
+def rename(src, dst, how="replace"):
+    if how == "exchange":
+        raise OSError(errno.EINVAL, "no exchange here")
+    real(src, dst, how)
+    if how == "move":
+        moves.append(dst)
+        if len(moves) == int(sys.argv[2]):
+            os._exit(9)   # as SIGKILL: no clean-up at all
+atomic._rename = rename
+with OutputSet(sys.argv[1]) as outs:
+    write_text(outs.stage("summary.json"), "new")
+"""
+
+
+@pytest.mark.parametrize("moves", [1, 2])
+def test_the_two_rename_fallback_is_mended_by_the_next_set(tmp_path, moves):
+    """Where the file system cannot exchange two names: the old folder is moved aside, the
+    new one moved in.  A kill between the two (folder missing) or after them (the old one
+    left aside) is mended by the next set on that folder: whole old, or whole new."""
+    from qm_pin.atomic import recover
+
+    out = tmp_path / "out"
+    write_text(out / "summary.json", "old")
+    res = subprocess.run([sys.executable, "-c", KILL_BETWEEN_RENAMES, str(out), str(moves)],
+                         env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 9, res.stderr
+    assert out.exists() == (moves == 2)
+    assert len(list(tmp_path.iterdir())) == 2   # out and/or the leftovers of the kill
+    recover(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert (out / "summary.json").read_text() == ("old" if moves == 1 else "new")
+
+
+def test_a_signal_during_the_commit_lets_the_run_finish(tmp_path, monkeypatch):
+    """Under the CLI's handlers: SIGTERM (twice) during the folder's exchange is held, the
+    set is committed, and the run is not interrupted afterwards: it says it finished."""
+    import qm_pin.atomic as atomic
+    from qm_pin.interrupt import committed, received
+
+    real = atomic._rename
+
+    def rename(src, dst, how="replace"):
+        if how == "exchange":
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGTERM)
+        real(src, dst, how)
+
+    write_text(tmp_path / "out" / "summary.json", "old")
+    monkeypatch.setattr(atomic, "_rename", rename)
+    with handling_signals():
+        with OutputSet(tmp_path / "out") as outs:
+            write_text(outs.stage("summary.json"), "new")
+        time.sleep(0.1)  # a further signal now is not raised either
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.1)
+        assert committed() == [str(tmp_path / "out")] and received() == signal.SIGTERM
+    assert (tmp_path / "out" / "summary.json").read_text() == "new"
+
+
+def test_a_second_signal_at_the_end_does_not_kill_the_program(tmp_path):
+    """SIGTERM during the commit of `qm-pin urdf --out`, then another once main() has
+    returned: the program reports that it finished and exits 0 (not killed by -15)."""
+    code = ("import os, signal, sys, time\n"
+            "import qm_pin.atomic as atomic\n"
+            "from qm_pin.cli import main\n"
+            "real = atomic._rename\n"
+            "def rename(src, dst, how='replace'):\n"
+            "    if str(dst).endswith('r.urdf'):\n"
+            "        os.kill(os.getpid(), signal.SIGTERM)\n"
+            "    real(src, dst, how)\n"
+            "atomic._rename = rename\n"
+            f"sys.argv = ['qm-pin', 'urdf', '--out', {str(tmp_path / 'r.urdf')!r}]\n"
+            "status = main()\n"
+            "os.kill(os.getpid(), signal.SIGTERM)\n"
+            "time.sleep(0.5)\n"
+            "sys.exit(status)\n")
+    res = subprocess.run([sys.executable, "-c", code], env=dict(os.environ,
+                         PYTHONPATH=str(REPO)), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"qm-pin: finished: results written in {tmp_path / 'r.urdf'} (SIGTERM held until "
+        "they were complete)"]
     assert (tmp_path / "r.urdf").read_text().rstrip().endswith("</robot>")

@@ -544,3 +544,90 @@ def test_file_readers_property(tmp_path_factory, data):
             read(path)
         except error as exc:
             assert "\n" not in str(exc).strip(), str(exc)
+
+
+# ============================================================================ wrong file types
+THRUSTER = """
+[[thruster]]
+position = [0.2, 0.0, 0.0]
+axis = [0.0, 0.0, 1.0]
+spin = {spin}
+c_f = {c_f}
+c_m = 1e-7
+f_min = 0.0
+f_max = 10.0
+"""
+
+
+@pytest.mark.parametrize("spin,c_f,words", [
+    ("1.5", "1e-5", ["thruster 1", "spin must be +1", "or -1", "1.5"]),
+    ("true", "1e-5", ["spin must be +1", "True"]),
+    ('"1"', "1e-5", ["spin must be +1", "'1'"]),
+    ("1", '"1e-5"', ["c_f must be a number", "'1e-5'"]),
+    ("1", "true", ["c_f must be a number", "True"]),
+    ("1", "-1e-5", ["c_f must be > 0"]),
+])
+def test_thruster_fields_are_taken_as_written_or_refused(tmp_path, spin, c_f, words):
+    """A value TOML gives as another type is refused, never converted (int(1.5) was 1)."""
+    from qm_pin.thrusters import layout_from_toml
+
+    path = tmp_path / "t.toml"
+    path.write_text(THRUSTER.format(spin=spin, c_f=c_f))
+    with pytest.raises(ParameterError) as info:
+        layout_from_toml(path)
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))
+    path.write_text(THRUSTER.format(spin="-1", c_f="1e-5").replace("[0.2, 0.0, 0.0]",
+                                                                   '["0.2", 0, 0]'))
+    with pytest.raises(ParameterError, match=r"position_B\[0\] must be a number"):
+        layout_from_toml(path)
+    path.write_text(THRUSTER.format(spin="-1", c_f="1e-5"))
+    (t,) = layout_from_toml(path).thrusters
+    assert t.spin == -1 and t.position_B == (0.2, 0.0, 0.0) and t.c_f == 1e-5
+
+
+def _foreign_files(folder) -> dict:
+    """Files that are not an .npz of named arrays (each must be one clean refusal)."""
+    import pickle
+
+    files = {"array.npy": None, "pickle.pkl": pickle.dumps({"t": [0, 1]}),
+             "text.npz": b"t,q\n0,1\n", "empty.npz": b""}
+    for name, data in files.items():
+        if data is None:
+            np.save(folder / name, np.zeros(3))
+        else:
+            (folder / name).write_bytes(data)
+    np.savez(folder / "objects.npz", t=np.array([{"a": 1}, None], dtype=object))
+    (folder / "folder.npz").mkdir()
+    return sorted(p for p in folder.iterdir())
+
+
+def test_view_and_mpc_refuse_files_that_are_not_npz_archives(tmp_path):
+    for path in _foreign_files(tmp_path):
+        assert_clean_refusal(["view", str(path), "--html", str(tmp_path / "x.html")],
+                             str(path))
+        assert_clean_refusal(["mpc", "--trajectory", str(path), "--out",
+                              str(tmp_path / "o")], str(path))
+    assert not (tmp_path / "x.html").exists() and not (tmp_path / "o").exists()
+
+
+def test_a_trajectory_with_text_arrays_is_refused(tmp_path):
+    path = tmp_path / "trajectory.npz"
+    np.savez(path, t=np.array(["0", "1"]), q=np.zeros((2, 9)), v=np.zeros((2, 8)),
+             thrust=np.zeros((1, 4)), joint_torque=np.zeros((1, 2)),
+             ee_position=np.zeros((2, 3)))
+    assert_clean_refusal(["mpc", "--trajectory", str(path), "--out", str(tmp_path / "o")],
+                         "array 't' is not numeric")
+
+
+@pytest.mark.parametrize("data", [b"\xff\xfe\x00binary", b"scenario = 3\n",
+                                  b"factors = 'm'\n"])
+def test_study_files_of_the_wrong_kind_are_one_line(tmp_path, data):
+    path = tmp_path / "s.toml"
+    path.write_bytes(data)
+    assert_clean_refusal(["study", "robustness", "--file", str(path), "--out",
+                          str(tmp_path / "o")], str(path))
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "study.json").write_bytes(data)  # an index that is not a study's
+    assert_clean_refusal(["study", "robustness", "--out", str(tmp_path / "o"), "--resume"],
+                         "study.json")

@@ -155,15 +155,27 @@ def _check_after_kill(proc, signum, err: bytes, folder: Path, names, timing, old
     if not startup:  # (there Python's own KeyboardInterrupt traceback may show)
         assert "Traceback" not in text and "Exception ignored" not in text, \
             f"{what}:\n{text}"
-    if rc == 128 + signum:
-        lines = text.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("qm-pin: interrupted"), \
-            f"{what}: stderr should be one line:\n{text}"
+    _check_words(rc, signum, text, state, what)
     deadline = time.monotonic() + 5.0  # a killed group may take a moment to be reaped
     while _alive(token) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _alive(token), f"{what}: processes left: {_alive(token)}"
     return state
+
+
+def _check_words(rc: int, signum: int, text: str, state: str, what: str) -> None:
+    """The exit status and the one line say what happened: interrupted before writing (130
+    / 143, the old result) or finished (the run's own status 0, the new result), never both."""
+    lines = text.strip().splitlines()
+    name = signal.Signals(signum).name
+    if rc == 128 + signum:
+        assert state == "old", f"{what}: {rc} but the new result is in place\n{text}"
+        assert lines == [f"qm-pin: interrupted by {name} before writing: earlier results "
+                         "untouched"], f"{what}: stderr should be one line:\n{text}"
+    elif rc == 0:
+        assert state == "new", f"{what}: exit 0 but the old result is in place\n{text}"
+        assert lines == [] or (len(lines) == 1 and lines[0].startswith(
+            "qm-pin: finished: results written in ")), f"{what}:\n{text}"
 
 
 def _snapshot(folder: Path, backup: Path) -> None:
@@ -265,3 +277,203 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
                  if p.is_file() and p.suffix not in (".so", ".lock")]
         assert not stray, f"partial files left in the cache: {stray}"
         assert not list(tmpdir.iterdir()), f"left in TMPDIR: {list(tmpdir.iterdir())}"
+
+
+# ----------------------------------------------------------------------------- every rename
+KILLER = REPO / "tests" / "kill_at_rename.py"
+
+#: Each command's output set, killed at every rename: (old arguments, new arguments, the
+#: paths the set covers (folders and single files), paths equal in both generations).
+#: {out}, {json}, {file}, {npz}, {params} are filled in below; the two generations differ in
+#: every file of the set.
+SETS = {
+    "simulate": (["simulate", "--t-final", "0.25", "--no-progress", "--no-html", "--out",
+                  "{out}", "--json", "{json}"],
+                 ["simulate", "--t-final", "0.2", "--no-progress", "--no-html", "--out",
+                  "{out}", "--json", "{json}"], ("{out}", "{json}"), ()),
+    "optimize": (["optimize", "--knots", "8", "--no-html", "--out", "{out}", "--json",
+                  "{json}"],
+                 ["optimize", "--knots", "6", "--no-html", "--out", "{out}", "--json",
+                  "{json}"], ("{out}", "{json}"), ()),
+    "mpc": (["mpc", "--target", "0", "0", "-0.2", "--duration", "0.25", "--step", "euler",
+             "--no-html", "--out", "{out}"],
+            ["mpc", "--target", "0", "0", "-0.2", "--duration", "0.2", "--step", "euler",
+             "--no-html", "--out", "{out}"], ("{out}",), ()),
+    "study": (["study", "robustness", "--runs", "2", "--t-final", "0.2", "--workers", "1",
+               "--no-progress", "--no-figures", "--out", "{out}"],
+              ["study", "robustness", "--runs", "2", "--t-final", "0.2", "--workers", "1",
+               "--no-progress", "--out", "{out}", "--resume"], ("{out}",), ("rows",)),
+    "validate": (["validate", "--samples", "12", "--json", "{file}"],
+                 ["validate", "--samples", "10", "--json", "{file}"], ("{file}",), ()),
+    "view": (["view", "{npz}", "--speed", "2", "--html", "{file}"],
+             ["view", "{npz}", "--html", "{file}"], ("{file}",), ()),
+    "urdf": (["urdf", "--params", "{params}", "--out", "{file}"], ["urdf", "--out", "{file}"],
+             ("{file}",), ()),
+}
+
+
+def _fill(args, where: dict) -> list[str]:
+    return [a.format(**where) for a in args]
+
+
+def _files_of(paths) -> dict[str, bytes]:
+    """Every file under ``paths`` (folders walked), by path."""
+    out = {}
+    for p in map(Path, paths):
+        if p.is_dir():
+            out.update({str(f): f.read_bytes() for f in sorted(p.rglob("*")) if f.is_file()})
+        elif p.exists():
+            out[str(p)] = p.read_bytes()
+    return out
+
+
+def _whole(now: dict, old: dict, new_names: set, shared) -> str:
+    """'old' (byte for byte), 'new' (the new run's names, each file changed and readable),
+    else a description of the mix."""
+    if now == old:
+        return "old"
+    own = {k for k in now if not any(f"/{s}/" in k for s in shared)}
+    changed = {k for k in own if old.get(k) != now[k]}
+    if set(now) == new_names and changed == own and all(_readable(k) for k in own):
+        return "new"
+    return f"mixed: unchanged {sorted(own - changed)}, names {sorted(set(now) ^ new_names)}"
+
+
+def _readable(path: str) -> bool:
+    return not str(_content_key(Path(path), ())).startswith("corrupt")
+
+
+def _leftovers(tmp: Path) -> list[str]:
+    """Temporaries or sibling folders of a set anywhere under ``tmp``."""
+    from qm_pin.atomic import is_temporary
+
+    return [str(p) for p in tmp.rglob(".*") if is_temporary(p.name) or ".qm-pin-" in p.name]
+
+
+def _kill_run(args, log: Path, k: int, when: str, signals: str, env, cwd, *options):
+    proc = subprocess.Popen([sys.executable, str(KILLER), str(log), str(k), when, signals,
+                             *options, "--", *args], env=env, cwd=cwd,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=_default_sigint)
+    _, err = proc.communicate(timeout=240)
+    return proc.returncode, err.decode("utf-8", "replace")
+
+
+def _is_commit(entry: list[str]) -> bool:
+    """A rename that puts something in its final place (the folder, a single file)."""
+    from qm_pin.atomic import is_temporary
+
+    how, _, dst = entry
+    return how != "replace" or not (is_temporary(Path(dst).name) or ".qm-pin-" in dst)
+
+
+@pytest.mark.parametrize("command", sorted(SETS))
+def test_a_kill_at_every_rename_leaves_each_set_wholly_old_or_wholly_new(command, tmp_path):
+    """SIGINT or SIGTERM at each rename of the output set (after it; before the first one
+    that commits; two at once there): the set is the old one, byte for byte, with exit
+    130 / 143 and 'interrupted before writing', or the whole new one with exit 0 and
+    'finished: results written' -- never a mix, never both lines, nothing left behind."""
+    old_args, new_args, covers, shared = SETS[command]
+    work = tmp_path / "work"
+    work.mkdir()
+    where = {"out": str(work / "out"), "json": str(work / "report.json"),
+             "file": str(work / "result.out"), "npz": str(tmp_path / "motion.npz"),
+             "params": str(tmp_path / "heavier.toml")}
+    t = np.linspace(0.0, 1.0, 21)
+    np.savez(tmp_path / "motion.npz", t=t, q=np.tile([0, 0, 0.5, 0, 0, 0, 1, 0, 0], (21, 1)))
+    from qm_pin.params import TABLE_II
+
+    TABLE_II.replace(m=0.5).to_toml(tmp_path / "heavier.toml")
+    if command in ("view", "urdf"):
+        where["file"] = str(work / ("page.html" if command == "view" else "robot.urdf"))
+    token = uuid.uuid4().hex
+    env = _env(tmp_path, token)
+    covers = _fill(covers, where)
+    rc, err = _kill_run(_fill(old_args, where), tmp_path / "log.json", 0, "after", "", env,
+                        work)
+    assert rc == 0, err
+    backup = tmp_path / "backup"
+    shutil.copytree(work, backup, copy_function=shutil.copy2)
+    old = _files_of(covers)
+
+    def restore() -> None:
+        shutil.rmtree(work)
+        shutil.copytree(backup, work, copy_function=shutil.copy2)
+
+    log = tmp_path / "log.json"
+    rc, err = _kill_run(_fill(new_args, where), log, 0, "after", "", env, work)
+    assert rc == 0, err
+    new_names = set(_files_of(covers))
+    renames = json.loads(log.read_text())
+    commits = [i + 1 for i, e in enumerate(renames) if _is_commit(e)]
+    assert commits, renames
+    first = commits[0]
+    restore()
+    assert _whole(_files_of(covers), old, new_names, shared) == "old"
+
+    rng = random.Random(f"{SEED}-{command}-renames")
+    kills = [(k, "after", rng.choice(["INT", "TERM"])) for k in range(1, len(renames) + 1)]
+    kills += [(first, "before", rng.choice(["INT", "TERM"])), (first, "before", "TERM+TERM")]
+    seen = []
+    for k, when, sigs in kills:
+        rc, err = _kill_run(_fill(new_args, where), tmp_path / "kill.json", k, when, sigs,
+                            env, work)
+        what = f"{command}: {sigs} {when} rename {k} of {len(renames)} {renames[k - 1][0]}"
+        state = _whole(_files_of(covers), old, new_names, shared)
+        expected = "new" if k >= first else "old"  # the commit's renames: signals held
+        assert state == expected, f"{what}: {state}\n{err}"
+        signum = getattr(signal, f"SIG{sigs.split('+')[0]}")
+        assert rc == (0 if expected == "new" else 128 + signum), f"{what}: exit {rc}\n{err}"
+        _check_words(rc, signum, err, state, what)
+        assert not _leftovers(tmp_path / "work"), f"{what}: {_leftovers(tmp_path / 'work')}"
+        seen.append(state)
+        if state == "new":
+            restore()
+    print(f"\n{command}: {len(renames)} renames, first commit {first}: {seen}")
+    assert "old" in seen and "new" in seen
+    deadline = time.monotonic() + 5.0
+    while _alive(token) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(token), _alive(token)
+
+
+@pytest.mark.parametrize("exchange", [True, False])
+def test_sigkill_at_a_commit_rename_is_mended_by_the_next_run(tmp_path, exchange):
+    """SIGKILL (no handler, no clean-up) right after each rename of simulate's commit, with
+    the file system's exchange and with the two-rename fall-back: after the next set opens
+    on the folder (qm_pin.atomic.recover), the folder is wholly old or wholly new."""
+    from qm_pin.atomic import recover
+
+    old_args, new_args, covers, _ = SETS["simulate"]
+    work = tmp_path / "work"
+    work.mkdir()
+    where = {"out": str(work / "out"), "json": str(tmp_path / "report.json")}
+    env = _env(tmp_path, uuid.uuid4().hex)
+    options = () if exchange else ("no-exchange",)
+    assert _kill_run(_fill(old_args, where), tmp_path / "log.json", 0, "after", "", env,
+                     work)[0] == 0
+    old = _files_of([where["out"]])
+    backup = tmp_path / "backup"
+    shutil.copytree(work, backup)
+    log = tmp_path / "log.json"
+    assert _kill_run(_fill(new_args, where), log, 0, "after", "", env, work, *options)[0] == 0
+    new_names = set(_files_of([where["out"]]))
+    renames = json.loads(log.read_text())
+    # (without the exchange its attempt is logged too, and fails: the two moves follow)
+    folder_renames = [i + 1 for i, e in enumerate(renames)
+                      if e[0] == ("exchange" if exchange else "move")]
+    assert len(folder_renames) == (1 if exchange else 2), renames
+    states = []
+    for k in folder_renames:
+        shutil.rmtree(work)
+        shutil.copytree(backup, work)
+        rc, err = _kill_run(_fill(new_args, where), tmp_path / "kill.json", k, "after", "KILL",
+                            env, work, *options)
+        assert rc == -signal.SIGKILL, err
+        recover(where["out"])
+        state = _whole(_files_of([where["out"]]), old, new_names, ())
+        assert state in ("old", "new"), f"SIGKILL after rename {k}: {state}"
+        assert not _leftovers(work), _leftovers(work)
+        states.append(state)
+    # with the exchange the folder is new at once; moved aside then in, old then new
+    assert states == (["new"] if exchange else ["old", "new"]), states

@@ -110,9 +110,9 @@ def test_a_plant_that_cannot_hover_ends_failed_with_partial_files(tmp_path, caps
     rc = main(["mpc", "--target", "0", "0", "-0.2", "--step", "euler", "--plant-params",
                str(tmp_path / "heavy.toml"), "--mass-scale", "1.2", "--duration", "5",
                "--out", str(out), "--no-html"])
-    assert rc == 2
+    assert rc == 3  # completed (its results written) but failed its purpose
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "diverged at t = " in err
+    assert err.count("\n") == 1 and "the MPC episode diverged: " in err and "at t = " in err
     assert (out / "results.partial.npz").exists() and not (out / "results.npz").exists()
     s = json.loads((out / "summary.partial.json").read_text())
     assert s["status"] == "failed" and s["failure"].startswith("diverged")

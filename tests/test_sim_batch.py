@@ -50,8 +50,9 @@ def test_runtime_aba_equals_pinocchio_of_the_urdf(params, payload, rng):
     ("paper", dict(plant_params=PERTURBED, payload=0.03)),
     ("paper", dict(plant_params=PERTURBED.replace(g=10.1), motor_lag=0.02, payload=0.05)),
     ("exact", dict(plant_params=PERTURBED, motor_lag=0.015, payload=0.02)),
-    ("exact", dict(params=TABLE_II.replace(W_max=215.0), saturation=True,
-                   plant_params=PERTURBED.replace(W_max=212.0), motor_lag=0.01)),
+    # rotor limits a little above what the first 0.3 s need: 13 ms at W_max, status ok
+    ("exact", dict(params=TABLE_II.replace(W_max=260.0), saturation=True,
+                   plant_params=PERTURBED.replace(W_max=257.0), motor_lag=0.01)),
 ])
 def test_compiled_loop_equals_pinocchio_loop_on_perturbed_plants(controller, kwargs):
     """Perturbed plant (unknown to the controller), payload, motor lag, gravity != 9.81,

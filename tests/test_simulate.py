@@ -81,14 +81,15 @@ def test_outputs_are_written(tmp_path):
 
 
 def test_saturation_is_counted():
-    low = TABLE_II.replace(W_max=215.0)  # below hover speed of two rotors at some point
+    # above the hover speed (223.2 rad/s), below what the 2 s quintics' climb needs
+    low = TABLE_II.replace(W_max=238.0)
     res = simulate(SimConfig(controller="exact", saturation=True, params=low, **SHORT))
     assert res.summary["saturated_time_s"] > 0
-    assert res.arrays["rotor_speed"].max() <= 215.0 + 1e-9
+    assert res.arrays["rotor_speed"].max() <= 238.0 + 1e-9
 
 
 def test_diverging_run_stops_cleanly(tmp_path, capsys):
-    """Destabilising gains: status 'diverged', results up to then saved, CLI exit 2."""
+    """Destabilising gains: status 'diverged', results up to then saved."""
     bad = TABLE_III.__class__(phi=PID(-64.0, -16.0, 0.0))
     res = simulate(SimConfig(controller="exact", gains=bad, t_final=5.0, duration=1.0,
                              chunk=100))

@@ -259,7 +259,8 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path, reference_ta
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stderr[-2000:]
-    assert "qm-pin: interrupted" in stderr and "Traceback" not in stderr, stderr[-2000:]
+    assert "qm-pin: interrupted by SIGINT: the finished rows are kept in" in stderr and \
+        "Traceback" not in stderr, stderr[-2000:]
     partial = done_rows(out)
     assert 1 <= len(partial) < 16
     res = subprocess.run(args + ["--resume"], env=_env(), capture_output=True, text=True,

@@ -7,8 +7,10 @@ and joint torques applied), ``disturbance`` (the estimate d), ``solve_time_s``,
 ``solve_ok``, ``mpc_cost``, and the predicted end-effector paths of the plan at a few
 instants, ``horizon_t`` (S,) and ``horizon_ee`` (S, N+1, 3) (also drawn on the viewer
 page).  Written as one set
-(:class:`qm_pin.atomic.OutputSet`); a diverged episode writes ``*.partial.*`` names instead
-(summary status ``failed``), never over an earlier good result.
+(:class:`qm_pin.atomic.OutputSet`); an episode whose status is not ``ok`` (diverged,
+saturated, did not track: :mod:`qm_pin.status`) writes ``*.partial.*`` names instead
+(summary status ``failed``, ``failure`` ``"<status>: <reason>"``), never over an earlier good
+result.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from qm_pin.atomic import OutputSet, save_json, save_npz, savefig
 from qm_pin.checks import output_dir
+from qm_pin.status import OK, failure_text
 
 NAMES = {"results": "results.npz", "summary": "summary.json", "png": "mpc.png",
          "svg": "mpc.svg", "html": "results.html"}
@@ -102,10 +105,11 @@ def save_results(result, out_dir: str | Path, html: bool = True, params=None,
                  fl: dict | None = None, extra: dict | None = None) -> dict[str, Path]:
     """Write the files of ``result`` (an :class:`ocp.mpc.run.MpcResult`) to ``out_dir``."""
     output_dir("out_dir", out_dir)
-    ok = result.summary["status"] == "ok"
+    ok = result.summary["status"] == OK
     names = NAMES if ok else PARTIAL_NAMES
-    summary = dict(result.summary) if ok else {**result.summary, "status": "failed",
-                                               "failure": result.summary["status"]}
+    summary = dict(result.summary) if ok else {
+        **result.summary, "status": "failed",
+        "failure": failure_text(result.summary["status"], result.summary["status_reason"])}
     if extra:
         summary.update(extra)
     stale = tuple(NAMES.values()) + tuple(PARTIAL_NAMES.values()) if ok else \

@@ -19,6 +19,7 @@ import numpy as np
 from qm_pin import checks as C
 from qm_pin.errors import InfeasibleReferenceError, InputError
 from qm_pin.lie import euler_zyx_deg
+from qm_pin.status import run_status
 
 from ..problem import Problem
 from . import model as Mo
@@ -318,7 +319,7 @@ class _Episode:
         ee_fn = Mo.ee_function(veh).map(N + 1)
         log: list[str] = []
         x_prev = u_prev = None
-        status, k_done = "ok", 0
+        bad, k_done = None, 0   # why the episode stopped early (qm_pin.status: diverged)
         fraction = cfg.period / cfg.knot_dt
         for k in range(K):
             t = k * cfg.period
@@ -354,25 +355,26 @@ class _Episode:
             k_done = k + 1
             s = self.plant.s
             if not np.all(np.isfinite(s)) or np.max(np.abs(s[:veh.nx])) > BLOWUP:
-                status = f"diverged at t = {t + cfg.period:.3f} s"
+                bad = (f"the plant state left {BLOWUP:g} (m, m/s, rad/s) or is not finite at "
+                       f"t = {t + cfg.period:.3f} s")
                 break
             if k % 10 == 9:
                 ee_now = np.array(self.ee_one(s[:veh.nq])).ravel()
                 gap = float(np.linalg.norm(ee_now - self.ref.sample(
                     np.array([t + cfg.period]))[2][0]))
                 if gap > LOST:
-                    status = (f"diverged at t = {t + cfg.period:.3f} s: the end effector is "
-                              f"{gap:.2f} m from its reference")
+                    bad = (f"the end effector is {gap:.2f} m from its reference at "
+                           f"t = {t + cfg.period:.3f} s")
                     break
             if progress is not None:
                 progress((k + 1) / K)
         return self._result(states[:k_done * n_sub + 1], W_rec[:k_done * n_sub],
                             tau_rec[:k_done * n_sub], u_rec[:k_done], d_rec[:k_done],
                             solve_t[:k_done], solve_c[:k_done], ok_rec[:k_done], cost[:k_done],
-                            snaps_t, snaps_ee, log, status)
+                            snaps_t, snaps_ee, log, bad)
 
     def _result(self, states, W, tau, u, d, solve_t, solve_c, ok, cost, snaps_t, snaps_ee, log,
-                status) -> MpcResult:
+                bad) -> MpcResult:
         cfg, veh = self.cfg, self.veh
         nq, nx = veh.nq, veh.nx
         n = len(W)
@@ -397,10 +399,12 @@ class _Episode:
             "horizon_t": np.array(snaps_t), "horizon_ee": np.array(snaps_ee)
             if snaps_ee else np.zeros((0, cfg.knots + 1, 3)),
         }
-        summary = self._summary(arrays, status, log)
+        summary = self._summary(arrays, bad, log)
         return MpcResult(arrays, summary, log)
 
-    def _summary(self, a: dict, status: str, log: list[str]) -> dict:
+    def _summary(self, a: dict, bad: str | None, log: list[str]) -> dict:
+        """The figures of summary.json; ``status`` from the physics (:mod:`qm_pin.status`:
+        the end-effector error over the whole episode, the time at a rotor limit)."""
         cfg = self.cfg
         t = a["t"]
         err = np.linalg.norm(a["ee_position"] - a["ee_desired"], axis=1)
@@ -416,8 +420,12 @@ class _Episode:
         T = self.ref.t_end
         motion = t <= T + 1e-9 if T > 0 else np.ones(len(t), bool)
         hold = ~motion
+        sim_time = float(len(t) * cfg.plant_dt)
+        saturated = float(a["saturated"].any(axis=1).sum() * cfg.plant_dt) if len(t) else 0.0
+        status, reason = run_status(bad, saturated, sim_time,
+                                    float(err.max()) if err.size else None)
         out = {
-            "status": status, "reference": self.ref.kind,
+            "status": status, "status_reason": reason, "reference": self.ref.kind,
             "ee_error_m": _stats(err[motion]),
             "ee_error_hold_m": _stats(err[hold]) if hold.any() else None,
             "reference_end_s": T, "tracking": channels,
@@ -434,12 +442,11 @@ class _Episode:
                 "cpu_p99": float(np.percentile(a["solve_cpu_s"], 99) * 1e3) if st.size
                 else None,
             },
-            "sim_time_s": float(len(t) * cfg.plant_dt),
+            "sim_time_s": sim_time,
             "final_disturbance": a["disturbance"][-1].tolist() if len(a["disturbance"])
             else None,
             "max_rotor_speed": float(a["rotor_speed"].max()) if len(t) else None,
-            "saturated_time_s": float(a["saturated"].any(axis=1).sum() * cfg.plant_dt)
-            if len(t) else 0.0,
+            "saturated_time_s": saturated,
             "config": cfg.as_dict(), "plant_error": self.err.as_dict(),
             "noise": self.noise.as_dict(), "log": log[:50],
         }

@@ -5,9 +5,10 @@ The reference: an optimum of ``--problem canonical|demining`` (solved first), a
 alone (regulation).  Plant errors unknown to the controller: ``--mass-scale``,
 ``--inertia-scale``, ``--payload``, ``--b-scale``, ``--motor-lag``; measurement noise
 ``--noise``.  Writes results.npz, summary.json, mpc.png/.svg and results.html to ``--out``
-as one set; a diverged episode writes its partial results under their own names and exits
-2.  ``--compare-fl`` runs the paper's controller on the same reference and plant errors too
-and prints a table (also in summary.json under "comparison").
+as one set with the ``--json`` file; an episode that diverged, saturated or did not track
+(docs/reliability.md, "Run status") writes its results under their own names and exits 3.
+``--compare-fl`` runs the paper's controller on the same reference and plant errors too and
+prints a table (also in summary.json under "comparison").
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 import argparse
 
 from ..checks import arg_float, arg_int, as_option, output_dir
-from ..errors import InputError, QmPinError
+from ..errors import InputError, QmPinError, RunFailed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -147,11 +148,22 @@ def run(args: argparse.Namespace) -> int:
         table_text = comparison_table(rows)
     from ocp.mpc.outputs import save_results
 
-    paths = save_results(result, args.out, html=not args.no_html, fl=fl_curve, extra=extra)
-    _print(args, {**result.summary, **extra}, paths, table_text)
-    if result.summary["status"] != "ok":
-        raise QmPinError(f"the MPC episode stopped: {result.summary['status']} (partial "
-                         f"results in {args.out})")
+    from ..atomic import OutputSet
+    from ..report import emit_json
+    from ..status import OK, failure_text
+
+    summary = {**result.summary, **extra}
+    json_file = args.json if args.json and args.json != "-" else None
+    with OutputSet(args.out, files=(json_file,) if json_file else ()):  # one commit
+        paths = save_results(result, args.out, html=not args.no_html, fl=fl_curve,
+                             extra=extra)
+        if json_file:
+            paths = {**paths, "json": emit_json(summary, json_file)}
+    _print(args, summary, paths, table_text)
+    s = result.summary
+    if s["status"] != OK:
+        raise RunFailed(f"the MPC episode {failure_text(s['status'], s['status_reason'])} "
+                        f"(results in {paths['results']})")
     return 0
 
 
@@ -185,10 +197,8 @@ def reference_solution(reference, pb):
 def _print(args, summary: dict, paths: dict, table_text: str | None) -> None:
     from ..report import emit_json, files_lines
 
-    if args.json:
-        written = emit_json(summary, args.json)
-        if written is not None:
-            paths = {**paths, "json": written}
+    if args.json == "-":
+        emit_json(summary, "-")
     if args.quiet or args.json == "-":
         return
     print(summary_text(summary))
@@ -202,7 +212,8 @@ def _print(args, summary: dict, paths: dict, table_text: str | None) -> None:
 def summary_text(s: dict) -> str:
     """A few lines: status, end-effector errors, solve-time statistics, constraint margins."""
     e, st = s["ee_error_m"], s["solve_time_ms"]
-    lines = [f"status: {s['status']}  (reference: {s['reference']})",
+    reason = f" ({s['status_reason']})" if s.get("status_reason") else ""
+    lines = [f"status: {s['status']}{reason}  (reference: {s['reference']})",
              f"end-effector error over the reference: max {e['max'] * 1e3:.3f} mm, rms "
              f"{e['rms'] * 1e3:.3f} mm, at its end {e['final'] * 1e3:.3f} mm"]
     h = s.get("ee_error_hold_m")

@@ -7,7 +7,7 @@ import math
 
 from ..checks import (MAX_HORIZON, MAX_KNOTS, MAX_LENGTH, arg_float, arg_int, as_option,
                       integer, number, output_dir)
-from ..errors import InputError, QmPinError
+from ..errors import InputError, QmPinError, RunFailed
 from ..params import TABLE_II, Params
 
 
@@ -155,9 +155,13 @@ def _problem(args: argparse.Namespace, params: Params, model: dict):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ocp.run import optimize
+    from pathlib import Path
 
-    from ocp.run import MAX_ITER
+    from ocp.run import MAX_ITER, optimize
+
+    from ..atomic import OutputSet
+    from ..report import emit_json
+    from ..status import OK, failure_text
 
     if not 1 <= args.max_iter <= MAX_ITER:
         raise QmPinError(f"--max-iter must be >= 1 and <= {MAX_ITER}, got {args.max_iter}")
@@ -171,30 +175,41 @@ def run(args: argparse.Namespace) -> int:
     if args.solver == "gn" and args.transcription != "shooting":
         raise QmPinError("--solver gn is a shooting method: it cannot run --transcription "
                          "collocation (use --solver ipopt or fatrop)")
+    if args.track == "mpc" and args.xy_feedback is not None:
+        raise QmPinError("--xy-feedback is a gain of the paper's controller: it needs "
+                         "--track fl")
     pb = build_problem(args)
-    outcome = optimize(pb, args.solver, args.out, method=args.transcription,
-                       max_iter=args.max_iter, html=not args.no_html,
-                       hard_target=args.hard_target)
-    s = outcome.solution.summary()
-    paths, report = dict(outcome.paths), None
     label = pb.name if pb.vehicle.params is not None else f"{pb.name} ({pb.vehicle.name})"
-    if args.track == "mpc":
-        if args.xy_feedback is not None:
-            raise QmPinError("--xy-feedback is a gain of the paper's controller: it needs "
-                             "--track fl")
-        report = _track_mpc(outcome.solution, args.out)
-        paths.update({f"track {k}": p for k, p in report.paths.items()})
-    elif args.track:
-        from ocp.tracking import track
+    json_file = args.json if args.json and args.json != "-" else None
+    # one commit for the trajectory, its closed-loop runs and the --json file (a failed
+    # solve raises after it wrote its partial files: the set still commits them)
+    with OutputSet(args.out, files=(json_file,) if json_file else ()):
+        outcome = optimize(pb, args.solver, args.out, method=args.transcription,
+                           max_iter=args.max_iter, html=not args.no_html,
+                           hard_target=args.hard_target)
+        s = outcome.solution.summary()
+        paths, report = dict(outcome.paths), None
+        if args.track == "mpc":
+            report = _track_mpc(outcome.solution, args.out)
+            paths.update({f"track {k}": p for k, p in report.paths.items()})
+        elif args.track:
+            from ocp.tracking import track
 
-        report = track(outcome.solution, args.out,
-                       xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None)
-        paths.update({f"track {k}": p for k, p in report.paths.items()})
+            report = track(outcome.solution, args.out,
+                           xy_feedback=tuple(args.xy_feedback) if args.xy_feedback else None)
+            paths.update({f"track {k}": p for k, p in report.paths.items()})
+        record = {"problem": label, **s}
+        if report is not None:
+            record["tracking"] = report.as_dict()
+        if json_file:
+            paths["json"] = emit_json(record, json_file)
     _print(args, {"problem": label, **s}, paths, outcome.notes,
            None if report is None else report.as_dict(),
            None if report is None else report.text())
-    if report is not None and not report.status.startswith("ok"):
-        raise QmPinError(f"closed-loop tracking stopped: {report.status}")
+    if report is not None and report.status != OK:
+        where = Path(args.out) / ("track_mpc" if args.track == "mpc" else "track")
+        raise RunFailed(f"closed-loop tracking {failure_text(report.status, report.reason)} "
+                        f"(results in {where})")
     return 0
 
 
@@ -215,7 +230,8 @@ def _track_mpc(sol, out_dir):
 
     result = run_mpc(sol, config=track_mpc_config())
     e = result.summary["ee_error_m"]
-    report = TrackingReport(result.summary["status"], e["max"], e["rms"], e["final"])
+    report = TrackingReport(result.summary["status"], e["max"], e["rms"], e["final"],
+                            reason=result.summary["status_reason"])
     report.paths = save_results(result, Path(out_dir) / "track_mpc", html=False)
     return report
 
@@ -225,11 +241,8 @@ def _print(args: argparse.Namespace, summary: dict, paths: dict, notes=(),
     """The short table (or the JSON with --json -, nothing with --quiet)."""
     from ..report import emit_json, optimization_table
 
-    if args.json:
-        record = summary if tracking is None else {**summary, "tracking": tracking}
-        written = emit_json(record, args.json)
-        if written is not None:
-            paths = {**paths, "json": written}
+    if args.json == "-":
+        emit_json(summary if tracking is None else {**summary, "tracking": tracking}, "-")
     if args.quiet or args.json == "-":
         return
     extra = list(notes) + ([tracking_text] if tracking_text else [])

@@ -1,9 +1,10 @@
 """``qm-pin simulate``: the paper's controller on the Pinocchio plant (Fig. 7).
 
 Writes results.npz, summary.json, fig7.png/.svg and results.html (viewer) to ``--out``, as
-one set (an interrupted run writes nothing there).  A diverging run keeps what it computed
-under its own names (results.partial.npz, summary.partial.json with status "failed"),
-leaving an earlier good result in place, reports ``status: diverged: ...`` and exits 2.
+one set with the ``--json`` file (an interrupted run writes nothing).  A run that diverged,
+saturated or did not track (docs/reliability.md, "Run status") keeps what it computed under
+its own names (results.partial.npz, summary.partial.json with status "failed"), leaving an
+earlier good result in place, reports its status and exits 3.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import argparse
 import sys
 
 from ..checks import arg_float, arg_int, as_option, output_dir, output_file
-from ..errors import InputError, SimulationError
+from ..errors import InputError, RunFailed
 from ..params import TABLE_II, Params
 
 
@@ -63,7 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..atomic import OutputSet
     from ..sim import save_results, simulate
+    from ..status import OK, failure_text
 
     output_dir("--out", args.out)
     if args.json and args.json != "-":
@@ -83,17 +86,19 @@ def run(args: argparse.Namespace) -> int:
         if progress:
             print(file=sys.stderr)
         raise
-    paths = save_results(result, args.out, html=not args.no_html)
     s = result.summary
-    if args.json:
-        written = emit_json(s, args.json)
-        if written is not None:
-            paths = {**paths, "json": written}
+    json_file = args.json if args.json and args.json != "-" else None
+    with OutputSet(args.out, files=(json_file,) if json_file else ()):  # one commit
+        paths = save_results(result, args.out, html=not args.no_html)
+        if json_file:
+            paths = {**paths, "json": emit_json(s, json_file)}
+    if args.json == "-":
+        emit_json(s, "-")
     if not args.quiet and args.json != "-":
         print(simulation_table(s, paths))
-    if s["status"] != "ok":
-        raise SimulationError(f"simulation {s['status']} (results up to then saved in "
-                              f"{paths['results']})")
+    if s["status"] != OK:
+        raise RunFailed(f"simulation {failure_text(s['status'], s['status_reason'])} "
+                        f"(results saved in {paths['results']})")
     return 0
 
 

@@ -19,7 +19,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     output_file("--out", args.out)
+    from ..atomic import OutputSet
+
     params = Params.from_toml(args.params) if args.params else TABLE_II
-    path = write_urdf(args.out, params)
+    with OutputSet(files=(args.out,)):  # committed as the run's output
+        path = write_urdf(args.out, params)
     print(f"wrote {path}")
     return 0

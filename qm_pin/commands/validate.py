@@ -49,7 +49,14 @@ def run(args: argparse.Namespace) -> int:
     from ..report import emit_json, files_lines
 
     report = validate(args.samples, args.seed, params)
-    written = emit_json(report, args.json) if args.json else None
+    written = None
+    if args.json and args.json != "-":
+        from ..atomic import OutputSet
+
+        with OutputSet(files=(args.json,)):  # committed as the run's output
+            written = emit_json(report, args.json)
+    elif args.json:
+        emit_json(report, "-")
     if not args.quiet and args.json != "-":
         print(format_report(report))
         if written is not None:

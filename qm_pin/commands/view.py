@@ -101,13 +101,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_html(args: argparse.Namespace, params: Params) -> int:
+    from ..atomic import OutputSet
     from ..viewer import configuration_html, export_html
 
-    if args.results:
-        path = export_html(args.results, args.html, speed=args.speed, fps=args.fps,
-                           params=params, frames=args.frames, follow=args.follow)
-    else:
-        path = configuration_html(_q(args), args.html, params, frames=args.frames)
+    with OutputSet(files=(args.html,)):  # committed as the run's output
+        if args.results:
+            path = export_html(args.results, args.html, speed=args.speed, fps=args.fps,
+                               params=params, frames=args.frames, follow=args.follow)
+        else:
+            path = configuration_html(_q(args), args.html, params, frames=args.frames)
     print(f"wrote {path} (standalone: open it in a browser, no server needed)")
     if args.open:
         webbrowser.open(Path(path).resolve().as_uri(), new=2)

@@ -25,6 +25,7 @@ from .. import checks as C
 from ..errors import InfeasibleReferenceError, QmPinError
 from ..params import TABLE_II, TABLE_III, Gains, Params
 from ..report import progress_bar
+from ..status import check_can_hover, hover_speed, run_status
 from .closed_loop import RECORD, LoopSpec
 from .controller import MODELS, ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, run_casadi, run_pinocchio
@@ -201,8 +202,7 @@ def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
         v[:3] = R_IB.T @ pd_I
         v[3:6] = euler_rate_jacobian(eta[0], eta[1]) @ eta_d
         v[6:8] = [r0[ref_index("th1", 1)], r0[ref_index("th2", 1)]]
-    W_hover = math.sqrt(p.total_mass * p.g / (4 * p.b))
-    return STATE.pack(q=q, v=v, xi=np.zeros(6), W_m=np.full(4, W_hover), v_prev=v)
+    return STATE.pack(q=q, v=v, xi=np.zeros(6), W_m=np.full(4, hover_speed(p)), v_prev=v)
 
 
 def control_reference(cfg: SimConfig, t_ctrl: np.ndarray) -> np.ndarray:
@@ -234,9 +234,14 @@ def check_memory(cfg: SimConfig) -> None:
 
 
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
-    """Run the closed loop; a diverging run returns ``status = 'diverged: ...'``."""
+    """Run the closed loop.  The summary's ``status`` says how it went, from the physics
+    (:mod:`qm_pin.status`: ``ok``, ``saturated``, ``diverged``, ``did not track``), and
+    ``status_reason`` why (empty for ``ok``).  With saturation, a plant whose W_max is below
+    its hover speed is refused first (:class:`qm_pin.errors.InputError`)."""
     C.instance("cfg", cfg, SimConfig, "a qm_pin.sim.SimConfig")
     check_memory(cfg)
+    if cfg.saturation:  # rotors that cannot carry the vehicle cannot fly any reference
+        check_can_hover(cfg.plant, cfg.payload)  # (a study's sample: a row, not a refusal)
     t_ctrl = time_grid(cfg)
     R = control_reference(cfg, t_ctrl)
     R0 = sample_reference(cfg.params, cfg.reference(), t_ctrl[:1], cfg.controller)
@@ -355,19 +360,34 @@ def tracking_errors(arrays: dict[str, np.ndarray], settle: float) -> dict:
     return out
 
 
+def _largest(values) -> float | None:
+    """Largest of the measured errors (None if none was measured; NaN counts as largest)."""
+    values = [v for v in values if v is not None]
+    return None if not values else float(np.max(values))
+
+
 def _summary(cfg: SimConfig, rollout: Rollout, arrays: dict[str, np.ndarray]) -> dict:
     t = arrays["t"]
     step = cfg.dt if cfg.integrator == "rk4" else cfg.dt * cfg.control_every
+    tracking = tracking_errors(arrays, cfg.settle)
+    keep = t >= cfg.settle
+    ee = np.linalg.norm(arrays["ee_position"][keep] - arrays["ee_desired"][keep], axis=1)
+    sim_time = float(t[-1] + step) if len(t) else 0.0
+    saturated = float(np.sum(arrays["saturated"]) * step)
+    status, reason = run_status(
+        rollout.bad, saturated, sim_time,
+        _largest([tracking[c]["max"] for c in "xyz"] + ([ee.max()] if ee.size else [])),
+        _largest([tracking[c]["max"] for c in ("psi", "th1", "th2")]))
     return {
-        "status": "ok" if rollout.bad is None else f"diverged: {rollout.bad}",
-        "tracking": tracking_errors(arrays, cfg.settle),
+        "status": status, "status_reason": reason,
+        "tracking": tracking,
         "tracking_from_s": cfg.settle,
-        "sim_time_s": float(t[-1] + step) if len(t) else 0.0,
+        "sim_time_s": sim_time,
         "wall_time_s": rollout.wall_time_s,
         "real_time_factor": (float(t[-1] + step) / rollout.wall_time_s
                              if len(t) and rollout.wall_time_s > 0 else None),
         "max_rotor_speed": float(np.max(arrays["rotor_speed"])) if len(t) else None,
         "max_joint_torque": float(np.max(np.abs(arrays["joint_torque"]))) if len(t) else None,
-        "saturated_time_s": float(np.sum(arrays["saturated"]) * step),
+        "saturated_time_s": saturated,
         "config": cfg.as_dict(),
     }

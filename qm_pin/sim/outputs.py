@@ -9,9 +9,11 @@
 * ``ee_position``, ``ee_desired`` (K, 3) m (Pinocchio frame ``ee``); ``saturated`` (K,).
 
 The files of a run are committed together (:class:`qm_pin.atomic.OutputSet`): an
-interrupted run writes nothing, and a run that did not end ``ok`` (diverged) writes its
-partial results under their own names (``results.partial.npz``, ``summary.partial.json``
-with ``"status": "failed"``, ``fig7.partial.png/svg``), never over a previous good result.
+interrupted run writes nothing, and a run that did not end ``ok`` (diverged, saturated, did
+not track: :mod:`qm_pin.status`) writes its results under their own names
+(``results.partial.npz``, ``summary.partial.json`` with ``"status": "failed"`` and
+``"failure": "<status>: <reason>"``, ``fig7.partial.png/svg``), never over a previous good
+result.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import pinocchio as pin
 from ..atomic import OutputSet, save_json, save_npz, savefig
 from ..checks import output_dir
 from ..robot import Robot
+from ..status import OK, failure_text
 
 #: File names of a complete run and of a failed run's partial results (same keys).
 NAMES = {"results": "results.npz", "summary": "summary.json", "png": "fig7.png",
@@ -102,10 +105,11 @@ def save_results(result, out_dir: str | Path, html: bool = True) -> dict[str, Pa
     a failed run, results.html after ``html=False``), so the folder holds one run's set.
     """
     output_dir("out_dir", out_dir)
-    ok = result.summary["status"] == "ok"
+    ok = result.summary["status"] == OK
     names = NAMES if ok else PARTIAL_NAMES
-    summary = result.summary if ok else {**result.summary, "status": "failed",
-                                         "failure": result.summary["status"]}
+    summary = result.summary if ok else {
+        **result.summary, "status": "failed",
+        "failure": failure_text(result.summary["status"], result.summary["status_reason"])}
     paths = {}
     # files of an earlier run that this one does not write (e.g. --no-html) go at the commit
     stale = tuple(NAMES.values()) + tuple(PARTIAL_NAMES.values()) if ok else \

@@ -133,13 +133,18 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def read_study_json(out_dir: str | Path) -> dict | None:
+    from ..checks import read_text
+
     path = Path(out_dir) / STUDY_JSON
     if not path.exists():
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(read_text(path, "study index", StudyError))
+    except json.JSONDecodeError as exc:
         raise StudyError(f"cannot read {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise StudyError(f"{path} is not a study index (a JSON object)")
+    return data
 
 
 # ----------------------------------------------------------------------------- cluster
@@ -264,10 +269,14 @@ def run_study(defn: StudyDefinition, out_dir: str | Path, *, scheduler: str | No
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     if old:
         meta["runs_before"] = old.get("runs_log", [])
-    _write_json(out / STUDY_JSON, meta)
     tic = time.perf_counter()
     dashboard, computed = None, 0
-    if missing:
+    if missing:  # the index says "running" while rows are added (nothing to add: untouched)
+        from ..interrupt import note_kept
+
+        _write_json(out / STUDY_JSON, meta)
+        note_kept(f"the finished rows are kept in {out / ROWS_DIR} (--resume completes the "
+                  "study)")
         dashboard, computed = _compute(defn, out, missing, scheduler, workers, chunk,
                                        progress, log, meta)
     wall = time.perf_counter() - tic
@@ -279,11 +288,13 @@ def run_study(defn: StudyDefinition, out_dir: str | Path, *, scheduler: str | No
                 finished=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
     meta["runs_log"] = meta.pop("runs_before", []) + [
         {"computed": computed, "wall_time_s": wall, "workers": meta.get("workers")}]
-    if figures:
-        from .report import write_figures
+    from ..atomic import OutputSet, write_text
+    from .report import FIGURE_NAMES, write_figures
 
-        meta["figures"] = [p.name for p in write_figures(defn, df, out)]
-    _write_json(out / STUDY_JSON, meta)
+    with OutputSet(out, stale=FIGURE_NAMES):  # the report: study.json and figures at once
+        if figures:
+            meta["figures"] = [p.name for p in write_figures(defn, df, out)]
+        write_text(out / STUDY_JSON, json.dumps(meta, indent=2, default=str) + "\n")
     return StudyRun(out, computed, defn.n_rows, wall, dashboard)
 
 

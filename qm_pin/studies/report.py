@@ -62,6 +62,10 @@ def summarise(defn: StudyDefinition, df) -> dict:
     return out
 
 
+#: Every figure a study may write (a new report drops those it does not write again).
+FIGURE_NAMES = ("histograms.png", "stability.png", "reach_slices.png", "reach_map.html")
+
+
 def write_figures(defn: StudyDefinition, df, out_dir: Path) -> list[Path]:
     if len(df) == 0:
         return []
