@@ -316,6 +316,16 @@ def read_npz(path: Any, what: str, error: type[QmPinError] = InputError,
                     f"{'it is a folder' if path.is_dir() else 'not a regular file'}")
     failures = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
     try:
+        with open(path, "rb") as fh:
+            head = fh.read(6)
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror}") from None
+    if head == b"\x93NUMPY":  # a .npy file loads as one array
+        raise error(f"{path} is a single .npy array, not an .npz {what} of named arrays")
+    if not head.startswith(b"PK"):
+        raise error(f"{path} is not a readable NumPy .npz {what} (not a zip archive: a "
+                    "JSON, text or pickle file?)")
+    try:
         data = np.load(path, allow_pickle=False)
     except failures as exc:
         raise error(f"{path} is not a readable NumPy .npz {what} ({_first_line(exc)})"
