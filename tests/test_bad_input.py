@@ -568,7 +568,7 @@ f_max = 10.0
     ("1", "-1e-5", ["c_f must be > 0"]),
 ])
 def test_thruster_fields_are_taken_as_written_or_refused(tmp_path, spin, c_f, words):
-    """A value TOML gives as another type is refused, never converted (int(1.5) was 1)."""
+    """A value TOML gives as another type is refused, never converted (no int(1.5) == 1)."""
     from qm_pin.thrusters import layout_from_toml
 
     path = tmp_path / "t.toml"

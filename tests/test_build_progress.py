@@ -57,7 +57,7 @@ def test_a_build_states_its_cost_and_shows_progress(tmp_path, monkeypatch, capsy
     assert len(progress) >= 2, err
     assert err[-1].startswith("qm-pin: generator built in "), err
     assert exe.read_text() == "built\n"
-    # the next estimate is the build recorded on this machine
+    # the next estimate is the build recorded in the cache
     assert 1.0 <= build.estimated_build_seconds() < 30.0
     (exe.parent / "build_seconds.txt").write_text("100.0\n")
     assert build.estimated_build_seconds() == 100.0

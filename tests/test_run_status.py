@@ -35,7 +35,7 @@ def test_hover_speed_carries_the_vehicle():
 
 
 def test_a_vehicle_that_cannot_hover_with_saturation_is_refused_up_front(tmp_path, capsys):
-    """W_max = 1e-3 rad/s: it free-fell 20 m in 2 s, saturated all along, 'status: ok'."""
+    """W_max = 1e-3 rad/s: the vehicle can only fall, saturated all along."""
     weak = TABLE_II.replace(W_max=1e-3)
     weak.to_toml(tmp_path / "weak.toml")
     for option in ("--params", "--plant-params"):
@@ -93,8 +93,8 @@ def test_the_cli_exits_3_for_a_run_that_did_not_track(tmp_path, capsys):
 def test_a_run_shorter_than_one_control_step_runs_one_step(tmp_path, control_every,
                                                            t_final):
     """The control instants are those at or before t_final, each held for a whole period,
-    so t_final < one period is one step (it crashed: 'undefined symbol: qm_closed_loop', the
-    compiled loop of one step carried CasADi's name of the single step)."""
+    so t_final < one period is one step (its compiled loop must export the loop's symbol,
+    qm_closed_loop, although CasADi names a one-step mapaccum after the step)."""
     cfg = SimConfig(t_final=t_final, control_every=control_every)
     res = simulate(cfg)
     period = cfg.dt * control_every

@@ -52,7 +52,7 @@ DEFAULT_OPT = "-O1"
 #: What a build of the generator takes, as measured with ``nice python
 #: benchmarks/bench_pincasadi.py --rebuild`` (benchmarks/README.md: 249 s wall, 4.6 GB peak
 #: on a shared 2-core Xeon; the bare compiler run 3:17 and 4.7 GB under /usr/bin/time -v).
-#: The estimate printed before a build is the last build on this machine when one was
+#: The estimate printed before a build is the last build recorded in the cache when one was
 #: recorded (``build_seconds.txt`` beside an executable), else this.
 TYPICAL_BUILD_S, BUILD_PEAK_GB = 249.0, 4.7
 #: Seconds between two progress lines while the compiler runs.
@@ -281,7 +281,7 @@ def _answers_like_the_generator(exe: Path) -> bool:
 
 
 def estimated_build_seconds() -> float:
-    """The last recorded build time of the generator on this machine (any version), else
+    """The last build time of the generator recorded in the cache (any version), else
     :data:`TYPICAL_BUILD_S`."""
     times = []
     for record in cache.cache_root().glob("generator-*/build_seconds.txt"):
