@@ -192,6 +192,13 @@ def layout_from_toml(path) -> ThrusterLayout:
         if missing or unknown:
             raise ParameterError(f"{path}: thruster {j}: missing {sorted(missing)} / "
                                  f"unknown {sorted(unknown)} keys")
+        for key in ("position", "axis"):  # the file's names for position_B, axis_B
+            v = row[key]
+            if not (isinstance(v, list) and len(v) == 3 and all(
+                    isinstance(x, numbers.Real) and not isinstance(x, bool)
+                    and np.isfinite(x) for x in v)):
+                raise ParameterError(f"{path}: thruster {j}: position and axis must be 3 "
+                                     f"finite numbers, got {key} = {v!r}")
         try:  # the values as written: no conversion (1.5 is not a spin, "3" not a length)
             thrusters.append(Thruster(row["position"], row["axis"], row["spin"], row["c_f"],
                                       row["c_m"], row["f_min"], row["f_max"]))

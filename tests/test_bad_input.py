@@ -579,7 +579,8 @@ def test_thruster_fields_are_taken_as_written_or_refused(tmp_path, spin, c_f, wo
         assert w in str(info.value), (w, str(info.value))
     path.write_text(THRUSTER.format(spin="-1", c_f="1e-5").replace("[0.2, 0.0, 0.0]",
                                                                    '["0.2", 0, 0]'))
-    with pytest.raises(ParameterError, match=r"position_B\[0\] must be a number"):
+    with pytest.raises(ParameterError, match="position and axis must be 3 finite numbers, "
+                                             "got position = \\['0.2', 0, 0\\]"):
         layout_from_toml(path)
     path.write_text(THRUSTER.format(spin="-1", c_f="1e-5"))
     (t,) = layout_from_toml(path).thrusters
