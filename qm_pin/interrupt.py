@@ -202,9 +202,11 @@ def signals_deferred() -> Iterator[None]:
     """SIGINT and SIGTERM received inside the block take effect when it ends.
 
     For the few renames that commit a set of outputs (:class:`qm_pin.atomic.OutputSet`):
-    inside the block a signal is only recorded; at the end the previous handlers are put
-    back and the recorded signal is raised again, so it then does what it would have done
-    (``Interrupted`` in the CLI, KeyboardInterrupt or the default action elsewhere).
+    inside the block a signal is only recorded (a second one too); at the end the previous
+    handlers are put back and the recorded signal is raised again, so it then does what it
+    would have done: in the CLI, ``Interrupted`` if nothing was committed in the block, else
+    nothing more than being noted (:func:`note_committed`); elsewhere KeyboardInterrupt or
+    the default action.
     Python runs signal handlers in the main thread only, whichever thread the signal hit,
     so a recording handler is enough (a thread mask would miss numpy's worker threads).
     Outside the main thread the block runs unprotected.
