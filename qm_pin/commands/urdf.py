@@ -30,6 +30,9 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(generate_urdf(params))
         return 0
-    path = write_urdf(args.out, params)
+    from ..atomic import OutputSet
+
+    with OutputSet(files=(args.out,)):  # committed as the run's output
+        path = write_urdf(args.out, params)
     print(f"wrote {path}")
     return 0
