@@ -321,15 +321,17 @@ def test_cli_borinot_constrained_reach_with_auto(generator, tmp_path, capsys, mo
     """The same problem from the command line: --solver auto picks csolver (a floor is on)
     and writes the outputs.  The solver runs on CasADi's virtual machine here (the test
     passes compile_c=False through; the command itself compiles, about 2 min once)."""
-    import ocp.run
+    import ocp.solvers
 
     calls = []
 
-    def solve_vm(pb, name, **kw):
+    def solve_vm(pb, name, **kw):     # each solver that auto's routing calls
         calls.append(name)
-        return solve(pb, name, compile_c=False, **kw)
+        if name in ("gn", "csolver"):
+            kw["compile_c"] = False
+        return solve(pb, name, **kw)
 
-    monkeypatch.setattr(ocp.run, "solve", solve_vm)
+    monkeypatch.setattr(ocp.solvers, "solve", solve_vm)
     pb = _borinot_constrained()
     R = np.asarray(pb.targets[-1].orientation)
     rpy = np.degrees([np.arctan2(R[2, 1], R[2, 2]), -np.arcsin(R[2, 0]),
@@ -341,7 +343,7 @@ def test_cli_borinot_constrained_reach_with_auto(generator, tmp_path, capsys, mo
             "--ee-floor", str(BORINOT_FLOOR), "--floor", "-1.0", "--knots", "25",
             "--solver", "auto", "--no-html", "--out", str(out)]
     assert main(argv) == 0, capsys.readouterr().err
-    assert calls == ["csolver"]
+    assert [c for c in calls if c != "auto"] == ["csolver"]   # no gn first: a floor is on
     summary = json.loads((out / "summary.json").read_text())
     assert summary["success"] and summary["solver"] == "csolver"
     assert summary["cost"] == pytest.approx(solve(pb, "csolver", compile_c=False).cost(),
