@@ -86,3 +86,16 @@ def test_readme_shows_where_to_look_after_the_main_command():
     text = README.read_text(encoding="utf-8")
     main = re.search(r"qm-pin simulate --out (\S+)", text).group(1)
     assert f"{main}/results.html" in text  # the file to open after `simulate`
+
+
+def test_readme_commands_are_the_ones_ci_runs():
+    """The README's test command is the line .ci/run runs, verbatim; both commands start from
+    a new venv with Python 3.11 alone."""
+    text = README.read_text(encoding="utf-8")
+    commands = [ln for ln in text.splitlines() if ln.startswith("python3.11 -m venv .venv && ")]
+    assert len(commands) == 2, commands
+    main_job, tests = commands
+    assert "qm-pin validate" in main_job and "qm-pin simulate" in main_job
+    assert "pytest" in tests
+    ci = (README.parent / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert tests in ci
