@@ -13,13 +13,15 @@ Two constructors:
 * :meth:`Vehicle.from_params` (the default of :class:`ocp.problem.Problem`): the paper's
   hand-derived, validated model (:func:`qm_pin.dynamics.exact_functions`, end effector by
   the DH chain of :func:`qm_pin.kinematics.ee_pose_I_from_q`);
-* :meth:`Vehicle.from_urdf`: any URDF through :mod:`qm_pin.pincasadi` (Pinocchio's ABA and
-  frame kinematics as CasADi Functions; builds the generator on first use).
+* :meth:`Vehicle.from_urdf`: any URDF, its Pinocchio model through the project's own
+  rigid-body algorithms (:mod:`qm_pin.multibody`: the ABA, RNEA and frame kinematics on
+  CasADi SX, equal to Pinocchio's; no C++ build).
 
 A URDF vehicle builds its CasADi Functions (``fd``, ``nle``, ``ee_pose``) only when a solver
-first reads them: its numeric queries at a given configuration (:meth:`Vehicle.gravity`,
-:meth:`Vehicle.ee_position` of a numpy ``q``, :meth:`Vehicle.extent`) run on Pinocchio
-directly, so a problem is checked, and bad input refused, before any build.
+first reads them (a fraction of a second): its numeric queries at a given configuration
+(:meth:`Vehicle.gravity`, :meth:`Vehicle.ee_position` of a numpy ``q``,
+:meth:`Vehicle.extent`) run on Pinocchio directly, so a problem is checked, and bad input
+refused, before any build.
 """
 
 from __future__ import annotations
@@ -174,7 +176,7 @@ class Vehicle:
     @staticmethod
     def from_urdf(urdf: str | Path, ee_frame: str, name: str = "",
                   torque_max=None) -> "Vehicle":
-        """Any URDF on a free-flyer root, through :mod:`qm_pin.pincasadi`.
+        """Any URDF on a free-flyer root, through :mod:`qm_pin.multibody`.
 
         ``torque_max`` (N m, scalar or per joint) defaults to the URDF's effort limits.
         Raises :class:`~qm_pin.errors.ModelError` naming the file and the frame or joint.
@@ -260,6 +262,7 @@ def _captured_stderr():
 def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
     import pinocchio as pin
 
+    from qm_pin.multibody import Multibody
     from qm_pin.pincasadi import parse_model, read_urdf
 
     xml = read_urdf(urdf)
@@ -289,13 +292,14 @@ def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
                          f"{tmax.tolist()} N m (pass torque_max)")
 
     def functions() -> tuple[ca.Function, ca.Function, ca.Function]:
-        from qm_pin.pincasadi import pinocchio_functions
-
-        funcs = pinocchio_functions(xml, "free-flyer", (ee_frame,))
-        q = ca.SX.sym("q", funcs.nq)
-        p_W, R_WF = funcs.frames[ee_frame](q)[0:2]
-        ee = ca.Function("ee_pose", [q], [R_WF, p_W], ["q"], ["R_I_ee", "p_ee_I"])
-        return funcs.aba, funcs.nle, ee
+        body = Multibody(model)             # gravity: model.gravity, (0, 0, -9.81) m/s^2
+        q, v, tau = (ca.SX.sym(n, k) for n, k in (("q", model.nq), ("v", model.nv),
+                                                   ("tau", model.nv)))
+        R_I_ee, p_ee_I = body.frame_placement(q, ee_frame)
+        return (ca.Function("aba", [q, v, tau], [body.aba(q, v, tau)], ["q", "v", "tau"],
+                            ["a"]),
+                ca.Function("nle", [q, v], [body.nle(q, v)], ["q", "v"], ["b"]),
+                ca.Function("ee_pose", [q], [R_I_ee, p_ee_I], ["q"], ["R_I_ee", "p_ee_I"]))
 
     sha = hashlib.sha256(xml.encode()).hexdigest()
     return Vehicle(name=name or model.name or Path(urdf).stem, nq=model.nq, nv=model.nv,

@@ -1,7 +1,7 @@
 """One OCP layer for every vehicle: the paper's (hand model and URDF), Borinot, a generated one.
 
 The canonical problem has one optimum whichever way the paper's vehicle is built (hand-derived
-model, or its URDF + examples/paper_thrusters.toml through Pinocchio-CasADi) and whichever
+model, or its URDF + examples/paper_thrusters.toml through qm_pin.multibody) and whichever
 solver runs it.  A vehicle unlike the paper's (tests/generated_vehicle.py: six tilted rotors,
 a 3-joint arm) goes through the same Problem and solvers.
 """
@@ -32,19 +32,12 @@ CANONICAL_COST = 0.0514705
 
 
 @pytest.fixture(scope="module")
-def generator():
-    from test_pincasadi import _require_generator
-
-    _require_generator()
-
-
-@pytest.fixture(scope="module")
 def hand_optimum():
     return solve(canonical(), "ipopt", tol=1e-10)
 
 
 @pytest.fixture(scope="module")
-def urdf_model(generator):
+def urdf_model():
     return from_files(URDF, LAYOUT, "ee")
 
 
@@ -52,7 +45,7 @@ def urdf_model(generator):
 def test_canonical_optimum_is_the_same_through_the_paper_urdf(urdf_model, hand_optimum, solver):
     vehicle, actuation = urdf_model
     assert vehicle.params is None and actuation.n_thrusters == 4
-    # csolver on CasADi's virtual machine: compiling this vehicle's stage data takes minutes
+    # csolver on CasADi's virtual machine (the same iterates as compiled, no gcc run)
     options = {"compile_c": False} if solver == "csolver" else {}
     sol = solve(canonical(vehicle=vehicle, actuation=actuation), solver, **options)
     assert sol.success, sol.status
@@ -74,7 +67,7 @@ def test_paper_hand_model_and_urdf_share_sizes_and_hover(urdf_model):
 
 # --------------------------------------------------------------------- a generated vehicle
 @pytest.fixture(scope="module")
-def tilthex(generator):
+def tilthex():
     veh = Vehicle.from_urdf(generated_vehicle.urdf(), "tool", "tilthex")
     return veh, actuation_for(generated_vehicle.layout(), veh)
 
@@ -111,10 +104,8 @@ def test_generated_vehicle_reach_with_active_thrust_bounds(tilthex, step):
     """csolver from hover; IPOPT and fatrop started at csolver's point keep it (same cost to
     1e-6).  From hover IPOPT ends in another, higher local optimum (measured 0.42151 against
     csolver's 0.38637 with Euler, 0.44300 against 0.40182 with RK4): the problem is not
-    convex.  csolver on CasADi's virtual machine (gcc takes minutes on this vehicle's stage
-    data): with RK4 27 s on a quiet 2-core machine, 73 s loaded (the VM builds and evaluates
-    the RK4 stage data of a 9-dof vehicle: 16 s csolver, 3 s IPOPT, 8 s fatrop), 11 s with
-    Euler."""
+    convex.  csolver on CasADi's virtual machine (the same iterates as compiled, no gcc
+    run)."""
     pb = _reach(tilthex, 3.7, step)   # hover needs up to 3.44 N
     cs = solve(pb, "csolver", compile_c=False)
     s = _check_point(cs, pb)
@@ -163,10 +154,8 @@ def test_generated_vehicle_joint_limits_of_its_three_joints_csolver(tilthex):
 @pytest.mark.parametrize("step", ["euler", "rk4"])   # Euler: converges since the merit's
                                                      # gap weight is 0.1 (was 1e3: it crept)
 def test_generated_vehicle_reach_with_gn(tilthex, step):
-    """gn (no active bound): converges to a point that IPOPT, started there, keeps.
-
-    CasADi's virtual machine instead of compiled C (compiling this vehicle's RK4 step takes
-    minutes of gcc; the solver is the same code); about 30 s on a loaded 2-core machine."""
+    """gn (no active bound): converges to a point that IPOPT, started there, keeps (on
+    CasADi's virtual machine: the same iterates as compiled, no gcc run)."""
     pb = _reach(tilthex, 6.0, step)
     sol = solve(pb, "gn", compile_c=False, max_iter=300)
     assert sol.success, sol.status
@@ -198,7 +187,7 @@ _ROTOR = ("[[thruster]]\nposition = [{x}, 0, 0]\naxis = [0, 0, {az}]\nspin = {s}
 
 
 @pytest.mark.parametrize("case", ["zero_axis", "two_rotors", "no_frame", "two_roots"])
-def test_cli_bad_vehicle_files_get_one_line_naming_them(generator, tmp_path, capsys, case):
+def test_cli_bad_vehicle_files_get_one_line_naming_them(tmp_path, capsys, case):
     urdf, thrusters, ee = URDF, LAYOUT, "ee"
     if case == "zero_axis":
         thrusters = tmp_path / "zero.toml"
@@ -225,7 +214,7 @@ def test_cli_bad_vehicle_files_get_one_line_naming_them(generator, tmp_path, cap
     assert not out.exists()            # refused before anything is computed
 
 
-def test_missing_frame_and_bad_joint_are_named(generator, tmp_path):
+def test_missing_frame_and_bad_joint_are_named(tmp_path):
     with pytest.raises(ModelError, match="no frame named 'hand_tip'"):
         Vehicle.from_urdf(URDF, "hand_tip")
     text = generated_vehicle.urdf().replace('type="revolute"', 'type="floating"', 1)
@@ -241,7 +230,7 @@ def test_actuation_and_vehicle_must_agree():
 
 
 # --------------------------------------------------------------------- the command line
-def test_cli_urdf_vehicle_writes_the_common_outputs(generator, tmp_path, capsys):
+def test_cli_urdf_vehicle_writes_the_common_outputs(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["optimize", "--urdf", str(URDF), "--thrusters", str(LAYOUT), "--ee", "ee",
                  "--via", "1", "0.3", "0", "0.2", "--knots", "20", "--out", str(out),
@@ -259,7 +248,7 @@ def test_cli_track_needs_the_paper_vehicle(capsys):
 
 
 # --------------------------------------------------------------------- Borinot
-def test_borinot_via_point_and_orientation_same_optimum_with_gn_and_ipopt(generator):
+def test_borinot_via_point_and_orientation_same_optimum_with_gn_and_ipopt():
     """Borinot (six rotors, layout thrust limits): a via-point and the final end-effector
     orientation of the start; gn and IPOPT reach the same optimum (measured 2e-15 relative).
     A body floor is IPOPT's only (gn has no state constraints): inactive here, same cost."""
@@ -299,11 +288,11 @@ def _borinot_constrained(knots: int = 25) -> Problem:
                                    ee_floor=BORINOT_FLOOR))
 
 
-def test_borinot_thrust_cap_and_floor_active_csolver_and_ipopt_agree(generator):
+def test_borinot_thrust_cap_and_floor_active_csolver_and_ipopt_agree():
     """csolver from hover, certified, every constraint held (thrust cap, end-effector floor,
     dynamics), both active; IPOPT started at csolver's point keeps it (same cost to 1e-6;
     from hover IPOPT ends in another local optimum, measured 1.83654 against 1.67143).
-    csolver on CasADi's virtual machine (compiling Borinot's stage data takes about 2 min)."""
+    csolver on CasADi's virtual machine (the same iterates as compiled, no gcc run)."""
     pb = _borinot_constrained()
     cs = solve(pb, "csolver", compile_c=False)
     assert cs.status == "converged"
@@ -317,10 +306,11 @@ def test_borinot_thrust_cap_and_floor_active_csolver_and_ipopt_agree(generator):
     assert ipopt.cost() == pytest.approx(cs.cost(), rel=1e-6)
 
 
-def test_cli_borinot_constrained_reach_with_auto(generator, tmp_path, capsys, monkeypatch):
+def test_cli_borinot_constrained_reach_with_auto(tmp_path, capsys, monkeypatch):
     """The same problem from the command line: --solver auto picks csolver (a floor is on)
     and writes the outputs.  The solver runs on CasADi's virtual machine here (the test
-    passes compile_c=False through; the command itself compiles, about 2 min once)."""
+    passes compile_c=False through; the command itself would build the compiled code in
+    the background for the next run)."""
     import ocp.solvers
 
     calls = []

@@ -1,5 +1,5 @@
 """`qm-pin optimize --urdf --thrusters --ee`: the OCP of `ocp` on any URDF + thruster layout
-(qm_pin.pincasadi); on the paper's own URDF it finds the canonical optimum of the hand model."""
+(qm_pin.multibody); on the paper's own URDF it finds the canonical optimum of the hand model."""
 
 from __future__ import annotations
 
@@ -38,9 +38,6 @@ def test_bad_layouts_are_refused(tmp_path, text, words):
 
 
 def test_paper_urdf_reaches_the_canonical_optimum(tmp_path, capsys):
-    from test_pincasadi import _require_generator
-
-    _require_generator()
     out = tmp_path / "reach"
     assert main(["optimize", "--urdf", str(URDF), "--thrusters",
                  str(EXAMPLES / "paper_thrusters.toml"), "--ee", "ee", "--out", str(out)]) == 0

@@ -13,9 +13,6 @@ from test_viewer_browser import browser_ok, translation  # noqa: F401  (fixture)
 
 @pytest.fixture(scope="module")
 def borinot_page(tmp_path_factory):
-    from test_pincasadi import _require_generator
-
-    _require_generator()
     from ocp import canonical
     from ocp.run import optimize
     from ocp.vehicles import vehicle_named
