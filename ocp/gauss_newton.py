@@ -40,7 +40,10 @@ Each line-search trial is one call of a compiled CasADi Function
 once by gcc and cached on disk, :mod:`qm_pin.compile`) and one call of the dense Riccati
 recursion of riccati.c (:mod:`ocp.riccati`).  Without a C compiler the Function runs on
 CasADi's virtual machine and the recursion in numpy: the same iterates, slower
-(docs/requirements.md).
+(docs/requirements.md).  With ``compile_c="background"`` a structure whose library is not
+built yet starts on CasADi's virtual machine while a detached process builds it
+(:class:`qm_pin.compile.Background`), and the iterations go on in the library as soon as it
+is there: the same iterates either way (:data:`qm_pin.compile.EXACT_FLAGS`).
 """
 
 from __future__ import annotations
@@ -51,10 +54,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import InPlaceCall, compiled
+from qm_pin.compile import (EXACT_FLAGS, Background, InPlaceCall, code_stamp, compiled,
+                            indexed, record_index)
 
 from . import costs
-from .csolver.core import TOL_FEASIBILITY, Kkt
+from .csolver.core import CODE_DIRS, TOL_FEASIBILITY, Kkt
 from .model import discrete_step, hover
 from .problem import OcpError, Problem
 from .results import Solution
@@ -70,9 +74,12 @@ from .riccati import RiccatiSolver, stage_length
 _GAP_WEIGHT = 0.1
 #: Smallest line-search step before giving up.
 _MIN_ALPHA = 1e-4
-#: gcc flags of the compiled step: -march=native (FMA) measured 12-14 % faster than -O2
-#: alone on the canonical problem, same build time; the cache key holds the machine.
-_FLAGS = ("-O2", "-march=native")
+#: gcc flags of the compiled step: the virtual machine's results bit for bit (the cache key
+#: holds the machine).
+_FLAGS = EXACT_FLAGS
+#: Values of ``compile_c``: compiled (built now if needed), the virtual machine, or compiled
+#: when the library is there and the virtual machine until then (module docstring).
+COMPILE_MODES = (True, False, "background")
 
 
 def _stage_lin(pb: Problem) -> ca.Function:
@@ -161,10 +168,20 @@ def _rollout(pb: Problem) -> ca.Function:
 
 @dataclass
 class GnFunctions:
-    """The compiled functions of one problem structure (vehicle, actuation, weights, step, N)."""
+    """The compiled functions of one problem structure (vehicle, actuation, weights, step, N).
+
+    ``pending``: the :class:`~qm_pin.compile.Background` builds of ``step`` and ``rollout``
+    while they run on the virtual machine (empty once compiled)."""
 
     step: ca.Function
     rollout: ca.Function
+    pending: tuple = ()
+
+    def poll(self) -> "GnFunctions | None":
+        """The compiled functions once every pending library is built, else None."""
+        if self.pending and all(b.poll() for b in self.pending):
+            return GnFunctions(*(b.function for b in self.pending))
+        return None
 
 
 def _structure_key(pb: Problem) -> str:
@@ -173,24 +190,54 @@ def _structure_key(pb: Problem) -> str:
                  len(pb.targets)))
 
 
-_FUNCTIONS: dict[str, GnFunctions] = {}
+_FUNCTIONS: dict[tuple, GnFunctions] = {}
 
 
-def _functions_cached(key: str, pb: Problem, compile_c: bool) -> GnFunctions:
-    """One GnFunctions per structure key (in memory; the C libraries are cached on disk)."""
-    if (key, compile_c) in _FUNCTIONS:
-        return _FUNCTIONS[(key, compile_c)]
-    fs = [_step(pb), _rollout(pb)]
-    if compile_c:
-        fs = [compiled(f, key, _FLAGS) for f in fs]
+def _functions_cached(key: str, pb: Problem, compile_c: bool | str) -> GnFunctions:
+    """One GnFunctions per structure key (in memory; the C libraries are cached on disk and
+    found without building the graphs, :func:`qm_pin.compile.indexed`)."""
+    if compile_c not in COMPILE_MODES:
+        raise OcpError(f"compile_c must be True, False or 'background', not {compile_c!r}")
+    mode = "background" if compile_c == "background" else bool(compile_c)
+    if mode is False:
+        if (key, False) not in _FUNCTIONS:
+            _remember((key, False), GnFunctions(_step(pb), _rollout(pb)))
+        return _FUNCTIONS[(key, False)]
+    if (key, True) in _FUNCTIONS:
+        return _FUNCTIONS[(key, True)]
+    index = [f"gn|{n}|{key}|{code_stamp(*CODE_DIRS)}" for n in ("step", "rollout")]
+    found = [indexed(i, _FLAGS) for i in index]
+    if all(f is not None for f in found):
+        return _remember((key, True), GnFunctions(*found))
+    if mode is True:
+        fs = [_step(pb), _rollout(pb)]
+        for i, f in zip(index, fs):
+            record_index(i, f, key, _FLAGS)
+        return _remember((key, True), GnFunctions(*(compiled(f, key, _FLAGS) for f in fs)))
+    pending = _FUNCTIONS.get((key, "background"))
+    if pending is None:
+        vm = _functions_cached(key, pb, False)
+        builds = tuple(Background(f, key, _FLAGS) for f in (vm.step, vm.rollout))
+        for i, f in zip(index, (vm.step, vm.rollout)):
+            record_index(i, f, key, _FLAGS)
+        pending = _remember((key, "background"), GnFunctions(vm.step, vm.rollout, builds))
+    done = pending.poll()
+    if done is None:
+        return pending
+    _FUNCTIONS.pop((key, "background"), None)
+    return _remember((key, True), done)
+
+
+def _remember(key: tuple, fns: GnFunctions) -> GnFunctions:
     if len(_FUNCTIONS) >= 16:
         _FUNCTIONS.pop(next(iter(_FUNCTIONS)))
-    _FUNCTIONS[(key, compile_c)] = GnFunctions(*fs)
-    return _FUNCTIONS[(key, compile_c)]
+    _FUNCTIONS[key] = fns
+    return fns
 
 
-def gn_functions(pb: Problem, compile_c: bool = True) -> GnFunctions:
-    """Compiled (cached) Functions for ``pb``'s structure; targets and x0 are inputs."""
+def gn_functions(pb: Problem, compile_c: bool | str = True) -> GnFunctions:
+    """Compiled (cached) Functions for ``pb``'s structure; targets and x0 are inputs
+    (``compile_c``: one of :data:`COMPILE_MODES`)."""
     base = pb.with_(targets=tuple(t.__class__(position=(0.0, 0.0, 0.0), time=t.time,
                                               orientation=None if t.orientation is None
                                               else ((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0)),
@@ -221,7 +268,7 @@ def _check_supported(pb: Problem) -> None:
 
 
 def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
-             compile_c: bool = True, fns: GnFunctions | None = None,
+             compile_c: bool | str = True, fns: GnFunctions | None = None,
              mu: float = 1e-9, **ignored) -> Solution:
     """Solve ``pb`` with the Gauss-Newton Riccati SQP (from hover or a previous solution).
 
@@ -229,7 +276,7 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
     ``converged``), after ``max_iter`` iterations (``max_iter``), or when the line search
     fails (``line_search_failed``).  ``extra["kkt"]`` holds the certificate at the returned
     point, ``extra["cost_history"]`` / ``extra["stationarity_history"]`` the cost and the
-    stationarity after every iteration.
+    stationarity after every iteration.  ``compile_c``: one of :data:`COMPILE_MODES`.
     """
     if "tol" in ignored:
         raise TypeError("solve_gn has one stopping rule (the KKT certificate, "
@@ -257,6 +304,11 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
         if not it_state.line_search():
             status = "line_search_failed"
             break
+        if fns.pending:                   # the library built meanwhile: the same iterates
+            ready = fns.poll()
+            if ready is not None:
+                fns = ready
+                it_state.use(fns.step)
         it += 1
         history.append(it_state.J)
         stat_history.append(it_state.kkt.stationarity)
@@ -307,6 +359,10 @@ class _Buffers:
     def __call__(self) -> None:
         self._call()
 
+    def use(self, f: ca.Function) -> None:
+        """Evaluate ``f`` (the same inputs and outputs) on the same arrays from now on."""
+        self._call = InPlaceCall(f, self._call.ins, self._call.outs)
+
 
 class _Iterate:
     """The current iterate (X, U), its cost, gaps and Gauss-Newton direction (dX, dU)."""
@@ -325,6 +381,10 @@ class _Iterate:
         self.kkt = Kkt(np.inf, np.inf, 0.0)
         NDX, NU = pb.vehicle.ndx, pb.actuation.nu
         self._f = slice(NDX * NDX + NDX * NU, NDX * NDX + NDX * NU + NDX)   # gap in a block
+
+    def use(self, step: ca.Function) -> None:
+        """Go on with ``step`` (the compiled library of the same Function)."""
+        self.buf.use(step)
 
     def _certify(self) -> None:
         """The certificate (module docstring) at the point whose data are in the buffers."""

@@ -17,15 +17,15 @@ from qm_pin.lie import euler_zyx_deg
 
 
 def plot_solution(sol: Any, path: str | Path) -> Path:
-    """Save a 2x3 figure: body position, attitude, joints, thrusts, torques, EE path."""
-    import matplotlib
+    """Save a 2x3 figure: body position, attitude, joints, thrusts, torques, EE path.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    A bare ``matplotlib.figure.Figure`` (no pyplot state) with fixed margins: half the time
+    of pyplot with ``tight_layout``, which draws the figure twice."""
+    from matplotlib.figure import Figure
 
     t, q, U = sol.t, sol.q, sol.U
     p_ee = sol.ee_position()
-    fig = plt.figure(figsize=(13, 7))
+    fig = Figure(figsize=(13, 7))
     ax = fig.add_subplot(2, 3, 1)
     ax.plot(t, q[:, 0:3])
     ax.set(title="body position p_I (m)", xlabel="t (s)")
@@ -59,9 +59,7 @@ def plot_solution(sol: Any, path: str | Path) -> Path:
     ax.set(title="paths (m)", xlabel="X", ylabel="Y", zlabel="Z")
     ax.legend()
     fig.suptitle(f"{sol.problem.name}: {sol.solver} {sol.status}, J = {sol.cost():.5g}")
-    fig.tight_layout()
-    try:
-        savefig(fig, path, dpi=90)
-    finally:
-        plt.close(fig)
+    fig.subplots_adjust(left=0.05, right=0.985, bottom=0.08, top=0.9, wspace=0.22,
+                        hspace=0.35)
+    savefig(fig, path, dpi=90)
     return Path(path)

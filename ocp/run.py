@@ -59,6 +59,8 @@ def _refuse_gn(pb: Problem) -> None:
                        f"Riccati solver; ipopt and fatrop take them too)")
 
 
+#: The solvers that run compiled CasADi code (``compile_c``).
+_COMPILED = ("gn", "csolver")
 #: Ceiling of the iterations of one solve.
 MAX_ITER = 100_000
 METHODS = ("shooting", "collocation")
@@ -80,14 +82,21 @@ def check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance) -> 
 
 def optimize(pb: Problem, solver: str = AUTO, out_dir: str | Path = "optimize_out",
              method: str = "shooting", max_iter: int = DEFAULT_MAX_ITER, html: bool = True,
-             ee_tolerance: float = EE_TOLERANCE, hard_target: bool = False) -> Outcome:
+             ee_tolerance: float = EE_TOLERANCE, hard_target: bool = False,
+             compile_c: bool | str = "background") -> Outcome:
     """Solve ``pb`` (:func:`ocp.solvers.solve`), save the results in ``out_dir``; OcpError
     (after saving) on failure.
 
     ``hard_target``: the final end-effector target as an equality (csolver only).
+    ``compile_c`` (gn and csolver): 'background' answers at once on a structure never solved
+    before (CasADi's virtual machine while its compiled code builds in a detached process,
+    for the next run; the same result), True waits for the compiled code, False never
+    compiles.
     """
     check_request(pb, solver, out_dir, method, max_iter, html, ee_tolerance)
     C.flag("hard_target", hard_target)
+    if not (isinstance(compile_c, bool) or compile_c == "background"):
+        raise InputError(f"compile_c must be True, False or 'background'; got {compile_c!r}")
     name = choose_solver(pb, solver, method, hard_target)
     if hard_target and name != "csolver":
         raise OcpError(f"--hard-target needs --solver csolver (or auto), not {name}")
@@ -98,6 +107,8 @@ def optimize(pb: Problem, solver: str = AUTO, out_dir: str | Path = "optimize_ou
         kwargs["hard_target"] = True
     if solver == AUTO or name != "gn":
         kwargs["method"] = method
+    if solver == AUTO or name in _COMPILED:
+        kwargs["compile_c"] = compile_c
     sol = solve(pb, solver, **kwargs)
     name = sol.solver
     notes = list(sol.notes)

@@ -295,6 +295,22 @@ def note(message: str) -> None:
     print(f"qm-pin: note: {message}", file=sys.stderr)
 
 
+def build_busy(artefact: Path) -> bool:
+    """True if a process holds :func:`build_lock` of ``artefact`` now (a build under way)."""
+    lock_path = artefact.with_name(artefact.name + ".lock")
+    try:
+        lock = open(lock_path, "a")
+    except OSError:
+        return False
+    with lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(lock, fcntl.LOCK_UN)
+    return False
+
+
 @contextmanager
 def build_lock(artefact: Path):
     """Exclusive lock (``artefact.lock``) held while ``artefact`` is checked and built."""

@@ -23,14 +23,26 @@ own C sources have exact numpy counterparts chosen by their callers
 
 Never compile with ``-ffast-math`` here: a shared library linked with it switches the whole
 process to flush-to-zero when it is loaded.
+
+:class:`Background` serves a Function at once: its library when the cache holds it, else
+CasADi's virtual machine while a detached process (:func:`_build_worker`) builds the library
+for the next call or the next run.  With :data:`EXACT_FLAGS` the library computes what the
+virtual machine computes, bit for bit, so where a Function runs never changes a result.
+A library's name needs the Function, whose graph may take seconds to build; :func:`indexed`
+finds it without the graph, under a key of what the graph is made from (the caller's
+structure key and :func:`code_stamp`, the source of the code that builds it), recorded by
+:func:`record_index` when the graph was first built.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import json
 import os
 import platform
 import shutil
+import subprocess
 import sys
 import tempfile
 from functools import lru_cache
@@ -38,13 +50,20 @@ from pathlib import Path
 
 import casadi as ca
 
-from . import cache
+from . import cache, interrupt
 from .cache import cache_root  # noqa: F401  (public: the cache folder of the project)
 from .errors import QmPinError
 from .interrupt import run_child
 
 #: Bump to invalidate every cached library when the generated code changes meaning.
 CACHE_VERSION = "2"
+#: gcc flags whose code gives CasADi's virtual machine's results bit for bit: no fused
+#: multiply-add (``-ffp-contract=off``: -march=native alone contracts a * b + c at -O2) and
+#: no vectoriser (-O2's SLP pass reorders some sums: 6e-17 differences measured), so a
+#: Function gives the same iterates compiled or not (tests/test_compile_background.py).
+#: Against -O2/-O3 -march=native: gcc is faster, evaluation a little slower (measured in
+#: benchmarks/README.md, "Cold start").
+EXACT_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
 
 
 def cache_dir() -> Path:
@@ -128,6 +147,7 @@ def _ensure(lib: Path, cc: str, flags: tuple[str, ...], build, force: bool = Fal
                        "rebuilding it")
         cache.discard(lib)
         build()
+        _failed_marker(lib).unlink(missing_ok=True)   # a background build that failed before
 
 
 def _library(name: str, cc: str, flags: tuple[str, ...], build, force: bool) -> Path:
@@ -167,21 +187,40 @@ def compiled_library(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-
     cc = compiler()
     if cc is None:
         raise QmPinError(f"cannot compile {f.name()}: no C compiler found")
-    content = f"{key}|{flags}|{machine_key()}|".encode() + f.serialize().encode()
-    name = f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
-
-    def build(lib: Path) -> None:
-        with tempfile.TemporaryDirectory() as tmp:
-            source = Path(tmp) / f"{f.name()}.c"
-            generator = ca.CodeGenerator(source.name, {"with_header": False})
-            generator.add(f)
-            generator.generate(tmp + os.sep)
-            _link(cc, flags, source, lib)
-
+    name = library_name(f, key, flags)
     try:
-        return _library(name, cc, flags, build, force=force)
+        return _library(name, cc, flags, lambda lib: _build_function(f, cc, flags, lib),
+                        force=force)
     except OSError as exc:
         raise QmPinError(f"cannot compile {f.name()}: {exc}") from None
+
+
+def library_name(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",)) -> str:
+    """File name of ``f``'s library: a SHA-256 of ``key``, the flags, the machine and the
+    serialised Function (remembered for the last Functions asked about)."""
+    memo = (id(f), key, tuple(flags))
+    hit = _NAMES.get(memo)
+    if hit is not None and hit[0] is f:
+        return hit[1]
+    content = f"{key}|{tuple(flags)}|{machine_key()}|".encode() + f.serialize().encode()
+    name = f"{f.name()}_{hashlib.sha256(content).hexdigest()[:20]}.so"
+    if len(_NAMES) >= 32:
+        _NAMES.pop(next(iter(_NAMES)))
+    _NAMES[memo] = (f, name)
+    return name
+
+
+_NAMES: dict[tuple, tuple[ca.Function, str]] = {}
+
+
+def _build_function(f: ca.Function, cc: str, flags: tuple[str, ...], lib: Path) -> None:
+    """CasADi's C code of ``f``, compiled to ``lib`` (:func:`_link`)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        source = Path(tmp) / f"{f.name()}.c"
+        generator = ca.CodeGenerator(source.name, {"with_header": False})
+        generator.add(f)
+        generator.generate(tmp + os.sep)
+        _link(cc, flags, source, lib)
 
 
 def compiled(f: ca.Function, key: str = "", flags: tuple[str, ...] = ("-O2",),
@@ -267,3 +306,175 @@ class InPlaceCall:
 
     def __call__(self) -> None:
         self._eval()
+
+
+# ---------------------------------------------------------------------- background builds
+#: A background build that failed leaves ``<library>.failed`` (its reason, one line): no
+#: further background build of that library is started (it runs on the virtual machine)
+#: until a foreground build (:func:`compiled`) succeeds and removes it.
+FAILED_SUFFIX = ".failed"
+_NOTED_FAILED: set[str] = set()
+_WORKER = ("import sys; from qm_pin.compile import _build_worker; "
+           "sys.exit(_build_worker(sys.argv[1:]))")
+
+
+def _failed_marker(lib: Path) -> Path:
+    return lib.with_name(lib.name + FAILED_SUFFIX)
+
+
+@lru_cache(maxsize=8)
+def code_stamp(*package_dirs: str) -> str:
+    """SHA-256 of every Python source under ``package_dirs`` (the packages whose code builds
+    a graph): part of every index key, so that changed code never finds an old entry."""
+    h = hashlib.sha256()
+    for folder in package_dirs:
+        for path in sorted(Path(folder).rglob("*.py")):
+            h.update(f"{path.relative_to(folder)}\0".encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _index_path(index_key: str, flags: tuple[str, ...], existing: bool) -> Path:
+    digest = hashlib.sha256(f"{index_key}|{flags}|{machine_key()}".encode()).hexdigest()[:24]
+    name = f"{digest}.json"
+    return cache.existing("index", name) if existing else cache.subfolder("index") / name
+
+
+def indexed(index_key: str, flags: tuple[str, ...] = EXACT_FLAGS) -> ca.Function | None:
+    """The compiled Function recorded under ``index_key`` (:func:`record_index`) if its
+    library is in the cache and passes its check, else None (then build the graph)."""
+    cc = compiler()
+    if cc is None:
+        return None
+    try:
+        record = json.loads(_index_path(index_key, tuple(flags), True).read_text("utf-8"))
+        name, function = str(record["library"]), str(record["function"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    lib = cache.existing("compiled", name)
+    if cache.check(lib, _versions(cc, tuple(flags))) is None:
+        try:
+            return ca.external(function, str(lib))
+        except RuntimeError:      # verified but not loadable: compiled() rebuilds it
+            pass
+    return None
+
+
+def record_index(index_key: str, f: ca.Function, key: str = "",
+                 flags: tuple[str, ...] = EXACT_FLAGS) -> None:
+    """Record that the graph made from ``index_key`` is ``f`` (its library name, for
+    :func:`indexed`); nothing happens if the cache folder cannot be written."""
+    data = json.dumps({"library": library_name(f, key, tuple(flags)),
+                       "function": f.name()}).encode()
+    with contextlib.suppress(OSError, cache.CacheUnavailable):
+        cache.atomic_write_bytes(_index_path(index_key, tuple(flags), False), data)
+
+
+class Background:
+    """``f`` served at once, compiled as soon as its library exists.
+
+    :attr:`function` is the library of ``f`` (``key``, ``flags`` as for :func:`compiled`)
+    when the cache holds one that passes its check; otherwise ``f`` itself (CasADi's virtual
+    machine) while a detached process builds the library, at low priority, for the next run
+    (:func:`qm_pin.interrupt.detached`: it outlives this process, unless a signal stops
+    this one).  :meth:`poll` swaps the library in once it is there.  With
+    :data:`EXACT_FLAGS` the swap changes no result.  Nothing is started without a C
+    compiler, in a private cache folder (it ends with this process), while another process
+    builds the same library, or after a background build of it failed (one note).
+    """
+
+    def __init__(self, f: ca.Function, key: str = "",
+                 flags: tuple[str, ...] = EXACT_FLAGS) -> None:
+        self.vm = self.function = f
+        self.compiled = False
+        self.started = False          #: this process started the build
+        self._places: list[Path] = []
+        cc = compiler()
+        if cc is None:
+            return
+        self._versions = _versions(cc, tuple(flags))
+        name = library_name(f, key, tuple(flags))
+        self._places = [cache.existing("compiled", name)]
+        if self.poll():
+            return
+        try:
+            if cache.usable_root() != cache.cache_root():
+                return
+            lib = cache_dir() / name
+        except (cache.CacheUnavailable, OSError):
+            return
+        if lib not in self._places:
+            self._places.append(lib)
+            if self.poll():
+                return
+        self._start(lib, cc, tuple(flags))
+
+    def poll(self) -> bool:
+        """True if :attr:`function` is the compiled library (swapped in now if it is ready)."""
+        if self.compiled:
+            return True
+        for lib in self._places:
+            if not cache.stamp_path(lib).exists():        # written last: cheap to ask
+                continue
+            if cache.check(lib, self._versions) is None:
+                try:
+                    self.function = ca.external(self.vm.name(), str(lib))
+                except RuntimeError:      # verified but not loadable: compiled() rebuilds it
+                    continue
+                self.compiled = True
+                return True
+        return False
+
+    def _start(self, lib: Path, cc: str, flags: tuple[str, ...]) -> None:
+        failed = _failed_marker(lib)
+        if failed.exists():
+            if lib.name not in _NOTED_FAILED:
+                _NOTED_FAILED.add(lib.name)
+                try:
+                    why = failed.read_text(encoding="utf-8", errors="replace").strip()[:200]
+                except OSError:
+                    why = "reason unreadable"
+                cache.note(f"a background build of {lib.name} failed ({why}); "
+                           f"{self.vm.name()} runs on CasADi's virtual machine")
+            return
+        if cache.build_busy(lib):
+            return
+        spec = lib.with_name(f"{cache.temp_prefix(lib.name)}casadi")
+        try:
+            spec.write_text(self.vm.serialize(), encoding="utf-8")
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+                [str(Path(__file__).resolve().parents[1])]
+                + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
+            proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(spec), str(lib), cc,
+                                     *flags], stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True, close_fds=True, env=env)
+        except OSError:
+            spec.unlink(missing_ok=True)
+            return
+        interrupt.detached(proc)
+        self.started = True
+
+
+def _build_worker(argv: list[str]) -> int:
+    """The detached builder of :class:`Background`: ``spec lib cc flags...`` (``spec`` the
+    serialised Function, removed once read).  Builds ``lib`` like :func:`compiled`; on an
+    error writes ``lib.failed``; a signal stops it (and its compiler) cleanly."""
+    spec, lib, cc, flags = Path(argv[0]), Path(argv[1]), argv[2], tuple(argv[3:])
+    with contextlib.suppress(OSError):
+        os.nice(10)
+    with interrupt.handling_signals(then_default=True):
+        try:
+            f = ca.Function.deserialize(spec.read_text(encoding="utf-8"))
+            spec.unlink(missing_ok=True)
+            _ensure(lib, cc, flags, lambda: _build_function(f, cc, flags, lib))
+        except interrupt.Interrupted:
+            return 1
+        except Exception as exc:
+            why = " ".join(str(exc).split())[:300] or type(exc).__name__
+            with contextlib.suppress(OSError):
+                cache.atomic_write_bytes(_failed_marker(lib), why.encode())
+            return 1
+        finally:
+            spec.unlink(missing_ok=True)
+    return 0

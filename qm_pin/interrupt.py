@@ -21,6 +21,9 @@ when it is stopped part-way (a study's finished rows) is stated with :func:`note
 :func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
 :mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
 stops the whole group (gcc's cc1, as, ld included) if anything interrupts the wait.
+A process registered with :func:`detached` (the background builds of
+:class:`qm_pin.compile.Background`) outlives a normal exit, and is stopped the same way when a
+signal stops the run.
 """
 
 from __future__ import annotations
@@ -195,6 +198,8 @@ def handling_signals(then_default: bool = False) -> Iterator[None]:
     try:
         yield
     finally:
+        if _received is not None:
+            stop_detached()
         _last_signal_at = _received_at if _received is not None else None
         final = _exiting if _last_signal_at is not None else signal.SIG_DFL
         for s, h in previous.items():
@@ -250,6 +255,26 @@ def exit_status(exc: BaseException | None = None) -> int:
     """128 + the signal that stopped the run (130 for a plain KeyboardInterrupt)."""
     signum = getattr(exc, "signum", None) or _received or signal.SIGINT
     return EXIT_STATUS.get(signum, 128 + int(signum))
+
+
+#: Detached processes started by this one that may still run (see the module docstring).
+_DETACHED: list[subprocess.Popen] = []
+
+
+def detached(proc: subprocess.Popen) -> None:
+    """Register a process started in its own session that outlives a normal exit of this
+    one; :func:`handling_signals` stops its group (:func:`_kill_group`) if a signal stops
+    the run.  Finished ones are reaped here."""
+    _DETACHED[:] = [p for p in _DETACHED if p.poll() is None]
+    _DETACHED.append(proc)
+
+
+def stop_detached() -> None:
+    """Stop every registered detached process that still runs (SIGTERM, then SIGKILL)."""
+    while _DETACHED:
+        proc = _DETACHED.pop()
+        if proc.poll() is None:
+            _kill_group(proc)
 
 
 def _kill_group(proc: subprocess.Popen, grace: float = 3.0) -> None:

@@ -134,6 +134,15 @@ def _alive(token: str) -> list[str]:
     return found
 
 
+def _wait_for_background_builds(token: str, bound_s: float = 600.0) -> None:
+    """The builds a finished run left to detached processes (qm_pin.compile.Background) are
+    done: only then is every later process of the token one that a kill must stop."""
+    deadline = time.monotonic() + bound_s
+    while _alive(token):
+        assert time.monotonic() < deadline, f"background builds still running: {_alive(token)}"
+        time.sleep(0.1)
+
+
 def _compiler_running(token: str) -> bool:
     return any(p.split()[1] in COMPILERS for p in _alive(token))
 
@@ -196,6 +205,7 @@ def test_kills_never_corrupt_a_previous_result(command, tmp_path):
     reference, folder, backup = tmp_path / "reference", tmp_path / "out", tmp_path / "old"
     t_new = _run(new_args, reference, env)          # also warms the compile cache
     _run(old_args, folder, env)
+    _wait_for_background_builds(token)
     _snapshot(folder, backup)
     new, old = _keys(reference, names, timing), _keys(folder, names, timing)
     assert all(old[n] != new[n] for n in names), "the two generations must differ"

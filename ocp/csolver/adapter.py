@@ -229,7 +229,7 @@ def hover_guess(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
 
 
 def solve_csolver(pb: Problem, warm: Solution | None = None, max_iter: int = 200,
-                  hard_target: bool = False, compile_c: bool = True, guess=None,
+                  hard_target: bool = False, compile_c: bool | str = True, guess=None,
                   method: str = "shooting", keep_out: tuple[KeepOut, ...] = (),
                   **options) -> Solution:
     """Solve ``pb`` with the constrained Riccati interior point of :mod:`ocp.csolver.core`.

@@ -48,7 +48,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import compiled, compiled_c_library, compiler, note_no_compiler
+import qm_pin
+from qm_pin.compile import (EXACT_FLAGS, Background, code_stamp, compiled, compiled_c_library,
+                            compiler, indexed, note_no_compiler, record_index)
 from qm_pin.errors import QmPinError
 
 from ..riccati import RiccatiSolver, stage_length
@@ -339,9 +341,14 @@ def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int, rollout: str) -> 
 
 
 _CACHE: dict[str, ca.Function] = {}
-#: Measured on the demining stage data (N = 50, this machine): -O2 compiles in 77 s and
-#: evaluates in 1.04 ms, -O1 in 13 s / 1.00 ms, -O3 -march=native in 32 s / 0.71 ms.
-_CASADI_FLAGS = ("-O3", "-march=native")
+#: The packages whose code builds the optimisers' graphs (their source is part of the index
+#: keys of :func:`qm_pin.compile.indexed`).
+CODE_DIRS = (str(Path(__file__).resolve().parents[1]), str(Path(qm_pin.__file__).resolve().parent))
+#: Background builds of trial Functions served on the virtual machine meanwhile.
+_PENDING: dict[str, Background] = {}
+#: The virtual machine's results bit for bit (qm_pin.compile.EXACT_FLAGS; against the former
+#: -O3 -march=native: benchmarks/README.md, "Cold start").
+_CASADI_FLAGS = EXACT_FLAGS
 _KEYS: dict[int, tuple[StageOcp, str]] = {}
 _SOURCE = Path(__file__).with_name("csolver.c")
 #: As ocp/riccati.c: reassociation for vectorised dot products, never -ffast-math.
@@ -367,18 +374,51 @@ def _clib():
 
 
 def trial_function(ocp: StageOcp, N: int, n_p: int, n_pN: int,
-                   compile_c: bool = True) -> ca.Function:
-    """The compiled (cached on disk and in memory) trial-point Function of a structure."""
+                   compile_c: bool | str = True) -> ca.Function:
+    """The compiled (cached on disk and in memory) trial-point Function of a structure.
+
+    ``compile_c``: True (compiled, built now if needed), False (CasADi's virtual machine)
+    or 'background' (compiled if the library is there, else the virtual machine while a
+    detached process builds it: :class:`qm_pin.compile.Background`; the same results).
+    """
+    if compile_c not in (True, False, "background"):
+        raise CsolverError(f"compile_c must be True, False or 'background', not {compile_c!r}")
     memo = _KEYS.get(id(ocp))
     if memo is None or memo[0] is not ocp:
         memo = _KEYS[id(ocp)] = (ocp, _structure_key(ocp, 0, 0, 0, ""))
-    key = memo[1] + f"|{N}|{n_p}|{n_pN}|switch|" + ("c" if compile_c else "v")
+    base = memo[1] + f"|{N}|{n_p}|{n_pN}|switch|"
+    index = f"cs|{base}|{code_stamp(*CODE_DIRS)}"
+    if compile_c:
+        if base + "c" not in _CACHE:
+            found = indexed(index, _CASADI_FLAGS)
+            if found is not None:
+                _remember(base + "c", found)
+        if base + "c" in _CACHE:
+            return _CACHE[base + "c"]
+    if compile_c == "background":
+        vm = trial_function(ocp, N, n_p, n_pN, False)
+        pending = _PENDING.get(base)
+        if pending is None or pending.vm is not vm:
+            pending = _PENDING[base] = Background(vm, base + "c", _CASADI_FLAGS)
+            record_index(index, vm, base + "c", _CASADI_FLAGS)
+        if not pending.poll():
+            return vm
+        del _PENDING[base]
+        _remember(base + "c", pending.function)
+        return pending.function
+    key = base + ("c" if compile_c else "v")
     if key not in _CACHE:
         f = _trial_function(ocp, N, n_p, n_pN)
-        _CACHE[key] = compiled(f, key, _CASADI_FLAGS) if compile_c else f
-        if len(_CACHE) > 16:
-            _CACHE.pop(next(iter(_CACHE)))
+        if compile_c:
+            record_index(index, f, key, _CASADI_FLAGS)
+        _remember(key, compiled(f, key, _CASADI_FLAGS) if compile_c else f)
     return _CACHE[key]
+
+
+def _remember(key: str, f: ca.Function) -> None:
+    _CACHE[key] = f
+    if len(_CACHE) > 16:
+        _CACHE.pop(next(iter(_CACHE)))
 
 
 # --------------------------------------------------------------------------- the iterate
@@ -483,7 +523,7 @@ class _Duals:
 
 class _Solver:
     def __init__(self, ocp: StageOcp, N: int, P: np.ndarray, PN: np.ndarray, x0: np.ndarray,
-                 compile_c: bool, rho: float, mu0: float, reg: float,
+                 compile_c: bool | str, rho: float, mu0: float, reg: float,
                  rollout: str = "nonlinear") -> None:
         self.ocp, self.N = ocp, N
         f = trial_function(ocp, N, P.shape[1], PN.size, compile_c)
@@ -713,7 +753,7 @@ class _Solver:
 
 
 def solve(ocp: StageOcp, x0: np.ndarray, X: np.ndarray, U: np.ndarray, P: np.ndarray,
-          PN: np.ndarray, max_iter: int = 200, compile_c: bool = True, rho: float = 1e6,
+          PN: np.ndarray, max_iter: int = 200, compile_c: bool | str = True, rho: float = 1e6,
           mu0: float = 1e-6, mu_min: float = 1e-11, reg: float = 1e-9,
           reg0: float = 1e-9, hessian: str = "auto",
           rollout: str = "auto", kappa_eps: float = _KAPPA_EPS) -> CsolverResult:
