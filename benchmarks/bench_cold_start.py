@@ -17,12 +17,17 @@ Each case runs the whole command as a fresh process with its own empty ``QM_PIN_
 ``--fd`` adds, per vehicle, the forward dynamics by the ABA against CRBA + LDL^T
 (:mod:`qm_pin.multibody`): SX operations of fd and of gn's stage block, gcc time of gn's step
 (``qm_pin.compile.EXACT_FLAGS``) and its evaluation time, compiled and on the virtual machine.
+``--flags`` compares EXACT_FLAGS with the flags used before (gn: -O2 -march=native, csolver:
+-O3 -march=native): gcc time, the solve time (median of ``--repeats`` interleaved solves) of
+the canonical problem (gn) and of the demining problem (csolver), and whether the solve is
+bit for bit the one on the virtual machine.  ``--skip-cold`` leaves out the cold starts.
 
     python benchmarks/bench_cold_start.py [--cases borinot hextilt] [--waiting] [--fd]
+                                          [--flags] [--repeats 20] [--skip-cold]
                                           [--json out.json]
 
 Cases: ``borinot`` (``--vehicle borinot``), ``hextilt`` (example-robot-data's
-hextilt_flying_arm_5 with examples/hextilt_thrusters.toml, a URDF and thruster file no cache
+hextilt_flying_arm_5 with benchmarks/hextilt_thrusters.toml, a URDF and thruster file no cache
 has seen), ``paper`` (the paper's vehicle, for reference).
 """
 
@@ -67,7 +72,7 @@ def case_args(name: str) -> list[str]:
         return ["--vehicle", "borinot"]
     if name == "hextilt":
         return ["--urdf", _hextilt_urdf(), "--thrusters",
-                str(ROOT / "examples" / "hextilt_thrusters.toml"), "--ee",
+                str(ROOT / "benchmarks" / "hextilt_thrusters.toml"), "--ee",
                 "flying_arm_5__gripper"]
     if name == "paper":
         return []
@@ -220,16 +225,67 @@ def fd_comparison(name: str) -> list[dict]:
     return rows
 
 
+def flags_comparison(repeats: int) -> list[dict]:
+    """EXACT_FLAGS against the former flags on gn (canonical) and csolver (demining)."""
+    import statistics
+
+    os.environ["QM_PIN_CACHE_DIR"] = tempfile.mkdtemp(prefix="qm-pin-flags-")
+    import numpy as np
+
+    from ocp import canonical, demining, solve
+    from ocp import gauss_newton as G
+    from ocp.csolver import core
+    from qm_pin.compile import EXACT_FLAGS
+
+    variants = {"exact": EXACT_FLAGS, "gn before": ("-O2", "-march=native"),
+                "csolver before": ("-O3", "-march=native")}
+    rows = []
+    for solver, pb, before in (("gn", canonical(), "gn before"),
+                               ("csolver", demining(), "csolver before")):
+        built, times = {}, {}
+        vm = solve(pb, solver, compile_c=False)
+        for name in ("exact", before):
+            G._FLAGS = core._CASADI_FLAGS = variants[name]
+            G._FUNCTIONS.clear()
+            core._CACHE.clear()
+            t = time.perf_counter()
+            sol = solve(pb, solver)
+            built[name] = (time.perf_counter() - t, dict(G._FUNCTIONS), dict(core._CACHE), sol)
+            times[name] = []
+        for _ in range(repeats):
+            for name in times:
+                G._FUNCTIONS.clear()
+                G._FUNCTIONS.update(built[name][1])
+                core._CACHE.clear()
+                core._CACHE.update(built[name][2])
+                times[name].append(solve(pb, solver).solve_time_s)
+        for name in times:
+            sol = built[name][3]
+            rows.append({"solver": solver, "flags": " ".join(variants[name]),
+                         "first_solve_s": built[name][0],
+                         "solve_ms_median": 1e3 * statistics.median(times[name]),
+                         "solve_ms_min": 1e3 * min(times[name]),
+                         "iterations": sol.iterations, "cost": sol.cost(),
+                         "bitwise_vm": bool(np.array_equal(sol.X, vm.X)
+                                            and np.array_equal(sol.U, vm.U))})
+        G._FLAGS = core._CASADI_FLAGS = EXACT_FLAGS
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", default=["borinot", "hextilt"])
     ap.add_argument("--waiting", action="store_true",
                     help="also the first run that waits for gcc (compile_c=True)")
     ap.add_argument("--fd", action="store_true", help="also ABA against CRBA + LDL^T")
+    ap.add_argument("--flags", action="store_true", help="also EXACT_FLAGS against the "
+                    "former gcc flags")
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--skip-cold", action="store_true")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     print(f"machine: {machine()}")
-    rows = [cold_start(c, args.waiting) for c in args.cases]
+    rows = [] if args.skip_cold else [cold_start(c, args.waiting) for c in args.cases]
     print("| case | first run (s) | peak RSS (MB) | builds done (s) | peak RSS, all "
           "processes (MB) | second run (s) | second RSS (MB) | solve_time_s | solver, "
           "iterations, cost |" + (" waiting first run (s) / RSS (MB) |" if args.waiting
@@ -259,11 +315,22 @@ def main() -> int:
             print(f"| {r['case']} | {r['forward']} | {r['fd_ops']} | {r['gn_block_ops']} | "
                   f"{r['graph_s']:.2f} | {r['gcc_s']:.1f} | {r['eval_ms']:.2f} | "
                   f"{r['vm_eval_ms']:.1f} |")
+    flag_rows = flags_comparison(args.repeats) if args.flags else []
+    if flag_rows:
+        print(f"\n| solver | gcc flags | first solve incl. build (s) | solve median / min (ms, "
+              f"{args.repeats} interleaved) | iterations | cost | bit for bit the VM's |")
+        print("|---|---|---|---|---|---|---|")
+        for r in flag_rows:
+            print(f"| {r['solver']} | {r['flags']} | {r['first_solve_s']:.1f} | "
+                  f"{r['solve_ms_median']:.1f} / {r['solve_ms_min']:.1f} | {r['iterations']} | "
+                  f"{r['cost']!r} | {'yes' if r['bitwise_vm'] else 'no'} |")
+    print(f"machine after: {machine()}")
     if args.json:
         from qm_pin.atomic import write_text
 
         write_text(args.json, json.dumps({"machine": machine(), "cold_start": rows,
-                                          "forward_dynamics": fd_rows}, indent=1))
+                                          "forward_dynamics": fd_rows, "flags": flag_rows},
+                                         indent=1))
     return 0
 
 

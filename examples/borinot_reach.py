@@ -1,9 +1,10 @@
 """End-effector reach on Borinot (example-robot-data's hexarotor flying arm) and on the paper's
-vehicle, through the one OCP layer of ``ocp`` (Pinocchio's algorithms in CasADi for the URDFs).
+vehicle, through the one OCP layer of ``ocp`` (qm_pin.multibody's rigid-body algorithms in
+CasADi for the URDFs).
 
     python examples/borinot_reach.py [--out DIR] [--target X Y Z] [--solver gn|ipopt] [--skip-paper]
 
-Builds the Pinocchio-CasADi generator on first use (a few minutes).  Writes DIR/borinot/ and,
+Writes DIR/borinot/ and,
 unless --skip-paper, DIR/paper_urdf/ and DIR/paper_hand/ (trajectory.npz, summary.json,
 trajectory.png) and prints the costs: on the paper's vehicle the URDF model and the
 hand-derived model give the same optimum.

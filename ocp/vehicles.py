@@ -2,7 +2,7 @@
 
 * ``paper``: the hand-derived model of ``Params`` and the paper's "+" rotors (the default);
 * ``borinot``: example-robot-data's Borinot hexarotor flying arm (URDF through
-  :mod:`qm_pin.pincasadi`; rotors :func:`qm_pin.thrusters.borinot_layout`; URDF effort limits);
+  :mod:`qm_pin.multibody`; rotors :func:`qm_pin.thrusters.borinot_layout`; URDF effort limits);
 * :func:`from_files`: a URDF, a thruster TOML (:func:`qm_pin.thrusters.layout_from_toml`)
   and an end-effector frame.
 """

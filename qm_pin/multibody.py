@@ -13,8 +13,11 @@ optimiser's Functions, :meth:`Multibody.functions`), Featherstone's algorithms (
   algorithm (Table 6.2);
 * :meth:`~Multibody.aba`: forward dynamics by the articulated-body algorithm (Table 7.1, with
   the floating base of section 9.4), and :meth:`~Multibody.fd_crba`, the same
-  ``a = M^-1 (tau - b)`` by CRBA and a symbolic LDL^T solve (benchmarks/bench_cold_start.py
-  measures both: the ABA builds, compiles and evaluates faster).
+  ``a = M^-1 (tau - b)`` by CRBA and a symbolic LDL^T solve.  The optimisers use the ABA:
+  their compiled stage data evaluate faster with it and gcc takes about as long
+  (``benchmarks/bench_cold_start.py --fd``, benchmarks/README.md), and on the paper's
+  ill-conditioned mass matrix it stays at round-off (4e-16) where CRBA + LDL^T loses four
+  digits (3.5e-12; tests/test_multibody.py).
 
 Conventions are Pinocchio's (docs/conventions.md): ``q = [p_B_I (3), quat_IB (x, y, z, w),
 joints]``, ``v = [v_B, w_B, joint rates]`` (the base twist in B), a free flyer's

@@ -230,3 +230,34 @@ def test_joints_it_cannot_handle_are_named():
         Multibody(parse_model(generated_vehicle.urdf(), "fixed"))
     with pytest.raises(ModelError, match="no frame named 'nope'"):
         Multibody(parse_model(generated_vehicle.urdf())).frame_placement(np.zeros(10), "nope")
+
+
+# ----------------------------------------------------------------------- the OCP's vehicles
+def test_urdf_vehicle_functions_are_pinocchios_without_the_generator(monkeypatch):
+    """ocp's URDF vehicle: fd = pin.aba, nle = pin.nle (gravity 9.81 m/s^2 along -z, as the
+    generator's), ee_pose = the frame's oMf (R, p), with the generator out of reach."""
+    import qm_pin.pincasadi
+    from ocp.vehicle import Vehicle, _urdf_vehicle
+
+    def no_generator(*args, **kwargs):
+        raise AssertionError("the Pinocchio-CasADi generator was asked for")
+
+    for name in ("pinocchio_functions", "generator"):
+        monkeypatch.setattr(qm_pin.pincasadi, name, no_generator)
+    _urdf_vehicle.cache_clear()
+    veh = Vehicle.from_urdf(generated_vehicle.urdf(), "tool", "tilthex")
+    m = veh.pin_model
+    data = m.createData()
+    worst = 0.0
+    for q, v, _, tau in _states(m, 10, SEED + 5):
+        pin.framesForwardKinematics(m, data, q)
+        oMf = data.oMf[m.getFrameId("tool")]
+        R, p = veh.ee_pose(q)
+        for got, want in ((veh.fd(q, v, tau), pin.aba(m, data, q, v, tau)),
+                          (veh.nle(q, v), pin.nle(m, data, q, v)),
+                          (R, oMf.rotation), (p, oMf.translation)):
+            worst = max(worst, _rel(np.array(got).reshape(np.shape(want)), want))
+        np.testing.assert_allclose(np.array(veh.nle(q, np.zeros(m.nv))).ravel(),
+                                   veh.gravity(q), rtol=0, atol=1e-13)
+    assert worst < TOL["aba"], worst
+    _urdf_vehicle.cache_clear()

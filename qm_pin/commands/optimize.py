@@ -71,8 +71,8 @@ def register(sub: argparse._SubParsersAction) -> None:
           "the paper")
     other = p.add_argument_group(
         "the vehicle (default: the paper's quadrotor on its hand-derived model); every option "
-        "above applies to every vehicle (Pinocchio's algorithms in CasADi, qm_pin.pincasadi; "
-        "builds the generator on first use)")
+        "above applies to every vehicle (its rigid-body dynamics in CasADi by "
+        "qm_pin.multibody)")
     other.add_argument("--urdf", metavar="FILE",
                        help="URDF of the vehicle (free-flyer root) (default: the paper's)")
     other.add_argument("--thrusters", metavar="TOML",
