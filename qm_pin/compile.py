@@ -57,6 +57,8 @@ from .interrupt import run_child
 
 #: Bump to invalidate every cached library when the generated code changes meaning.
 CACHE_VERSION = "2"
+#: The folder of the qm_pin package (its sources are part of the callers' index keys).
+PACKAGE_DIR = str(Path(__file__).resolve().parent)
 #: gcc flags whose code gives CasADi's virtual machine's results bit for bit: no fused
 #: multiply-add (``-ffp-contract=off``: -march=native alone contracts a * b + c at -O2) and
 #: no vectoriser (-O2's SLP pass reorders some sums: 6e-17 differences measured), so a

@@ -12,8 +12,7 @@ folder; CC and CXX unset) and whose cache folder is new and empty.  Their figure
 checked against the ones the documentation states for the compiled runs (README:
 tracking table, canonical problem, demining, MPC table; at their printed digits) and the
 study's rows against the same rows computed here on the default path; each command says
-once, on one line, that it runs uncompiled.  A URDF vehicle, which needs the C++ generator,
-is refused in one line.
+once, on one line, that it runs uncompiled; so does a URDF vehicle (Borinot).
 """
 
 from __future__ import annotations
@@ -275,9 +274,14 @@ def test_study_without_compiler_gives_the_rows_of_the_default_path(runs):
     assert list(df["status"]) == [r["status"] for r in here]
 
 
-def test_urdf_vehicle_without_compiler_is_one_line(runs):
-    """The Pinocchio-CasADi generator needs g++: one line naming it, exit 2."""
+def test_urdf_vehicle_without_compiler_answers_uncompiled(runs):
+    """A URDF vehicle needs no compiler (its dynamics are qm_pin.multibody's, no generator):
+    Borinot's canonical reach runs uncompiled to the optimum of the compiled command (33
+    iterations, cost 0.444086: the README's figures), with the one note line."""
     (res,) = runs["urdf"]
-    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
     lines = [line for line in res.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "C++ compiler" in lines[0], res.stderr
+    assert len(lines) == 1 and NO_COMPILER_NOTE in lines[0], res.stderr
+    summary = json.loads((runs["folder"] / "borinot" / "summary.json").read_text())
+    assert summary["success"] and summary["iterations"] == 33
+    assert summary["cost"] == pytest.approx(0.444086, abs=5e-7)

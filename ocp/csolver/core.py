@@ -48,9 +48,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-import qm_pin
-from qm_pin.compile import (EXACT_FLAGS, Background, code_stamp, compiled, compiled_c_library,
-                            compiler, indexed, note_no_compiler, record_index)
+from qm_pin.compile import (EXACT_FLAGS, PACKAGE_DIR, Background, code_stamp, compiled,
+                            compiled_c_library, compiler, indexed, note_no_compiler,
+                            record_index)
 from qm_pin.errors import QmPinError
 
 from ..riccati import RiccatiSolver, stage_length
@@ -343,7 +343,7 @@ def _structure_key(ocp: StageOcp, N: int, n_p: int, n_pN: int, rollout: str) -> 
 _CACHE: dict[str, ca.Function] = {}
 #: The packages whose code builds the optimisers' graphs (their source is part of the index
 #: keys of :func:`qm_pin.compile.indexed`).
-CODE_DIRS = (str(Path(__file__).resolve().parents[1]), str(Path(qm_pin.__file__).resolve().parent))
+CODE_DIRS = (str(Path(__file__).resolve().parents[1]), PACKAGE_DIR)
 #: Background builds of trial Functions served on the virtual machine meanwhile.
 _PENDING: dict[str, Background] = {}
 #: The virtual machine's results bit for bit (qm_pin.compile.EXACT_FLAGS; against the former
