@@ -14,8 +14,9 @@ optimiser's Functions, :meth:`Multibody.functions`), Featherstone's algorithms (
 * :meth:`~Multibody.aba`: forward dynamics by the articulated-body algorithm (Table 7.1, with
   the floating base of section 9.4), and :meth:`~Multibody.fd_crba`, the same
   ``a = M^-1 (tau - b)`` by CRBA and a symbolic LDL^T solve.  The optimisers use the ABA:
-  their compiled stage data evaluate faster with it and gcc takes about as long
-  (``benchmarks/bench_cold_start.py --fd``, benchmarks/README.md), and on the paper's
+  neither is faster to compile and to evaluate (on five joints the ABA's compiled stage
+  data evaluate 4-14 % faster, gcc takes up to 11 % longer; on two, within the noise:
+  ``benchmarks/bench_cold_start.py --fd``, benchmarks/README.md), and on the paper's
   ill-conditioned mass matrix it stays at round-off (4e-16) where CRBA + LDL^T loses four
   digits (3.5e-12; tests/test_multibody.py).
 
