@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
 
 import numpy as np
 import pytest
@@ -31,3 +33,18 @@ def chromium() -> None:
         if os.environ.get("QM_PIN_REQUIRE_BROWSER") == "1":
             pytest.fail(f"QM_PIN_REQUIRE_BROWSER=1 but there is no Chromium at {CHROMIUM}")
         pytest.skip(f"no Chromium at {CHROMIUM}")
+
+
+@pytest.fixture(autouse=True)
+def python_sigint():
+    """Every test starts with Python's own SIGINT handler (KeyboardInterrupt), whatever the
+    process inherited: a background job of a non-interactive shell starts with SIGINT
+    ignored, and the outcome of a test must not depend on how pytest was started."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
