@@ -36,9 +36,18 @@ BUILD_WAIT_S = 300.0
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
+    """A new, empty cache folder, and the optimisers' in-memory Functions forgotten before
+    and after: those of another folder (an earlier test's) would hide what this one holds."""
+    from ocp import gauss_newton as G
+    from ocp.csolver import core as csolver_core
+
     folder = tmp_path / "cache"
     monkeypatch.setenv("QM_PIN_CACHE_DIR", str(folder))
-    return folder
+    G._FUNCTIONS.clear()
+    csolver_core._CACHE.clear()
+    yield folder
+    G._FUNCTIONS.clear()
+    csolver_core._CACHE.clear()
 
 
 def _function(name: str = "mb_check", n: int = 6) -> ca.Function:
