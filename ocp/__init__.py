@@ -31,8 +31,9 @@ first use (they load the plant's Pinocchio model).
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from qm_pin.lazy import lazy_exports
 
 from .actuation import ThrusterActuation
 from .canonical import PROBLEMS, canonical, demining
@@ -62,16 +63,4 @@ if TYPE_CHECKING:  # the same names, for type checkers and readers of the import
     from .run import Outcome, optimize
 
 
-def __getattr__(name: str):
-    if name in _MODULES:
-        value = importlib.import_module(f".{name}", __name__)
-    elif name in _LAZY:
-        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-    else:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, _MODULES, __all__)

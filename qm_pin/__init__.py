@@ -20,8 +20,9 @@ without notice.  Names are imported on first use (``import qm_pin`` stays fast).
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from .lazy import lazy_exports
 
 from ._version import __version__ as __version__
 
@@ -66,16 +67,4 @@ if TYPE_CHECKING:  # the same names, for type checkers and readers of the import
     from .viewer import configuration_html, export_html, start_live
 
 
-def __getattr__(name: str):
-    if name in _MODULES:
-        value = importlib.import_module(f".{name}", __name__)
-    elif name in _HOME:
-        value = getattr(importlib.import_module(_HOME[name], __name__), name)
-    else:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOME, _MODULES, __all__)
