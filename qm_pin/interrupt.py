@@ -277,9 +277,34 @@ def stop_detached() -> None:
             _kill_group(proc)
 
 
+def _group_members(pgid: int) -> list[int]:
+    """Processes of group ``pgid`` that can still run (zombies excluded), from /proc; where
+    /proc cannot be read, whether a signal still reaches the group."""
+    try:
+        entries = [e for e in os.listdir("/proc") if e.isdigit()]
+    except OSError:
+        try:
+            os.killpg(pgid, 0)
+        except (ProcessLookupError, PermissionError):
+            return []
+        return [pgid]
+    alive = []
+    for entry in entries:
+        try:
+            with open(f"/proc/{entry}/stat", "rb") as fh:
+                fields = fh.read().rsplit(b")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if len(fields) > 2 and fields[0] != b"Z" and int(fields[2]) == pgid:
+            alive.append(int(entry))
+    return alive
+
+
 def _kill_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
     """SIGTERM to the child's whole group (gcc then deletes its own temporary files), then
-    SIGKILL to whatever is left after ``grace`` seconds; the leader is reaped."""
+    SIGKILL to whatever is left after ``grace`` seconds; returns once the leader is reaped
+    and no member of the group runs any more (a linker that outlived its gcc could otherwise
+    create its output after the caller removed it)."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(proc.pid, sig)
@@ -288,11 +313,17 @@ def _kill_group(proc: subprocess.Popen, grace: float = 3.0) -> None:
                 with contextlib.suppress(ProcessLookupError):
                     proc.kill()
         if sig == signal.SIGTERM:
+            deadline = time.monotonic() + grace
             try:
                 proc.wait(timeout=grace)
             except subprocess.TimeoutExpired:
                 pass
+            while _group_members(proc.pid) and time.monotonic() < deadline:
+                time.sleep(0.01)
     proc.wait()
+    deadline = time.monotonic() + grace
+    while _group_members(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.01)
 
 
 def run_child(cmd: Sequence[str], **kwargs) -> subprocess.CompletedProcess:
