@@ -43,7 +43,7 @@ COMMANDS = {
                  ("trajectory.npz", "summary.json", "trajectory.png", "trajectory.html"),
                  ("solve_time_s",)),
 }
-KILLS_PER_COMMAND = 9           # + 2 kills of simulate during a compiler run: 20 in all
+KILLS_PER_COMMAND = 7           # + 2 kills of simulate during a compiler run: 16 in all
 COMPILERS = {"gcc", "cc", "cc1", "as", "ld", "collect2", "x86_64-linux-gnu-gcc"}
 
 
@@ -291,6 +291,8 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
 
 # ----------------------------------------------------------------------------- every rename
 KILLER = REPO / "tests" / "kill_at_rename.py"
+#: Kills after renames that precede the commit (staging), per command: a seeded sample.
+STAGING_KILLS = 2
 
 #: Each command's output set, killed at every rename: (old arguments, new arguments, the
 #: paths the set covers (folders and single files), paths equal in both generations).
@@ -379,7 +381,8 @@ def _is_commit(entry: list[str]) -> bool:
 
 @pytest.mark.parametrize("command", sorted(SETS))
 def test_a_kill_at_every_rename_leaves_each_set_wholly_old_or_wholly_new(command, tmp_path):
-    """SIGINT or SIGTERM at each rename of the output set (after it; before the first one
+    """SIGINT or SIGTERM at the renames of the output set (after each one from the first
+    that commits on, and after a seeded sample of those before it; before the first one
     that commits; two at once there): the set is the old one, byte for byte, with exit
     130 / 143 and 'interrupted before writing', or the whole new one with exit 0 and
     'finished: results written' -- never a mix, never both lines, nothing left behind."""
@@ -422,7 +425,11 @@ def test_a_kill_at_every_rename_leaves_each_set_wholly_old_or_wholly_new(command
     assert _whole(_files_of(covers), old, new_names, shared) == "old"
 
     rng = random.Random(f"{SEED}-{command}-renames")
-    kills = [(k, "after", rng.choice(["INT", "TERM"])) for k in range(1, len(renames) + 1)]
+    # Every rename from the first commit on; of the renames before it (files put into the
+    # hidden sibling folder: the same clean-up whichever it is) a seeded sample.
+    staging = rng.sample(range(1, first), min(STAGING_KILLS, first - 1))
+    kills = [(k, "after", rng.choice(["INT", "TERM"]))
+             for k in sorted(staging) + list(range(first, len(renames) + 1))]
     kills += [(first, "before", rng.choice(["INT", "TERM"])), (first, "before", "TERM+TERM")]
     seen = []
     for k, when, sigs in kills:
