@@ -13,6 +13,28 @@ from qm_pin.params import TABLE_II
 from qm_pin.robot import load_robot
 
 
+#: Fixtures that need the real Pinocchio-CasADi generator (one C++ build of minutes and
+#: 4.7 GB per cache, for the optional ``validate --engine pinocchio-casadi``).
+GENERATOR_FIXTURES = frozenset({"real_generator", "paper_funcs", "borinot_funcs"})
+
+
+def _needs_generator(item: pytest.Item) -> bool:
+    return (item.get_closest_marker("generator") is not None
+            or not GENERATOR_FIXTURES.isdisjoint(getattr(item, "fixturenames", ())))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Every test that needs the generator carries the ``generator`` mark (deselected by
+    default, pyproject.toml; ``pytest -m generator`` runs them) and the xdist group of that
+    name, so that with ``-n`` one worker runs them one after another instead of a second
+    worker waiting on the build's lock."""
+    for item in items:
+        if _needs_generator(item):
+            item.add_marker(pytest.mark.generator)
+            item.add_marker(pytest.mark.xdist_group("generator"))
+
+
 @pytest.fixture(scope="session")
 def robot():
     return load_robot(TABLE_II)

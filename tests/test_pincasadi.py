@@ -1,8 +1,9 @@
 """qm_pin.pincasadi: Pinocchio's algorithms as CasADi Functions, built from pip wheels.
 
-Tests that need the C++ generator skip (with the reason) when no compiler or header is found,
-unless QM_PIN_REQUIRE_PINCASADI=1 (CI), where they must run.  The first one builds the
-generator (minutes, once per environment; cached).
+Tests that need the C++ generator carry the ``generator`` mark (tests/conftest.py): left out
+of a plain ``pytest`` run, run by ``pytest -m generator``.  They skip (with the reason) when no
+compiler or header is found, unless QM_PIN_REQUIRE_PINCASADI=1 (CI), where they must run.
+The first one builds the generator (minutes, once per cache).
 """
 
 from __future__ import annotations
@@ -152,6 +153,7 @@ def test_borinot_layout_controls_every_body_axis():
 
 
 # ------------------------------------------------------------------- generated Functions
+@pytest.mark.generator
 def test_functions_match_pin_on_both_vehicles():
     _require_generator()
     from qm_pin.pincasadi.validate import run
@@ -227,6 +229,7 @@ def test_fixed_root_gives_the_arm_alone(borinot_funcs):
                                pin.aba(ref, ref.createData(), q, v, tau), rtol=1e-12)
 
 
+@pytest.mark.generator
 def test_bad_inputs_are_user_errors(tmp_path):
     _require_generator()
     from qm_pin.pincasadi import pinocchio_functions
@@ -244,6 +247,7 @@ def test_bad_inputs_are_user_errors(tmp_path):
         pinocchio_functions(borinot_urdf(), root="planar")
 
 
+@pytest.mark.generator
 def test_cli_engine_pinocchio_casadi(tmp_path, capsys):
     _require_generator()
     out = tmp_path / "v.json"
@@ -252,6 +256,7 @@ def test_cli_engine_pinocchio_casadi(tmp_path, capsys):
     assert "Pinocchio-CasADi" in capsys.readouterr().out
     report = json.loads(out.read_text())
     assert report["engine"] == "pinocchio-casadi" and report["passed"]
+@pytest.mark.generator
 @pytest.mark.parametrize("g", [0.0, 3.7, 24.79])
 def test_gravity_of_the_parameters_reaches_the_generated_functions(g):
     """The generator builds its models at Pinocchio's 9.81; a parameter set's g must reach
