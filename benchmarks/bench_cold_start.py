@@ -184,6 +184,7 @@ def fd_comparison(name: str) -> list[dict]:
 
     from ocp import canonical, costs
     from ocp import gauss_newton as G
+    from ocp.stage import lq_function
     from ocp.model import hover
     from ocp.vehicles import from_files, vehicle_named
     from qm_pin.compile import EXACT_FLAGS, compiled
@@ -219,7 +220,7 @@ def fd_comparison(name: str) -> list[dict]:
                costs.knot_parameters(pb).T, -1e3 * np.ones(nu), 1e3 * np.ones(nu)]
 
         rows.append({"case": name, "forward": forward, "fd_ops": fun["fd"].n_instructions(),
-                     "gn_block_ops": G._stage_block(pb).n_instructions(),
+                     "gn_block_ops": lq_function(G._model(pb), 1 + costs.NP).n_instructions(),
                      "graph_s": t_graph, "gcc_s": t_gcc, "eval_ms": 1e3 * _per_call(lib, ins),
                      "vm_eval_ms": 1e3 * _per_call(step, ins)})
     return rows
@@ -234,7 +235,7 @@ def flags_comparison(repeats: int) -> list[dict]:
 
     from ocp import canonical, demining, solve
     from ocp import gauss_newton as G
-    from ocp.csolver import core
+    from ocp.csolver import functions as core
     from qm_pin.compile import EXACT_FLAGS
 
     variants = {"exact": EXACT_FLAGS, "gn before": ("-O2", "-march=native"),
@@ -250,7 +251,8 @@ def flags_comparison(repeats: int) -> list[dict]:
             core._CACHE.clear()
             t = time.perf_counter()
             sol = solve(pb, solver)
-            built[name] = (time.perf_counter() - t, dict(G._FUNCTIONS), dict(core._CACHE), sol)
+            built[name] = (time.perf_counter() - t, G._FUNCTIONS.items(), core._CACHE.items(),
+                           sol)
             times[name] = []
         for _ in range(repeats):
             for name in times:

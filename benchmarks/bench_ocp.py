@@ -17,7 +17,8 @@ Protocol, all in one run, interleaved per horizon N:
    valid since the two models are equal) is evaluated at each of them, and Crocoddyl is
    timed for exactly the first iteration count that passes it (its own th_stop off: it
    never stops before).  Equal accuracy therefore means the same KKT residual bound; the
-   costs' distance to the better optimum J* is printed beside it.
+   costs' distance to the better optimum J* is printed beside it.  Crocoddyl is also timed
+   with its own stopping rule (th_stop 1e-9), a second ratio.
 3. Timing: after a warm-up, the median of ``--repeats`` solves of each, both in this run,
    alternating in ``--blocks`` blocks (Crocoddyl in its own venv via
    benchmarks/crocoddyl_problem.py, single-threaded like ours unless --croc-threads).
@@ -55,6 +56,8 @@ from machine import machine  # noqa: E402  (benchmarks/machine.py)
 ACCURACY = 1e-6
 #: Crocoddyl iterations recorded to find the first one that passes our certificate.
 RECORD_ITERS = 300
+#: Crocoddyl's own stopping rule where it is timed by it (th_stop on the squared gradient).
+CROC_TH_STOP = 1e-9
 #: Cap on our iterations (the command line's default --max-iter).
 MAX_ITER = 300
 #: Threads of Crocoddyl's ShootingProblem (set from --croc-threads).
@@ -289,6 +292,12 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
             if croc_out["iterations"] != k_croc:
                 raise SystemExit(f"Crocoddyl stopped after {croc_out['iterations']} "
                                  f"iterations, not {k_croc}")
+            if ours == "gn":               # Crocoddyl with its own stopping rule too
+                own = croc.ask({"cmd": "solve", "problem": dict(cfg, th_stop=CROC_TH_STOP),
+                                "maxiter": RECORD_ITERS, "repeats": per_block,
+                                "warmup": warmup})
+                row.setdefault("times_croc_own", []).extend(own["times_s"])
+                row.update(iters_croc_own=own["iterations"], cost_croc_own=own["cost"])
             for _ in range(cli):
                 s = time_cli(pb.knots, Path(tmp))
                 row["times_cli"].append(s["solve_time_s"])
@@ -309,6 +318,8 @@ def bench_problem(croc: Croc, pb, repeats: int, warmup: int, blocks: int,
                            f"{croc_out['cost']:.7g}): each certified at its own")
     row["t_ours"] = statistics.median(row["times_ours"])
     row["t_croc"] = statistics.median(row["times_croc"])
+    if row.get("times_croc_own"):
+        row["t_croc_own"] = statistics.median(row["times_croc_own"])
     if row["times_cli"]:
         row["t_cli"] = statistics.median(row["times_cli"])
     return row
@@ -351,6 +362,24 @@ def format_rows(title: str, rows: list[dict]) -> str:
             f" {r['cost_ours']:.7g} | {r['cost_croc']:.7g} | "
             f"{r['acc_ours']:.1e} / {r['acc_croc']:.1e} | {stat} | "
             f"{r['ee_ours']:.2e} / {r['ee_croc']:.2e} |")
+    return "\n".join(lines)
+
+
+def format_own(rows: list[dict]) -> str:
+    """Ours (certificate) against Crocoddyl stopped by its own rule (th_stop)."""
+    lines = [f"\nours (KKT certificate) against Crocoddyl BoxFDDP with its own stop (th_stop "
+             f"{CROC_TH_STOP:g}), medians\n"
+             "|   N | ours (ms) | BoxFDDP own stop (ms) | ratio | iterations ours / croc |"
+             " cost ours | cost croc |\n"
+             "|----:|----------:|----------------------:|------:|:----------------------:|"
+             "----------:|----------:|"]
+    for r in rows:
+        if "t_croc_own" not in r:
+            continue
+        lines.append(f"| {r['N']:3d} | {1e3 * r['t_ours']:9.2f} | {1e3 * r['t_croc_own']:21.2f} |"
+                     f" {r['t_ours'] / r['t_croc_own']:5.2f} | {r['iters_ours']:>10d} / "
+                     f"{r['iters_croc_own']:<9d} | {r['cost_ours']:.7g} | "
+                     f"{r['cost_croc_own']:.7g} |")
     return "\n".join(lines)
 
 
@@ -426,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
             print(format_rows("canonical problem (README): median time of a solve, both "
                               "stopped by the same KKT certificate (stationarity <= 1e-6, "
                               "gaps <= 1e-8)", results["canonical"]))
+            print(format_own(results["canonical"]))
             print(format_cli(results["canonical"]))
         rows = results["canonical"]
         if rows:

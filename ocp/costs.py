@@ -19,8 +19,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .model import acceleration, hover
+from . import stage
+from .model import hover
 from .problem import Problem, Weights
+from .stage import step_function
 
 #: A knot's target parameters P_k: p* (3), sP, R* (3 x 3, row-major), sR.
 _P_POS, _P_SP, _P_ROT, _P_SR = slice(0, 3), 3, slice(4, 13), 13
@@ -41,28 +43,25 @@ def knot_parameters(pb: Problem) -> np.ndarray:
     return P
 
 
-def ee_residual(pb: Problem, q, P):
-    """r_ee(q, P): weighted end-effector position and orientation errors (12)."""
-    R_I_ee, p_ee_I = pb.vehicle.ee_pose(q)
+def ee_terms(P) -> list:
+    """The end-effector target terms of a knot: position and orientation (12 rows)."""
     R_star = ca.reshape(P[_P_ROT], 3, 3).T
-    dR = ca.vec((R_I_ee - R_star).T)
-    return ca.vertcat(P[_P_SP] * (p_ee_I - P[_P_POS]), P[_P_SR] * dR)
+    return [stage.EePosition(P[_P_SP], target=P[_P_POS]),
+            stage.EeOrientation(P[_P_SR], target=R_star)]
 
 
-def _running(pb: Problem, x, u, dt, P):
+def running_terms(pb: Problem, dt, P) -> list:
+    """The running cost terms of :func:`running_residual` (module docstring)."""
     w: Weights = pb.weights
     veh, act = pb.vehicle, pb.actuation
     u_h = ca.DM(hover(veh, act))
     f, tau = act.thrust, act.torque
-    nq = veh.nq
-    parts = [ca.sqrt(w.thrust * dt) * (u[f] - u_h[f]),
-             ca.sqrt(w.torque * dt) * (u[tau] - u_h[tau]),
-             ca.sqrt(w.velocity * dt) * x[nq:]]
+    terms = [stage.ControlRegularization(ca.sqrt(w.thrust * dt), reference=u_h[f], rows=f),
+             stage.ControlRegularization(ca.sqrt(w.torque * dt), reference=u_h[tau], rows=tau),
+             stage.Velocity(ca.sqrt(w.velocity * dt))]
     if w.acceleration > 0:
-        acc = acceleration(veh, act)(x[:nq], x[nq:], u)
-        parts.append(ca.sqrt(w.acceleration * dt) * acc)
-    parts.append(ee_residual(pb, x[:nq], P))
-    return ca.vertcat(*parts)
+        terms.append(stage.Acceleration(ca.sqrt(w.acceleration * dt)))
+    return terms + ee_terms(P)
 
 
 @lru_cache(maxsize=32)
@@ -70,14 +69,34 @@ def running_residual(pb: Problem) -> ca.Function:
     """r_run(x, u, dt, P) as an SX Function."""
     x, u = ca.SX.sym("x", pb.vehicle.nx), ca.SX.sym("u", pb.actuation.nu)
     dt, P = ca.SX.sym("dt"), ca.SX.sym("P", NP)
-    return ca.Function("r_run", [x, u, dt, P], [_running(pb, x, u, dt, P)],
-                       ["x", "u", "dt", "P"], ["r"])
+    r = stage.residual(running_terms(pb, dt, P), stage.Point(pb.vehicle, pb.actuation, x, u))
+    return ca.Function("r_run", [x, u, dt, P], [r], ["x", "u", "dt", "P"], ["r"])
 
 
 @lru_cache(maxsize=32)
 def terminal_residual(pb: Problem) -> ca.Function:
     """r_term(x, P) as an SX Function."""
-    nq = pb.vehicle.nq
     x, P = ca.SX.sym("x", pb.vehicle.nx), ca.SX.sym("P", NP)
-    r = ca.vertcat(np.sqrt(pb.weights.final_velocity) * x[nq:], ee_residual(pb, x[:nq], P))
+    terms = [stage.Velocity(np.sqrt(pb.weights.final_velocity))] + ee_terms(P)
+    r = stage.residual(terms, stage.Point(pb.vehicle, pb.actuation, x))
     return ca.Function("r_term", [x, P], [r], ["x", "P"], ["r"])
+
+
+def stage_model(pb: Problem, n_extra: int = 0, n_extra_N: int = 0,
+                **constraints) -> stage.StageModel:
+    """The objective and dynamics of ``pb`` as a :class:`ocp.stage.StageModel`.
+
+    Stage parameters p = (dt, P_k, extra (n_extra)), terminal pN = (P_N, extra (n_extra_N));
+    ``constraints``: the StageModel's constraint Functions of (x, u, p) / (x, pN) and their
+    row names.
+    """
+    x, u = ca.SX.sym("x", pb.vehicle.nx), ca.SX.sym("u", pb.actuation.nu)
+    p, pN = ca.SX.sym("p", 1 + NP + n_extra), ca.SX.sym("pN", NP + n_extra_N)
+    dt, Pk = p[0], p[1:1 + NP]
+    F = step_function(pb.vehicle, pb.actuation, pb.step)
+    fn = ca.Function
+    return stage.vehicle_model(
+        pb.vehicle, pb.actuation.nu,
+        dynamics=fn("F", [x, u, p], [F(x, u, dt)]),
+        running=fn("r", [x, u, p], [running_residual(pb)(x, u, dt, Pk)]),
+        terminal=fn("rN", [x, pN], [terminal_residual(pb)(x, pN[:NP])]), **constraints)

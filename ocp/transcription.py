@@ -18,16 +18,15 @@ asked.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from . import costs
-from .lie import BASE_NQ
 from .model import discrete_step, hover, ode
 from .problem import OcpError, Problem
+from .stage import PATH_KINDS, path_bound, path_row
 
 TRANSCRIPTIONS = ("shooting", "collocation")
 _COLLOCATION_DEGREE = 3
@@ -110,19 +109,17 @@ def _x_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
     return lb, ub
 
 
+def path_kinds(pb: Problem) -> tuple[str, ...]:
+    """The path kinds of :data:`ocp.stage.PATH_KINDS` whose bound ``pb`` sets."""
+    return tuple(k for k in PATH_KINDS if getattr(pb.bounds, k) is not None)
+
+
 def path_constraints(pb: Problem, x) -> list:
-    """Inequalities g(x) >= 0 at one knot: tilt, body floor, end-effector floor."""
-    b = pb.bounds
-    out = []
-    if b.tilt_max is not None:
-        quat = x[3:BASE_NQ]         # R_IB[2, 2] = 1 - 2 (qx^2 + qy^2)
-        out.append(1 - 2 * (quat[0] ** 2 + quat[1] ** 2) - math.cos(b.tilt_max))
-    if b.body_floor is not None:
-        out.append(x[2] - b.body_floor)
-    if b.ee_floor is not None:
-        p_ee_I = pb.vehicle.ee_position(x[:pb.vehicle.nq])
-        out.append(p_ee_I[2] - b.ee_floor)
-    return out
+    """Inequalities g(x) >= 0 at one knot: tilt, body floor, end-effector floor
+    (the rows of :func:`ocp.stage.path_rows` at ``pb``'s bounds, g = -c)."""
+    kinds = path_kinds(pb)
+    b = [path_bound(k, getattr(pb.bounds, k)) for k in kinds]
+    return [path_row(pb.vehicle, k, x) - b[j] for j, k in enumerate(kinds)]
 
 
 def _check_start(pb: Problem) -> None:

@@ -125,9 +125,17 @@ class Vehicle:
         """q (+) dq (SE(3) base, Euclidean joints): :func:`ocp.lie.integrate`."""
         return lie.integrate(q, dq)
 
+    def difference(self, q0, q1):
+        """q1 (-) q0, the inverse of :meth:`integrate`: :func:`ocp.lie.difference`."""
+        return lie.difference(q0, q1)
+
     def retract(self, x, dx):
         """x (+) dx on the state (q, v) with dx in the tangent space (ndx)."""
         return ca.vertcat(lie.integrate(x[:self.nq], dx[:self.nv]), x[self.nq:] + dx[self.nv:])
+
+    def state_difference(self, x, y):
+        """y (-) x on the state (q, v): the inverse of :meth:`retract` (ndx)."""
+        return ca.vertcat(lie.difference(x[:self.nq], y[:self.nq]), y[self.nq:] - x[self.nq:])
 
     def tangent_map(self, x):
         """ndx x nx first-order map of an ambient state change to the tangent at x."""

@@ -38,16 +38,13 @@ BUILD_WAIT_S = 300.0
 def cache(tmp_path, monkeypatch):
     """A new, empty cache folder, and the optimisers' in-memory Functions forgotten before
     and after: those of another folder (an earlier test's) would hide what this one holds."""
-    from ocp import gauss_newton as G
-    from ocp.csolver import core as csolver_core
+    from ocp.memo import forget_all
 
     folder = tmp_path / "cache"
     monkeypatch.setenv("QM_PIN_CACHE_DIR", str(folder))
-    G._FUNCTIONS.clear()
-    csolver_core._CACHE.clear()
+    forget_all()
     yield folder
-    G._FUNCTIONS.clear()
-    csolver_core._CACHE.clear()
+    forget_all()
 
 
 def _function(name: str = "mb_check", n: int = 6) -> ca.Function:

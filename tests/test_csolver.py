@@ -16,8 +16,6 @@ from ocp import canonical, demining, solve
 from ocp.csolver import (TOL_COMPLEMENTARITY, TOL_FEASIBILITY, TOL_STATIONARITY,
                          CsolverError, solve_csolver)
 from ocp.csolver.adapter import control_bounds
-from ocp.csolver.manifold import difference
-from ocp.lie import integrate
 from ocp.model import NQ, thrust_map
 from qm_pin.robot import load_robot
 
@@ -49,9 +47,11 @@ def _replay_pinocchio(pb, U):
 
 
 def test_difference_inverts_the_retraction():
+    from ocp.vehicle import Vehicle
+
+    veh = Vehicle.from_params()
     x, d = ca.SX.sym("x", 17), ca.SX.sym("d", 16)
-    f = ca.Function("f", [x, d], [difference(NQ, x, ca.vertcat(integrate(x[:NQ], d[:8]),
-                                                                  x[NQ:] + d[8:]))])
+    f = ca.Function("f", [x, d], [veh.state_difference(x, veh.retract(x, d))])
     rng = np.random.default_rng(3)
     for scale in (1e-9, 1e-3, 0.5):
         quat = rng.normal(size=4)
@@ -142,13 +142,14 @@ def test_keep_out_sphere_on_the_end_effector_is_respected():
 
 def test_core_is_vehicle_agnostic_double_integrator_matches_ipopt():
     """The core on a model of its own (1-D double integrator, force box active)."""
-    from ocp.csolver.core import StageOcp, solve as core_solve
+    from ocp.csolver.core import solve as core_solve
+    from ocp.stage import StageModel
 
     x, y, u, p = ca.SX.sym("x", 2), ca.SX.sym("y", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
     dx, pN = ca.SX.sym("dx", 2), ca.SX.sym("pN", 1)
     dt, N, u_max = 0.1, 30, 0.6
     F = ca.vertcat(x[0] + dt * x[1] + 0.5 * dt * dt * u[0], x[1] + dt * u[0])
-    ocp = StageOcp(
+    ocp = StageModel(
         nx=2, ndx=2, nu=1,
         dynamics=ca.Function("F", [x, u, p], [F]),
         integrate=ca.Function("i", [x, dx], [x + dx]),

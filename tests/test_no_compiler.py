@@ -94,9 +94,9 @@ def test_numpy_riccati_reports_the_same_indefinite_stage():
 @needs_cc
 @pytest.mark.parametrize("m", [1, 9])
 def test_numpy_condensing_and_costates_equal_csolver_c(m):
-    from ocp.csolver.core import _clib
+    from ocp.csolver.functions import clib
 
-    lib = _clib()
+    lib = clib()
     rng = np.random.default_rng(m)
     N, nx, nu = 20, 16, 6
     L = stage_length(nx, nu)

@@ -1,11 +1,10 @@
-"""An :class:`ocp.problem.Problem` as a :class:`ocp.csolver.core.StageOcp` (thin adapter).
+"""An :class:`ocp.problem.Problem` as a :class:`ocp.stage.StageModel` (thin adapter).
 
 Any vehicle: every size, slice and frame comes from ``pb.vehicle`` (:mod:`ocp.vehicle`) and
 ``pb.actuation`` (:mod:`ocp.actuation`).  Everything physical comes from the ocp modules
-(one home each): the step of :func:`ocp.model.discrete_step`, the retraction of
-:meth:`ocp.vehicle.Vehicle.retract` and its inverse (:mod:`ocp.csolver.manifold`), the
-least-squares residuals of :mod:`ocp.costs`, the path inequalities of
-:func:`ocp.transcription.path_constraints` (g >= 0, passed as c = -g <= 0).  Added here:
+(one home each): the objective and dynamics of :func:`ocp.costs.stage_model` (the step of
+:func:`ocp.stage.step_function`, the retraction of :meth:`ocp.vehicle.Vehicle.retract` and
+its inverse), the path rows of :func:`ocp.stage.path_rows` (c <= 0).  Added here:
 
 * control box rows ``u - u_max <= 0``, ``u_min - u <= 0`` (per thruster and joint, the
   limits of :meth:`ocp.problem.Problem.control_bounds`);
@@ -20,18 +19,19 @@ code depends only on the model, the weights, the step and which bounds are on.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from .. import costs
-from ..model import discrete_step, hover
+from ..memo import BoundedCache
+from ..model import hover
 from ..problem import OcpError, Problem
 from ..results import Solution
-from ..transcription import path_constraints
-from . import core, manifold
+from ..stage import PATH_KINDS, StageModel, path_bound, path_rows
+from ..transcription import path_constraints, path_kinds
+from . import core
 
 SOLVER_NAME = "csolver"
 
@@ -41,12 +41,8 @@ def control_bounds(pb: Problem) -> tuple[np.ndarray, np.ndarray]:
     return pb.control_bounds()
 
 
-_PATH_NAMES = ("tilt_max", "body_floor", "ee_floor")
-
-
 def _path_on(pb: Problem) -> list[str]:
-    b = pb.bounds
-    return [n for n in _PATH_NAMES if getattr(b, n) is not None]
+    return list(path_kinds(pb))
 
 
 def _joint_rows(pb: Problem) -> list[tuple[str, int, int]]:
@@ -63,20 +59,17 @@ def _joint_rows(pb: Problem) -> list[tuple[str, int, int]]:
 def bound_values(pb: Problem) -> np.ndarray:
     """The bound parameters of a knot: path bounds (cos tilt_max, floors), joint limits."""
     b = pb.bounds
-    vals = [math.cos(b.tilt_max) if n == "tilt_max" else getattr(b, n) for n in _path_on(pb)]
+    vals = [path_bound(n, getattr(b, n)) for n in _path_on(pb)]
     for _, i, sign in _joint_rows(pb):
         vals.append(b.joint_max[i] if sign > 0 else b.joint_min[i])
     return np.asarray(vals, dtype=float)
 
 
 def _state_rows(pb: Problem, x, beta) -> tuple[list, list[str]]:
-    """c(x) <= 0 rows of a knot: path bounds and joint limits; beta = bound_values(pb) as
-    symbols.  The formulas are transcription.path_constraints' g = row(x) - b0 at pb's own
-    bound b0: c = (beta - b0) - g = beta - row(x) holds for any beta, so the compiled code
-    serves every bound value."""
-    b0 = bound_values(pb)
+    """c(x) <= 0 rows of a knot: path bounds (:func:`ocp.stage.path_rows`) and joint limits;
+    beta = bound_values(pb) as symbols, so the compiled code serves every bound value."""
     names = _path_on(pb)
-    rows = [(beta[j] - b0[j]) - g for j, g in enumerate(path_constraints(pb, x))]
+    rows = path_rows(pb.vehicle, names, x, beta)
     joint_q = x[pb.vehicle.joint_q]
     for j, (name, i, sign) in enumerate(_joint_rows(pb), start=len(names)):
         rows.append(sign * (joint_q[i] - beta[j]))
@@ -122,36 +115,29 @@ def _keep_out_rows(pb: Problem, x, keep_out: tuple[KeepOut, ...]) -> tuple[list,
 def _structure_key(pb: Problem, hard_target: bool, keep_out: tuple = ()) -> str:
     """What the compiled code depends on: not the targets, x0 or the bound values."""
     b = pb.bounds
-    on = tuple(n for n in ("joint_min", "joint_max", *_PATH_NAMES) if getattr(b, n) is not None)
+    on = tuple(n for n in ("joint_min", "joint_max", *PATH_KINDS) if getattr(b, n) is not None)
     return repr((pb.vehicle.key, pb.actuation.layout, pb.actuation.n_joints, pb.weights,
                  pb.step, pb.stationary_final, hard_target, on, keep_out))
 
 
-_STAGE_OCPS: dict[str, core.StageOcp] = {}
+_STAGE_OCPS: BoundedCache[StageModel] = BoundedCache(16)
 
 
 def _stage_ocp(key: str, pb: Problem, hard_target: bool,
-               keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
-    """One StageOcp per structure key (targets, x0 and bound values are parameters)."""
-    if key not in _STAGE_OCPS:
-        if len(_STAGE_OCPS) >= 16:
-            _STAGE_OCPS.pop(next(iter(_STAGE_OCPS)))
-        _STAGE_OCPS[key] = _build_stage_ocp(pb, hard_target, keep_out)
-    return _STAGE_OCPS[key]
+               keep_out: tuple[KeepOut, ...] = ()) -> StageModel:
+    """One StageModel per structure key (targets, x0 and bound values are parameters)."""
+    return _STAGE_OCPS.get_or_build(key, lambda: _build_stage_ocp(pb, hard_target, keep_out))
 
 
 def _build_stage_ocp(pb: Problem, hard_target: bool,
-                     keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
+                     keep_out: tuple[KeepOut, ...] = ()) -> StageModel:
     veh, act = pb.vehicle, pb.actuation
-    NX, NDX, NU, NQ = veh.nx, veh.ndx, act.nu, veh.nq
-    x, y, u = ca.SX.sym("x", NX), ca.SX.sym("y", NX), ca.SX.sym("u", NU)
-    dx = ca.SX.sym("dx", NDX)
+    NX, NU, NQ = veh.nx, act.nu, veh.nq
+    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
     nb = bound_values(pb).size
     # p = (dt, P_k, u_min, u_max, bounds); pN = (P_N, bounds)
     p, pN = ca.SX.sym("p", 1 + costs.NP + 2 * NU + nb), ca.SX.sym("pN", costs.NP + nb)
-    dt, Pk = p[0], p[1:1 + costs.NP]
     lb, ub = p[1 + costs.NP:1 + costs.NP + NU], p[1 + costs.NP + NU:1 + costs.NP + 2 * NU]
-    F = discrete_step(veh, act, pb.step)
     srows, snames = _state_rows(pb, x, p[1 + costs.NP + 2 * NU:])
     trows, _ = _state_rows(pb, x, pN[costs.NP:])
     krows, knames = _keep_out_rows(pb, x, keep_out)
@@ -170,13 +156,8 @@ def _build_stage_ocp(pb: Problem, hard_target: bool,
         eq.append(veh.ee_position(x[:NQ]) - pN[0:3])
         eq_names += [f"hard_target {a}" for a in "xyz"]
     fn = ca.Function
-    return core.StageOcp(
-        nx=NX, ndx=NDX, nu=NU,
-        dynamics=fn("F", [x, u, p], [F(x, u, dt)]),
-        integrate=fn("integrate", [x, dx], [veh.retract(x, dx)]),
-        difference=fn("difference", [x, y], [manifold.difference(NQ, x, y)]),
-        running=fn("r", [x, u, p], [costs.running_residual(pb)(x, u, dt, Pk)]),
-        terminal=fn("rN", [x, pN], [costs.terminal_residual(pb)(x, pN[:costs.NP])]),
+    return costs.stage_model(
+        pb, 2 * NU + nb, nb,
         path_ineq=fn("c", [x, u, p], [c_path]),
         terminal_ineq=None if c_term is None else fn("cN", [x, pN], [c_term]),
         terminal_eq=fn("eN", [x, pN], [ca.vertcat(*eq)]) if eq else None,
@@ -185,8 +166,8 @@ def _build_stage_ocp(pb: Problem, hard_target: bool,
 
 
 def stage_ocp(pb: Problem, hard_target: bool = False,
-              keep_out: tuple[KeepOut, ...] = ()) -> core.StageOcp:
-    """The :class:`StageOcp` of ``pb`` (cached by structure: targets are parameters)."""
+              keep_out: tuple[KeepOut, ...] = ()) -> StageModel:
+    """The :class:`ocp.stage.StageModel` of ``pb`` (cached by structure: targets are parameters)."""
     keep_out = tuple(keep_out)
     return _stage_ocp(_structure_key(pb, hard_target, keep_out), pb, hard_target, keep_out)
 

@@ -22,7 +22,10 @@ formulas of :func:`ocp.transcription.path_constraints`) in a relaxed logarithmic
 still has a well-defined cost whose gradient pushes it back).  Its Gauss-Newton Hessian is
 B''(z) grad z grad z^T (positive semi-definite), its gradient B'(z) grad z.
 
-F is the vehicle's step (semi-implicit Euler or RK4, as :mod:`ocp.model`) with a constant
+Every part is a term of the stage layer (:mod:`ocp.stage`: state, control and end-effector
+tracking, the barrier) and the LQ data are the layer's (:func:`ocp.stage.lq_function`, gap
+through the difference of :mod:`ocp.lie`).
+F is the vehicle's step (:func:`ocp.stage.step_function`) with a constant
 generalised-force disturbance d = (f_I (3, in I), m_B (3, in B), tau_j (n_j)) added to the
 actuation: ``a = fd(q, v, S u + [R_IB^T f_I, m_B, tau_j])``.  d is the estimate of
 :mod:`ocp.mpc.estimator` (offset-free tracking).
@@ -34,31 +37,26 @@ compiled code depends on the vehicle, the step, N and which inequality kinds are
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import casadi as ca
 
 from qm_pin.sim.layout import Layout
 
-from .. import lie
+from .. import stage as S
 from ..actuation import ThrusterActuation
 from ..problem import Problem
-from ..riccati import stage_length
-from ..transcription import path_constraints
+from ..stage import PATH_KINDS, barrier, disturbance_size, generalized_disturbance, state_error
 from ..vehicle import Vehicle
 
-#: Inequality kinds of the MPC (state rows in the formulas of path_constraints).
-PATH_KINDS = ("tilt_max", "body_floor", "ee_floor")
+__all__ = ["PATH_KINDS", "SCALE", "MpcStructure", "barrier", "disturbance_size",
+           "ee_function", "evaluate_function", "generalized_disturbance", "global_layout",
+           "mass_matrix_function", "ref_layout", "retract_function", "rows_function",
+           "stage_model", "state_error", "step_function"]
 #: Row scales s_i of the barrier (units of g_i): N for thrust, N m for torque, cos(tilt)
 #: for tilt, m for the floors.
 SCALE = {"thrust": 1.0, "torque": 0.5, "tilt_max": 0.1, "body_floor": 0.05,
          "ee_floor": 0.01}
-
-
-def disturbance_size(vehicle: Vehicle) -> int:
-    """Length of d: force in I (3), moment in B (3), one torque per joint."""
-    return vehicle.nv
 
 
 def ref_layout(vehicle: Vehicle, act: ThrusterActuation) -> Layout:
@@ -79,82 +77,18 @@ def global_layout(vehicle: Vehicle, act: ThrusterActuation, kinds: tuple[str, ..
         ("beta", len(kinds)), ("mu", 1), ("delta", 1)))
 
 
-def generalized_disturbance(vehicle: Vehicle, q, d):
-    """d = (f_I, m_B, tau_j) as a generalised force in Pinocchio's coordinates (nv)."""
-    R_IB = lie.quat_to_R(q[3:lie.BASE_NQ])
-    return ca.vertcat(ca.mtimes(R_IB.T, d[0:3]), d[3:vehicle.nv])
-
-
-def _acceleration(vehicle: Vehicle, act: ThrusterActuation, q, v, u, d):
-    tau = ca.mtimes(ca.DM(act.matrix), u) + generalized_disturbance(vehicle, q, d)
-    return vehicle.fd(q, v, tau)
-
-
 def step_function(vehicle: Vehicle, act: ThrusterActuation, step: str,
                   substeps: int = 1) -> ca.Function:
-    """F(x, u, d, dt) -> x+: ``substeps`` steps of dt / substeps of the schemes of
-    :mod:`ocp.model`, with the disturbance d."""
-    nq = vehicle.nq
-    x, u = ca.SX.sym("x", vehicle.nx), ca.SX.sym("u", act.nu)
-    d, dt = ca.SX.sym("d", disturbance_size(vehicle)), ca.SX.sym("dt")
-
-    def ode(xs):
-        q, v = xs[:nq], xs[nq:]
-        return ca.vertcat(vehicle.configuration_rate(q, v),
-                          _acceleration(vehicle, act, q, v, u, d))
-
-    if step == "euler":        # semi-implicit, as ocp.model._euler
-        q, v = x[:nq], x[nq:]
-        v_next = v + _acceleration(vehicle, act, q, v, u, d) * dt
-        x_next = ca.vertcat(vehicle.integrate(q, v_next * dt), v_next)
-    else:                      # classical RK4 on the ambient ODE, as ocp.model._rk4
-        k1 = ode(x)
-        k2 = ode(x + dt / 2 * k1)
-        k3 = ode(x + dt / 2 * k2)
-        k4 = ode(x + dt * k3)
-        xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        x_next = ca.vertcat(lie.normalize(xn[:nq]), xn[nq:])
-    one = ca.Function(f"mpc_F1_{step}", [x, u, d, dt], [x_next])
-    xs = x
-    for _ in range(substeps):
-        xs = one(xs, u, d, dt / substeps)
-    return ca.Function(f"mpc_F_{step}", [x, u, d, dt], [xs], ["x", "u", "d", "dt"],
-                       ["x_next"])
-
-
-def state_error(vehicle: Vehicle, x, x_ref):
-    """e(x, x_ref) (ndx): position (I), attitude vee(R_r^T R - R^T R_r)/2, joints, v."""
-    nq = vehicle.nq
-    R = lie.quat_to_R(x[3:7])
-    R_r = lie.quat_to_R(x_ref[3:7])
-    E = ca.mtimes(R_r.T, R) - ca.mtimes(R.T, R_r)
-    e_R = 0.5 * ca.vertcat(E[2, 1], E[0, 2], E[1, 0])
-    return ca.vertcat(x[0:3] - x_ref[0:3], e_R, x[7:nq] - x_ref[7:nq], x[nq:] - x_ref[nq:])
-
-
-def barrier(z, mu, delta):
-    """(B, B', B'') of the relaxed log barrier at z (see module docstring)."""
-    inside = z >= delta
-    zs = ca.fmax(z, delta)
-    B = ca.if_else(inside, -mu * ca.log(zs),
-                   mu * (((z - 2 * delta) / delta) ** 2 - 1) / 2 - mu * ca.log(delta))
-    dB = ca.if_else(inside, -mu / zs, mu * (z - 2 * delta) / delta ** 2)
-    ddB = ca.if_else(inside, mu / zs ** 2, mu / delta ** 2)
-    return B, dB, ddB
+    """F(x, u, d, dt) -> x+: ``substeps`` steps of dt / substeps of the one step of
+    :func:`ocp.stage.step_function`, with the disturbance d."""
+    return S.step_function(vehicle, act, step, True, substeps)
 
 
 def _state_rows(pb: Problem, kinds: tuple[str, ...], x, beta):
-    """Scaled g_i(x) / s_i of the path kinds with bound values beta (parameters): the rows of
-    path_constraints at pb's own bounds, shifted to beta (as ocp.csolver.adapter does)."""
-    from dataclasses import replace
-
-    b = replace(pb.bounds, tilt_max=pb.bounds.tilt_max or 1.0,
-                body_floor=pb.bounds.body_floor or 0.0, ee_floor=pb.bounds.ee_floor or 0.0)
-    full = pb.with_(bounds=b)
-    g_all = dict(zip(PATH_KINDS, path_constraints(full, x)))
-    b0 = {"tilt_max": math.cos(b.tilt_max), "body_floor": b.body_floor,
-          "ee_floor": b.ee_floor}
-    return [(g_all[k] + b0[k] - beta[j]) / SCALE[k] for j, k in enumerate(kinds)]
+    """Scaled g_i(x) / s_i >= 0 of the path kinds with bound values beta (parameters): the
+    rows of :func:`ocp.stage.path_rows` (c = -g)."""
+    c = S.path_rows(pb.vehicle, kinds, x, beta)
+    return [-c[j] / SCALE[k] for j, k in enumerate(kinds)]
 
 
 @dataclass(frozen=True)
@@ -183,92 +117,54 @@ class MpcStructure:
                      self.kinds, self.substeps, self.fine_knots))
 
 
-def _stage_terms(st: MpcStructure, x, u, r, G, terminal: bool):
-    """(residual, barrier rows) of one knot."""
+def _terms(st: MpcStructure, x, u, r, G, terminal: bool) -> tuple[list, list]:
+    """(cost terms, barrier rows) of one knot: the tracking residuals of the module
+    docstring and the scaled inequality rows of the relaxed log barrier."""
     pb = st.problem
     veh, act = pb.vehicle, pb.actuation
     RL, GL = ref_layout(veh, act), global_layout(veh, act, st.kinds)
     x_ref, u_ref, ee_ref = RL.part(r, "x"), RL.part(r, "u"), RL.part(r, "ee")
     sc = ca.vertcat(*([ca.sqrt(RL.part(r, "scale"))] * veh.nv), ca.DM.ones(veh.nv))
-    e = sc * state_error(veh, x, x_ref)
-    p_ee = veh.ee_position(x[:veh.nq])
-    if terminal:
-        res = ca.vertcat(ca.sqrt(GL.part(G, "w_x_N")) * e,
-                         ca.sqrt(GL.part(G, "w_ee_N") * RL.part(r, "ee_factor"))
-                         * (p_ee - ee_ref))
-    else:
-        res = ca.vertcat(ca.sqrt(GL.part(G, "w_x")) * e,
-                         ca.sqrt(GL.part(G, "w_u") * RL.part(r, "scale")) * (u - u_ref),
-                         ca.sqrt(GL.part(G, "w_ee") * RL.part(r, "ee_factor"))
-                         * (p_ee - ee_ref))
+    suffix = "_N" if terminal else ""
+    terms = [S.StateTracking(ca.sqrt(GL.part(G, "w_x" + suffix)), reference=x_ref,
+                             row_scale=sc)]
+    if not terminal:
+        terms.append(S.ControlRegularization(ca.sqrt(GL.part(G, "w_u") * RL.part(r, "scale")),
+                                             reference=u_ref))
+    terms.append(S.EePosition(ca.sqrt(GL.part(G, "w_ee" + suffix) * RL.part(r, "ee_factor")),
+                              target=ee_ref))
     rows = _state_rows(pb, st.kinds, x, GL.part(G, "beta"))
     if not terminal:
         lo, hi = GL.part(G, "u_min"), GL.part(G, "u_max")
         for j in range(act.nu):
             s = SCALE["thrust"] if j < act.n_thrusters else SCALE["torque"]
             rows += [(u[j] - lo[j]) / s, (hi[j] - u[j]) / s]
-    return res, rows
+    return terms, rows
 
 
-def _lq(st: MpcStructure, x, u, r, G, dx, du, terminal: bool):
-    """GN cost model of one knot in the tangent space: (H, g, l) over z = (dx, du)."""
-    veh = st.problem.vehicle
-    GL = global_layout(veh, st.problem.actuation, st.kinds)
-    xp = veh.retract(x, dx)
-    z = ca.vertcat(dx, du) if not terminal else dx
-    zero = ca.DM.zeros(z.shape[0])
-    res, rows = _stage_terms(st, xp, u + du if not terminal else u, r, G, terminal)
-    J = ca.substitute(ca.jacobian(res, z), z, zero)
-    r0 = ca.substitute(res, z, zero)
-    H = 2 * ca.mtimes(J.T, J)
-    g = 2 * ca.mtimes(J.T, r0)
-    l = ca.sumsqr(r0)
-    mu, delta = GL.part(G, "mu"), GL.part(G, "delta")
-    for row in rows:
-        gz = ca.substitute(ca.jacobian(row, z), z, zero)
-        B, dB, ddB = barrier(ca.substitute(row, z, zero), mu, delta)
-        H += ddB * ca.mtimes(gz.T, gz)
-        g += dB * gz.T
-        l += B
-    return H, g, l
-
-
-def stage_block(st: MpcStructure, step: str | None = None) -> ca.Function:
-    """(x, u, x_next, r, G) -> one riccati.c stage block [A, B, f, Q, S, R, qx, qu, l]."""
+def stage_model(st: MpcStructure, step: str | None = None) -> S.StageModel:
+    """The MPC's stages on the layer: p = (r_k, G), p_N = (r_N, G); dynamics with the
+    disturbance d of G, tracking terms and the relaxed log barrier (module docstring)."""
     pb = st.problem
     veh, act = pb.vehicle, pb.actuation
-    NX, NU, NDX = veh.nx, act.nu, veh.ndx
     RL, GL = ref_layout(veh, act), global_layout(veh, act, st.kinds)
-    x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("xn", NX)
-    r, G = ca.SX.sym("r", RL.size), ca.SX.sym("G", GL.size)
-    dx, du = ca.SX.sym("dx", NDX), ca.SX.sym("du", NU)
+    x, u = ca.SX.sym("x", veh.nx), ca.SX.sym("u", act.nu)
+    p = ca.SX.sym("p", RL.size + GL.size)
+    r, G = p[:RL.size], p[RL.size:]
     F = step_function(veh, act, step or st.step, st.substeps)
-    d, dt = GL.part(G, "d"), GL.part(G, "dt")
-    Fp = F(veh.retract(x, dx), u + du, d, dt)
-    F0 = F(x, u, d, dt)
-    T_F = veh.tangent_map(F0)
-    zero = ca.DM.zeros(NDX + NU)
-    dz = ca.vertcat(dx, du)
-    A = ca.mtimes(T_F, ca.substitute(ca.jacobian(Fp, dx), dz, zero))
-    B = ca.mtimes(T_F, ca.substitute(ca.jacobian(Fp, du), dz, zero))
-    f = ca.mtimes(veh.tangent_map(xn), F0 - xn)
-    H, g, l = _lq(st, x, u, r, G, dx, du, terminal=False)
-    Q, S, R = H[:NDX, :NDX], H[NDX:, :NDX], H[NDX:, NDX:]
-    block = ca.vertcat(ca.vec(A), ca.vec(B), f, ca.vec(Q), ca.vec(S), ca.vec(R),
-                       g[:NDX], g[NDX:], l)
-    assert block.shape[0] == stage_length(NDX, NU)
-    return ca.Function("mpc_block", [x, u, xn, r, G], [ca.densify(ca.cse(block))])
-
-
-def terminal_block(st: MpcStructure) -> ca.Function:
-    """(x, r, G) -> [P_N, p_N, l_N]."""
-    pb = st.problem
-    veh, act = pb.vehicle, pb.actuation
-    RL, GL = ref_layout(veh, act), global_layout(veh, act, st.kinds)
-    x, r, G = ca.SX.sym("x", veh.nx), ca.SX.sym("r", RL.size), ca.SX.sym("G", GL.size)
-    dx = ca.SX.sym("dx", veh.ndx)
-    H, g, l = _lq(st, x, ca.DM.zeros(act.nu), r, G, dx, None, terminal=True)
-    return ca.Function("mpc_term", [x, r, G], [ca.densify(ca.vertcat(ca.vec(H), g, l))])
+    mu, delta = GL.part(G, "mu"), GL.part(G, "delta")
+    fn = ca.Function
+    out = {}
+    for terminal in (False, True):
+        terms, rows = _terms(st, x, u, r, G, terminal)
+        pt = S.Point(veh, act, x, None if terminal else u)
+        args = [x, p] if terminal else [x, u, p]
+        out[terminal] = (fn("r", args, [S.residual(terms, pt)]),
+                         fn("z", args, [ca.vertcat(*rows), mu, delta]) if rows else None)
+    return S.vehicle_model(
+        veh, act.nu, dynamics=fn("F", [x, u, p], [F(x, u, GL.part(G, "d"), GL.part(G, "dt"))]),
+        running=out[False][0], terminal=out[True][0], barrier=out[False][1],
+        terminal_barrier=out[True][1])
 
 
 def evaluate_function(st: MpcStructure) -> ca.Function:
@@ -279,13 +175,15 @@ def evaluate_function(st: MpcStructure) -> ca.Function:
     RL, GL = ref_layout(veh, act), global_layout(veh, act, st.kinds)
     X, U = ca.MX.sym("X", veh.nx, N + 1), ca.MX.sym("U", act.nu, N)
     R, G = ca.MX.sym("R", RL.size, N + 1), ca.MX.sym("G", GL.size)
+    n_p = RL.size + GL.size
     parts, k = [], 0
     for step, n in st.split():
-        parts.append(stage_block(st, step).map(n)(X[:, k:k + n], U[:, k:k + n],
-                                                  X[:, k + 1:k + n + 1], R[:, k:k + n], G))
+        lq = S.lq_function(stage_model(st, step), n_p)
+        parts.append(lq.map(n)(X[:, k:k + n], U[:, k:k + n], X[:, k + 1:k + n + 1],
+                               ca.vertcat(R[:, k:k + n], ca.repmat(G, 1, n))))
         k += n
     stage = ca.horzcat(*parts)
-    term = terminal_block(st)(X[:, N], R[:, N], G)
+    term = S.terminal_lq_function(stage_model(st), n_p)(X[:, N], ca.vertcat(R[:, N], G))
     return ca.Function("mpc_eval", [X, U, R, G], [ca.densify(stage), ca.densify(term)],
                        ["X", "U", "R", "G"], ["stage", "term"])
 
