@@ -11,13 +11,12 @@ the layer (:func:`ocp.costs.stage_model`, :func:`ocp.stage.lq_function`)
 Gauss-Newton model (Hessian 2 J_r^T J_r, no second derivatives of the dynamics).  Near a
 solution (``hessian='auto'``: after a full step with gaps below 1e-4 and a relative cost
 change below 10 %) the Hessian of each accepted point is the Lagrangian one instead: the
-exact cost Hessian plus the curvature of the gaps' velocity rows weighted by the costates pi
-of that same point (the configuration rows' curvature, O(dt^2) in q+ = q (+) v+ dt, is left
-out: on the canonical problem with it the stage code has 71k instructions instead of 27k
-(Gauss-Newton's: 17k) for 15 iterations instead of 19).  Gauss-
-Newton's linear tail becomes a Newton-rate finish; where that Hessian's Q_uu is not positive
-definite the Gauss-Newton data of the point serve, and a failed line search goes back to
-Gauss-Newton.  The resulting LQ problem is solved exactly by the backward Riccati recursion
+exact cost Hessian plus the curvature of the gaps weighted by the costates pi of that same
+point (the data are evaluated a second time there, once pi is known), so that Gauss-Newton's
+linear tail becomes a Newton-rate finish.  Where that Hessian's Q_uu is not positive definite
+the Gauss-Newton data of the point serve; a failed line search, or _NEWTON_PATIENCE such
+iterations without the certificate, go back to Gauss-Newton.  The LQ problem is solved
+exactly by the backward Riccati recursion
 
     Q_xx = Q + A'PA,  Q_ux = S + B'PA,  Q_uu = R + B'PB + mu I,  h = p + P f,
     K = -Q_uu^-1 Q_ux,  k = -Q_uu^-1 (q_u + B'h),
@@ -95,6 +94,9 @@ HESSIANS = ("auto", "gauss_newton", "lagrangian")
 _SWITCH_FEASIBILITY = 1e-4
 #: ... and a relative cost change below this.
 _SWITCH_DECREASE = 0.1
+#: Lagrangian-Hessian iterations without a certificate after which 'auto' goes back to
+#: Gauss-Newton (a safeguard: the canonical problem needs 7 at N = 50, 8 at N = 10).
+_NEWTON_PATIENCE = 30
 #: Values of ``compile_c``: compiled (built now if needed), the virtual machine, or compiled
 #: when the library is there and the virtual machine until then (module docstring).
 COMPILE_MODES = (True, False, "background")
@@ -122,7 +124,7 @@ def _step_branch(pb: Problem, hessian: str) -> ca.Function:
     Un = ca.fmin(ca.fmax(U + alpha * dU, ca.repmat(lb, 1, N)), ca.repmat(ub, 1, N))
     model = _model(pb)
     p = ca.vertcat(ca.repmat(dt, 1, N), P[:, :N])
-    lq = lq_function(model, 1 + costs.NP, hessian, slice(veh.nv, NDX))   # velocity rows
+    lq = lq_function(model, 1 + costs.NP, hessian)
     lq_N = terminal_lq_function(model, costs.NP, hessian)
     if hessian == "lagrangian":
         none, one = ca.MX(0, N), ca.MX.ones(1, N)
@@ -272,9 +274,9 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
         raise TypeError("solve_gn has one stopping rule (the KKT certificate, "
                         "ocp.certificate.TOL_*); it takes no 'tol'")
     _check_supported(pb)
-    fns = fns or gn_functions(pb, compile_c)
     if hessian not in HESSIANS:
         raise OcpError(f"hessian must be one of {', '.join(HESSIANS)}, not {hessian!r}")
+    fns = fns or gn_functions(pb, compile_c)
     it_state = _Iterate(pb, fns, mu)      # loads riccati.c (compiled once, cached)
     it_state.newton = hessian == "lagrangian"
     t0 = time.perf_counter()
@@ -288,7 +290,7 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
     history: list[float] = []
     stat_history: list[float] = []
     status, it = "max_iter", 0
-    J_prev = it_state.J
+    J_prev, newton_its = it_state.J, 0
     while True:
         if it_state.kkt.ok():
             status = "converged"
@@ -313,6 +315,10 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
         stat_history.append(it_state.kkt.stationarity)
         if hessian == "auto" and not it_state.newton and _near(it_state, alpha, J_prev):
             it_state.newton = True        # Gauss-Newton's linear tail: Newton from here
+        newton_its += it_state.newton
+        if hessian == "auto" and newton_its >= _NEWTON_PATIENCE and not it_state.kkt.ok():
+            it_state.gauss_newton_again()
+            hessian = "gauss_newton"
         J_prev = it_state.J
     elapsed = time.perf_counter() - t0
     if _touches_bounds(it_state.U, it_state.bounds):
