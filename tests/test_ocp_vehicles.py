@@ -250,7 +250,7 @@ def test_cli_track_needs_the_paper_vehicle(capsys):
 # --------------------------------------------------------------------- Borinot
 def test_borinot_via_point_and_orientation_same_optimum_with_gn_and_ipopt():
     """Borinot (six rotors, layout thrust limits): a via-point and the final end-effector
-    orientation of the start; gn and IPOPT reach the same optimum (measured 2e-15 relative).
+    orientation of the start; gn and IPOPT reach the same optimum (measured 1.2e-10 relative).
     A body floor is IPOPT's only (gn has no state constraints): inactive here, same cost."""
     from dataclasses import replace
 
