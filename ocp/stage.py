@@ -7,11 +7,11 @@ is N stages and a terminal stage (:class:`StageModel`), each
   (:func:`step_function`: semi-implicit Euler or RK4, optional generalised disturbance d);
 * **cost terms**: residual + weight, one class per kind (:class:`ControlRegularization`,
   :class:`Velocity`, :class:`Acceleration`, :class:`EePosition`, :class:`EeOrientation`,
-  :class:`StateTracking`; the relaxed log barrier :class:`LogBarrier`), the stage cost
-  ``sum ||w_i r_i||^2 + sum B(z_j)``;
-* **constraints**: residual + set, ``c(x, u, p) <= 0`` (:data:`NEGATIVE_ORTHANT`; a box is
-  two such rows) and ``e(x, u, p) = 0`` (:data:`EQUALITY`); the path kinds of
-  :data:`PATH_KINDS` (:func:`path_rows`).
+  :class:`StateTracking`), and rows z >= 0 in the relaxed log barrier of :func:`barrier`:
+  the stage cost ``sum ||w_i r_i||^2 + sum B(z_j)``;
+* **constraints**: residual + set, the rows of ``c(x, u, p) <= 0`` (the negative orthant; a
+  box is two such rows) and of ``e(x, u, p) = 0`` (equality), the fields of
+  :class:`StageModel`; the path kinds of :data:`PATH_KINDS` (:func:`path_rows`).
 
 :func:`lq_function` builds one stage's LQ data ``[A, B, f, Q, S, R, q_x, q_u, l]`` (+ the
 constraint rows ``c, C_x, C_u, e, E_x, E_u``) in the tangent space of the state manifold,
@@ -268,19 +268,7 @@ def barrier(z, mu, delta):
     return B, dB, ddB
 
 
-@dataclass(frozen=True)
-class LogBarrier:
-    """sum_j B(z_j) of :func:`barrier` on rows z_j >= 0 (scaled constraints), a cost term."""
-
-    rows: tuple
-    mu: object
-    delta: object
-
-
 # ====================================================================== constraints
-NEGATIVE_ORTHANT = "negative_orthant"   #: c <= 0
-EQUALITY = "equality"                   #: e = 0
-
 #: The path constraint kinds on the state, their rows g(x) = row(x) - b >= 0:
 #: tilt R_IB[2, 2] - cos(tilt_max), body height z - body_floor, end-effector height
 #: z_ee - ee_floor.
@@ -308,16 +296,6 @@ def path_rows(vehicle: Vehicle, kinds, x, b) -> list:
     """c_j = b_j - row_j(x) <= 0 of the path kinds with bound values b (numbers or symbols:
     the compiled code then serves every bound value)."""
     return [b[j] - path_row(vehicle, k, x) for j, k in enumerate(kinds)]
-
-
-@dataclass(frozen=True)
-class Constraint:
-    """Residual + set: ``rows`` (CasADi expressions) in :data:`NEGATIVE_ORTHANT` or
-    :data:`EQUALITY`, with a name per row."""
-
-    rows: tuple
-    set: str
-    names: tuple = ()
 
 
 # ====================================================================== stage model

@@ -26,6 +26,7 @@ import numpy as np
 
 from qm_pin.compile import InPlaceCall, compiled
 
+from ..memo import BoundedCache
 from ..riccati import RiccatiSolver, stage_length
 from . import model as Mo
 
@@ -43,18 +44,18 @@ class StepInfo:
     message: str = ""
 
 
-_FUNCTIONS: dict[tuple[str, bool], tuple[ca.Function, ca.Function]] = {}
+_FUNCTIONS: BoundedCache[tuple[ca.Function, ca.Function]] = BoundedCache(16)
 
 
 def functions(st: Mo.MpcStructure, compile_c: bool = True):
     """(evaluate, retract) Functions of a structure, compiled once (cached on disk)."""
-    key = (st.key, compile_c)
-    if key not in _FUNCTIONS:
+    def build() -> tuple[ca.Function, ca.Function]:
         fs = [Mo.evaluate_function(st), Mo.retract_function(st)]
         if compile_c:
             fs = [compiled(f, st.key, _FLAGS, fallback=True) for f in fs]
-        _FUNCTIONS[key] = tuple(fs)
-    return _FUNCTIONS[key]
+        return tuple(fs)
+
+    return _FUNCTIONS.get_or_build((st.key, compile_c), build)
 
 
 class RecedingHorizon:
