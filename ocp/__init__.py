@@ -20,8 +20,10 @@ closed loop on the Pinocchio plant) and :mod:`ocp.vehicles` (ready-made vehicles
 its own ``__all__``.  Every other module is internal and may change without notice:
 :mod:`ocp.vehicle` (dimensions, dynamics, manifold, frames), :mod:`ocp.actuation`
 (thrusters and joint torques), :mod:`ocp.model` (acceleration, hover, discrete steps),
-:mod:`ocp.lie` (SE(3) exp map, from :mod:`qm_pin.lie`), :mod:`ocp.problem` (tasks, costs,
-bounds), :mod:`ocp.costs` (residuals), :mod:`ocp.transcription` (multiple shooting,
+:mod:`ocp.lie` (SE(3) exp map and its inverse), :mod:`ocp.problem` (tasks, costs,
+bounds), :mod:`ocp.stage` (the stage layer of every optimiser: step, cost terms, constraint
+rows, LQ data), :mod:`ocp.certificate` (the KKT rule), :mod:`ocp.memo` (the bounded cache of
+built Functions), :mod:`ocp.costs` (residuals), :mod:`ocp.transcription` (multiple shooting,
 collocation), :mod:`ocp.solvers` (the one entry :func:`solve`, IPOPT, fatrop),
 :mod:`ocp.gauss_newton` (the fast Riccati solver), :mod:`ocp.csolver` (the constrained
 Riccati interior point), :mod:`ocp.results`, :mod:`ocp.run` (what qm-pin optimize runs),
