@@ -143,13 +143,22 @@ def _step_branch(pb: Problem, hessian: str) -> ca.Function:
                        ["Xn", "Un", "J", "gap", "stage", "term"])
 
 
-def _step(pb: Problem) -> ca.Function:
+#: Name of the step Function that carries both Hessians.
+NEWTON_STEP = "gn_step_newton"
+
+
+def _step(pb: Problem, newton: bool = False) -> ca.Function:
     """(H, X, U, dX, dU, alpha, dt, P, lb, ub, PI) -> the trial point ``X (+) alpha dX``,
     ``clip(U + alpha dU, lb, ub)``, its cost J and gaps (l1), and the LQ data there (for
-    riccati.c): one call per trial.  H = 0: Gauss-Newton Hessian, H = 1: the Lagrangian one
-    (a CasADi switch evaluates only the chosen branch)."""
-    return ca.Function.conditional("gn_step", [_step_branch(pb, "gauss_newton")],
-                                   _step_branch(pb, "lagrangian"))
+    riccati.c): one call per trial.  With ``newton``, H = 0: Gauss-Newton Hessian, H = 1: the
+    Lagrangian one (a CasADi switch evaluates only the chosen branch; its C code takes about
+    five times as long to compile); without, the Gauss-Newton one whatever H and PI say."""
+    gn = _step_branch(pb, "gauss_newton")
+    if newton:
+        return ca.Function.conditional(NEWTON_STEP, [gn], _step_branch(pb, "lagrangian"))
+    args = [ca.MX.sym(n, gn.size_in(n)) for n in gn.name_in()]
+    H = ca.MX.sym("H")
+    return ca.Function("gn_step", [H, *args], gn(*args), ["H", *gn.name_in()], gn.name_out())
 
 
 def _rollout(pb: Problem) -> ca.Function:
@@ -173,6 +182,11 @@ class GnFunctions:
     rollout: ca.Function
     pending: tuple = ()
 
+    @property
+    def newton(self) -> bool:
+        """Whether ``step`` carries the Lagrangian Hessian (:func:`_step`)."""
+        return self.step.name() == NEWTON_STEP
+
     def poll(self) -> "GnFunctions | None":
         """The compiled functions once every pending library is built, else None."""
         if self.pending and all(b.poll() for b in self.pending):
@@ -189,14 +203,16 @@ def _structure_key(pb: Problem) -> str:
 _FUNCTIONS: BoundedCache[GnFunctions] = BoundedCache(16)
 
 
-def _functions_cached(key: str, pb: Problem, compile_c: bool | str) -> GnFunctions:
+def _functions_cached(key: str, pb: Problem, compile_c: bool | str,
+                      newton: bool = False) -> GnFunctions:
     """One GnFunctions per structure key (in memory; the C libraries are cached on disk and
     found without building the graphs, :func:`qm_pin.compile.indexed`)."""
     if compile_c not in COMPILE_MODES:
         raise OcpError(f"compile_c must be True, False or 'background', not {compile_c!r}")
     mode = "background" if compile_c == "background" else bool(compile_c)
+    key = f"{key}|newton" if newton else key
     if mode is False:
-        return _FUNCTIONS.get_or_build((key, False), lambda: GnFunctions(_step(pb),
+        return _FUNCTIONS.get_or_build((key, False), lambda: GnFunctions(_step(pb, newton),
                                                                          _rollout(pb)))
     if (key, True) in _FUNCTIONS:
         return _FUNCTIONS.get((key, True))
@@ -205,14 +221,15 @@ def _functions_cached(key: str, pb: Problem, compile_c: bool | str) -> GnFunctio
     if all(f is not None for f in found):
         return _FUNCTIONS.put((key, True), GnFunctions(*found))
     if mode is True:
-        fs = [_step(pb), _rollout(pb)]
+        fs = [_step(pb, newton), _rollout(pb)]
         for i, f in zip(index, fs):
             record_index(i, f, key, _FLAGS)
         return _FUNCTIONS.put((key, True),
                               GnFunctions(*(compiled(f, key, _FLAGS) for f in fs)))
     pending = _FUNCTIONS.get((key, "background"))
     if pending is None:
-        vm = _functions_cached(key, pb, False)
+        vm = _FUNCTIONS.get_or_build((key, False), lambda: GnFunctions(_step(pb, newton),
+                                                                       _rollout(pb)))
         builds = tuple(Background(f, key, _FLAGS) for f in (vm.step, vm.rollout))
         for i, f in zip(index, (vm.step, vm.rollout)):
             record_index(i, f, key, _FLAGS)
@@ -224,9 +241,11 @@ def _functions_cached(key: str, pb: Problem, compile_c: bool | str) -> GnFunctio
     return _FUNCTIONS.put((key, True), done)
 
 
-def gn_functions(pb: Problem, compile_c: bool | str = True) -> GnFunctions:
+def gn_functions(pb: Problem, compile_c: bool | str = True,
+                 newton: bool = False) -> GnFunctions:
     """Compiled (cached) Functions for ``pb``'s structure; targets and x0 are inputs
-    (``compile_c``: one of :data:`COMPILE_MODES`)."""
+    (``compile_c``: one of :data:`COMPILE_MODES`; ``newton``: the step carries the Lagrangian
+    Hessian too, as :func:`solve_gn` needs for ``hessian`` other than 'gauss_newton')."""
     base = pb.with_(targets=tuple(t.__class__(position=(0.0, 0.0, 0.0), time=t.time,
                                               orientation=None if t.orientation is None
                                               else ((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0)),
@@ -234,7 +253,7 @@ def gn_functions(pb: Problem, compile_c: bool | str = True) -> GnFunctions:
                                               weight_orientation=t.weight_orientation)
                                     for t in pb.targets),
                     x0=tuple(np.asarray(pb.x0)))
-    return _functions_cached(_structure_key(base), base, compile_c)
+    return _functions_cached(_structure_key(base), base, compile_c, newton)
 
 
 def supports(pb: Problem) -> bool:
@@ -258,11 +277,13 @@ def _check_supported(pb: Problem) -> None:
 
 def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
              compile_c: bool | str = True, fns: GnFunctions | None = None,
-             mu: float = 1e-9, hessian: str = "auto", **ignored) -> Solution:
+             mu: float = 1e-9, hessian: str = "gauss_newton", **ignored) -> Solution:
     """Solve ``pb`` with the Riccati SQP (from hover or a previous solution).
 
-    ``hessian``: 'auto' (Gauss-Newton, then the Lagrangian Hessian near a solution: module
-    docstring), 'gauss_newton' (throughout) or 'lagrangian' (at every accepted point).
+    ``hessian``: 'gauss_newton' (throughout, the default), 'auto' (Gauss-Newton, then the
+    Lagrangian Hessian near a solution: module docstring; fewer iterations, but a step whose
+    C code takes about five times as long to compile) or 'lagrangian' (at every accepted
+    point).
 
     Stops at the first iterate that passes the certificate of the module docstring (status
     ``converged``), after ``max_iter`` iterations (``max_iter``), or when the line search
@@ -276,7 +297,10 @@ def solve_gn(pb: Problem, warm: Solution | None = None, max_iter: int = 100,
     _check_supported(pb)
     if hessian not in HESSIANS:
         raise OcpError(f"hessian must be one of {', '.join(HESSIANS)}, not {hessian!r}")
-    fns = fns or gn_functions(pb, compile_c)
+    fns = fns or gn_functions(pb, compile_c, newton=hessian != "gauss_newton")
+    if hessian != "gauss_newton" and not fns.newton:
+        raise OcpError(f"hessian={hessian!r} needs the functions of gn_functions(pb, "
+                       "newton=True)")
     it_state = _Iterate(pb, fns, mu)      # loads riccati.c (compiled once, cached)
     it_state.newton = hessian == "lagrangian"
     t0 = time.perf_counter()

@@ -125,7 +125,7 @@ def test_newton_finish_certifies_the_same_optimum_in_fewer_iterations():
     """Gauss-Newton's linear tail against the Lagrangian finish (measured 46 and 16
     iterations at N = 10): the same certified optimum."""
     gn = solve_gn(PB, compile_c=False, hessian="gauss_newton")
-    auto = solve_gn(PB, compile_c=False)
+    auto = solve_gn(PB, compile_c=False, hessian="auto")
     assert gn.success and auto.success
     assert auto.iterations <= gn.iterations // 2
     assert auto.cost() == pytest.approx(gn.cost(), rel=1e-9)
