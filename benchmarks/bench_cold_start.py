@@ -6,7 +6,7 @@ Each case runs the whole command as a fresh process with its own empty ``QM_PIN_
   every build it waits for, the solve, the outputs) and its peak RSS (``wait4``: the
   command and the compilers it waited for);
 * **background** -- when the libraries that the first run left to detached builders
-  (:class:`qm_pin.compile.Background`) are all built (s after the first run started), and
+  (:class:`qm_pin.infra.compile.Background`) are all built (s after the first run started), and
   the peak of the summed RSS of every process the command started, builders and their
   compilers included (``/proc`` sampled every 20 ms);
 * **second run** -- the same command again on that cache: wall, RSS, and the command's own
@@ -15,8 +15,8 @@ Each case runs the whole command as a fresh process with its own empty ``QM_PIN_
   same command with ``compile_c=True`` (it waits for gcc).
 
 ``--fd`` adds, per vehicle, the forward dynamics by the ABA against CRBA + LDL^T
-(:mod:`qm_pin.multibody`): SX operations of fd and of gn's stage block, gcc time of gn's step
-(``qm_pin.compile.EXACT_FLAGS``) and its evaluation time, compiled and on the virtual machine.
+(:mod:`qm_pin.model.multibody`): SX operations of fd and of gn's stage block, gcc time of gn's step
+(``qm_pin.infra.compile.EXACT_FLAGS``) and its evaluation time, compiled and on the virtual machine.
 ``--flags`` compares EXACT_FLAGS with the flags used before (gn: -O2 -march=native, csolver:
 -O3 -march=native): gcc time, the solve time (median of ``--repeats`` interleaved solves) of
 the canonical problem (gn) and of the demining problem (csolver), and whether the solve is
@@ -58,7 +58,7 @@ _WAITING = ("import sys, functools, ocp.run as R; "
 
 
 def _hextilt_urdf() -> str:
-    from qm_pin.robot import package_dirs
+    from qm_pin.model.robot import package_dirs
 
     for share in package_dirs():
         path = Path(share) / "example-robot-data" / "robots" / HEXTILT
@@ -187,8 +187,8 @@ def fd_comparison(name: str) -> list[dict]:
     from ocp.stage import lq_function
     from ocp.model import hover
     from ocp.vehicles import from_files, vehicle_named
-    from qm_pin.compile import EXACT_FLAGS, compiled
-    from qm_pin.multibody import Multibody
+    from qm_pin.infra.compile import EXACT_FLAGS, compiled
+    from qm_pin.model.multibody import Multibody
 
     if name == "hextilt":
         args = case_args(name)
@@ -236,7 +236,7 @@ def flags_comparison(repeats: int) -> list[dict]:
     from ocp import canonical, demining, solve
     from ocp import gauss_newton as G
     from ocp.csolver import functions as core
-    from qm_pin.compile import EXACT_FLAGS
+    from qm_pin.infra.compile import EXACT_FLAGS
 
     variants = {"exact": EXACT_FLAGS, "gn before": ("-O2", "-march=native"),
                 "csolver before": ("-O3", "-march=native")}
@@ -328,7 +328,7 @@ def main() -> int:
                   f"{r['cost']!r} | {'yes' if r['bitwise_vm'] else 'no'} |")
     print(f"machine after: {machine()}")
     if args.json:
-        from qm_pin.atomic import write_text
+        from qm_pin.infra.atomic import write_text
 
         write_text(args.json, json.dumps({"machine": machine(), "cold_start": rows,
                                           "forward_dynamics": fd_rows, "flags": flag_rows},

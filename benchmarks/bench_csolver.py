@@ -53,7 +53,7 @@ from ocp import canonical, demining  # noqa: E402
 from ocp.csolver import solve_csolver  # noqa: E402
 from ocp.results import bound_report, evaluate_cost, max_dynamics_defect  # noqa: E402
 from ocp.solvers import build_nlp_solver, solve_nlp  # noqa: E402
-from qm_pin.atomic import write_text  # noqa: E402
+from qm_pin.infra.atomic import write_text  # noqa: E402
 
 
 def box_only(pb):

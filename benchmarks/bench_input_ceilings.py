@@ -2,7 +2,8 @@
 
 * memory per plant step of ``qm-pin simulate`` (peak RSS of two runs of different lengths,
   each in a fresh process) against ``qm_pin.sim.api``'s estimate used by its memory ceiling;
-* memory per random state of ``qm-pin validate`` against ``qm_pin.validate.BYTES_PER_SAMPLE``;
+* memory per random state of ``qm-pin validate`` against
+  ``qm_pin.validation.hand_model.BYTES_PER_SAMPLE``;
 * loop time per plant step (compiled CasADi engine), i.e. how long ``MAX_PLANT_STEPS`` takes;
 * build time of the compiled loop against ``--control-every`` (it unrolls that many plant
   steps per control sample, which is why ``MAX_CONTROL_EVERY`` exists).
@@ -29,7 +30,7 @@ print(json.dumps({"rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 10
 
 CHILD_VALIDATE = """
 import json, resource, sys
-from qm_pin.validate import cross_validate
+from qm_pin.validation.hand_model import cross_validate
 cross_validate(int(sys.argv[1]), 0)
 print(json.dumps({"rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 """
@@ -37,7 +38,7 @@ print(json.dumps({"rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 10
 CHILD_CONTROL_EVERY = """
 import json, sys, time
 from dataclasses import replace
-from qm_pin.params import TABLE_II
+from qm_pin.model.params import TABLE_II
 from qm_pin.sim import SimConfig
 from qm_pin.sim.closed_loop import LoopSpec, rollout_function
 from qm_pin.sim.engines import balanced_chunk
@@ -62,7 +63,7 @@ def main() -> None:
     import os
 
     from qm_pin.sim import api
-    from qm_pin.validate import BYTES_PER_SAMPLE
+    from qm_pin.validation.hand_model import BYTES_PER_SAMPLE
 
     short, long_ = child(CHILD_SIM, "2"), child(CHILD_SIM, "42")
     per_step = (long_["rss"] - short["rss"]) / (long_["steps"] - short["steps"])

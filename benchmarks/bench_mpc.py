@@ -130,7 +130,7 @@ def main() -> int:
               f"{c['tilt_max']['min_margin']:.4f} | {s['solve_time_ms']['mean']:.3f} | "
               f"{s['solve_time_ms']['p99']:.3f} |")
     if args.json:
-        from qm_pin.atomic import save_json
+        from qm_pin.infra.atomic import save_json
 
         save_json(args.json, {"machine": head, "canonical": rows, "demining": dem_rows})
     return 0

@@ -91,7 +91,7 @@ def urdf_config(vehicle) -> dict:
 
     path = Path(tempfile.gettempdir()) / f"qm_pin_bench_{vehicle.urdf_sha256[:16]}.urdf"
     if not path.exists():
-        from qm_pin.atomic import write_text  # temp name, fsync, rename: never half a file
+        from qm_pin.infra.atomic import write_text  # temp name, fsync, rename: never half a file
 
         write_text(path, vehicle.urdf_xml)
     return {"urdf": str(path), "ee_frame": vehicle.ee_frame}
@@ -473,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         croc.close()
     if args.json:
-        from qm_pin.atomic import write_text  # atomic: never a half-written report
+        from qm_pin.infra.atomic import write_text  # atomic: never a half-written report
 
         write_text(args.json, json.dumps(results, indent=2, default=float) + "\n")
     return 0

@@ -1,4 +1,4 @@
-"""Cost of the Pinocchio-CasADi Functions (qm_pin.pincasadi) against the pin bindings.
+"""Cost of the Pinocchio-CasADi Functions (qm_pin.model.pincasadi) against the pin bindings.
 
     python benchmarks/bench_pincasadi.py [--states K] [--repeat R] [--rebuild]
 
@@ -32,9 +32,9 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from qm_pin.pincasadi import PinFunctions, build, paper_vehicle_functions, pinocchio_functions
-from qm_pin.pincasadi.validate import aba_derivatives, draw_states
-from qm_pin.pincasadi.vehicles import BORINOT_EE, borinot_urdf
+from qm_pin.model.pincasadi import PinFunctions, build, paper_vehicle_functions, pinocchio_functions
+from qm_pin.validation.pincasadi_engine import aba_derivatives, draw_states
+from qm_pin.model.pincasadi.vehicles import BORINOT_EE, borinot_urdf
 
 from machine import machine  # benchmarks/machine.py
 
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rebuild", action="store_true", help="measure a fresh generator build")
     args = ap.parse_args(argv)
     build_line = generator_build(args.rebuild)
-    from qm_pin.robot import load_robot
+    from qm_pin.model.robot import load_robot
 
     paper = paper_vehicle_functions()
     borinot = pinocchio_functions(borinot_urdf(), "free-flyer", (BORINOT_EE,))

@@ -13,7 +13,7 @@ environment and talks to it by JSON lines on stdin/stdout:
 
 The model is built from the committed urdf/qm_pin.urdf on a free-flyer root.  Actuation:
 ActuationModelFloatingBaseThrusters with the problem's thrusters (bench_ocp.rotor_config of
-the problem's layout: for the paper qm_pin.thrusters.paper_layout, the "+" rotors; drag
+the problem's layout: for the paper qm_pin.model.thrusters.paper_layout, the "+" rotors; drag
 torque coefficient c_m / c_f = Kd / b, spin direction from the yaw sign), which also passes
 the joint torques through.  Costs (Crocoddyl's quadratic
 activation is 0.5 ||r||^2_W, so every weight is doubled to give the README's J):

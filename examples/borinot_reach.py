@@ -1,5 +1,5 @@
 """End-effector reach on Borinot (example-robot-data's hexarotor flying arm) and on the paper's
-vehicle, through the one OCP layer of ``ocp`` (qm_pin.multibody's rigid-body algorithms in
+vehicle, through the one OCP layer of ``ocp`` (qm_pin.model.multibody's rigid-body algorithms in
 CasADi for the URDFs).
 
     python examples/borinot_reach.py [--out DIR] [--target X Y Z] [--solver gn|ipopt] [--skip-paper]
@@ -19,7 +19,7 @@ from pathlib import Path
 from ocp import canonical, solve
 from ocp.results import save
 from ocp.vehicles import from_files, vehicle_named
-from qm_pin.errors import QmPinError
+from qm_pin.infra.errors import QmPinError
 
 ROOT = Path(__file__).resolve().parents[1]
 

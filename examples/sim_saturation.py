@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from qm_pin.params import TABLE_II
+from qm_pin.model.params import TABLE_II
 from qm_pin.sim import SimConfig, simulate
 
 CH = ("x", "y", "z", "psi", "th1", "th2")

@@ -1,7 +1,7 @@
 """Optimal end-effector trajectories of aerial manipulators (CasADi), and their MPC.
 
 By default the paper's system (quadrotor + 2-link arm) on the foundation's validated model
-(:mod:`qm_pin.dynamics`); any URDF with a thruster layout through the same Problem and
+(:mod:`qm_pin.model.dynamics`); any URDF with a thruster layout through the same Problem and
 solvers.  States (q, v), controls the thrusts and the joint torques.  Typical use::
 
     from ocp import canonical, solve
@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from qm_pin.lazy import lazy_exports
+from qm_pin.infra.lazy import lazy_exports
 
 from .actuation import ThrusterActuation
 from .canonical import PROBLEMS, canonical, demining

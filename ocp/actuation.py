@@ -6,7 +6,7 @@ joint torques (N m).  The generalised force on v is
     tau(u) = S u,   S = [[A, 0], [0, I]],
 
 with A (6 x n_thrusters) the allocation matrix of the layout
-(:func:`qm_pin.thrusters.allocation_matrix`: the body wrench [F_B; M_B] about B's origin,
+(:func:`qm_pin.model.thrusters.allocation_matrix`: the body wrench [F_B; M_B] about B's origin,
 in B, which is exactly the free flyer's generalised force).  For the paper's "+" layout
 this is eqs. 48-52 with ``F_j = b W_j^2`` (no rotor gyroscopic term: with thrusts as
 controls the rotor speeds' signs are not modelled).  Per-thruster limits come from the
@@ -20,9 +20,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from qm_pin.errors import QmPinError
-from qm_pin.params import TABLE_II, Params
-from qm_pin.thrusters import ThrusterLayout, allocation_matrix, paper_layout
+from qm_pin.infra.errors import QmPinError
+from qm_pin.model.params import TABLE_II, Params
+from qm_pin.model.thrusters import ThrusterLayout, allocation_matrix, paper_layout
 
 from .lie import BASE_NV
 
@@ -123,7 +123,7 @@ class ThrusterActuation:
 @lru_cache(maxsize=8)
 def paper_actuation(p: Params = TABLE_II, torque_max: float | None = None
                     ) -> ThrusterActuation:
-    """The paper's four rotors ("+" layout, :func:`qm_pin.thrusters.paper_layout`) and arm."""
+    """The paper's four rotors ("+" layout, :func:`qm_pin.model.thrusters.paper_layout`) and arm."""
     from .vehicle import Vehicle
 
     veh = Vehicle.from_params(p)

@@ -1,6 +1,6 @@
 """The free-flyer configuration space of the OCP.
 
-:func:`integrate` and the quaternion helpers come from :mod:`qm_pin.lie` (one home, shared
+:func:`integrate` and the quaternion helpers come from :mod:`qm_pin.model.lie` (one home, shared
 with the simulator's plant): unit quaternion kept exactly, smooth derivatives at zero
 rotation; :func:`tangent_map`, :func:`configuration_rate` and :func:`normalize` too; sizes of
 the base come from :data:`BASE_NQ` and :data:`BASE_NV`.
@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-from qm_pin.lie import (BASE_NQ, BASE_NV, configuration_rate, euler_zyx_deg, integrate,
-                        normalize, quat_exp, quat_multiply, quat_to_R, se3_integrate,
-                        tangent_map)
+from qm_pin.model.lie import (BASE_NQ, BASE_NV, configuration_rate, euler_zyx_deg, integrate,
+                              normalize, quat_exp, quat_multiply, quat_to_R, se3_integrate,
+                              tangent_map)
 
 __all__ = ["BASE_NQ", "BASE_NV", "configuration_rate", "difference", "euler_zyx_deg",
            "integrate", "log3_quat", "normalize", "quat_exp", "quat_multiply", "quat_to_R",

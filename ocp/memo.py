@@ -14,12 +14,12 @@ from collections.abc import Callable, Hashable
 from pathlib import Path
 from typing import Generic, TypeVar
 
-from qm_pin.compile import PACKAGE_DIR
+from qm_pin.infra.compile import PACKAGE_DIR
 
 V = TypeVar("V")
 
 #: The packages whose code builds the optimisers' graphs (their source is part of the index
-#: keys of :func:`qm_pin.compile.indexed`: a change of the code is a new key).
+#: keys of :func:`qm_pin.infra.compile.indexed`: a change of the code is a new key).
 CODE_DIRS = (str(Path(__file__).resolve().parent), PACKAGE_DIR)
 
 _ALL: "weakref.WeakSet[BoundedCache]" = weakref.WeakSet()

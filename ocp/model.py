@@ -19,7 +19,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from qm_pin.params import TABLE_II, Params
+from qm_pin.model.params import TABLE_II, Params
 
 from .actuation import ThrusterActuation, paper_actuation
 from .stage import STEPS, acceleration, ode_rhs

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from qm_pin.atomic import savefig
-from qm_pin.lie import euler_zyx_deg
+from qm_pin.infra.atomic import savefig
+from qm_pin.model.lie import euler_zyx_deg
 
 
 def plot_solution(sol: Any, path: str | Path) -> Path:

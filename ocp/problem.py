@@ -26,10 +26,10 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from qm_pin import checks as C
-from qm_pin.errors import InputTypeError, QmPinError
-from qm_pin.params import TABLE_II, Params
-from qm_pin.thrusters import paper_layout
+from qm_pin.infra import checks as C
+from qm_pin.infra.errors import InputTypeError, QmPinError
+from qm_pin.model.params import TABLE_II, Params
+from qm_pin.model.thrusters import paper_layout
 
 from .actuation import ThrusterActuation
 from .lie import BASE_NV
@@ -37,7 +37,7 @@ from .model import hover
 from .vehicle import Vehicle
 
 
-#: Ceilings of a problem (docs/reliability.md, "Bad input"), defined in qm_pin.checks.
+#: Ceilings of a problem (docs/reliability.md, "Bad input"), defined in qm_pin.infra.checks.
 MAX_KNOTS, MAX_HORIZON, MAX_LENGTH, MAX_FORCE = (C.MAX_KNOTS, C.MAX_HORIZON, C.MAX_LENGTH,
                                                  C.MAX_FORCE)
 STEPS = ("euler", "rk4")
@@ -122,7 +122,7 @@ class Problem:
 
     def __post_init__(self) -> None:
         # types first, so that a wrong one fails here and not deep inside the vehicle models
-        C.instance("params", self.params, Params, "a qm_pin.params.Params")
+        C.instance("params", self.params, Params, "a qm_pin.model.params.Params")
         if self.vehicle is not None:
             C.instance("vehicle", self.vehicle, Vehicle, "an ocp.vehicle.Vehicle")
         if self.actuation is not None:
@@ -216,7 +216,7 @@ def _validate_types(pb: Problem) -> None:
     """Types and ranges of every field (InputError / InputTypeError naming the field)."""
     C.integer("knots", pb.knots, 2, MAX_KNOTS)
     C.number("horizon", pb.horizon, 0.0, MAX_HORIZON, lo_open=True, unit="s")
-    C.instance("params", pb.params, Params, "a qm_pin.params.Params")
+    C.instance("params", pb.params, Params, "a qm_pin.model.params.Params")
     C.vector("x0", pb.x0, pb.vehicle.nx)
     C.instance("weights", pb.weights, Weights)
     C.instance("bounds", pb.bounds, Bounds)
@@ -344,6 +344,6 @@ def _fmt(a: np.ndarray) -> str:
 
 def rotation_from_rpy_deg(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll) from ZYX angles in degrees."""
-    from qm_pin.kinematics import R_IB_from_euler
+    from qm_pin.model.kinematics import R_IB_from_euler
 
     return np.asarray(R_IB_from_euler(*np.radians([roll, pitch, yaw])), dtype=float)

@@ -170,7 +170,7 @@ def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
     """Write trajectory.npz, summary.json and trajectory.png (and the HTML) into ``out_dir``.
 
     The files are staged under temporary names and renamed together at the end
-    (:class:`qm_pin.atomic.OutputSet`): an exception or a signal on the way leaves
+    (:class:`qm_pin.infra.atomic.OutputSet`): an exception or a signal on the way leaves
     ``out_dir`` as it was.  ``failed``: the best-found motion goes under ``PARTIAL_NAMES``
     (summary ``"status": "failed"``, the solver's word in ``"solver_status"``), never over
     a previous optimum.  A successful save removes the files of earlier runs that it does
@@ -178,7 +178,7 @@ def save(sol: Solution, out_dir: str | Path, failed: bool = False, html=None,
     closed-loop runs ``track``/``track_mpc`` of an earlier trajectory).
     ``html(arrays, path)``, when given, writes the viewer's page of the trajectory.
     """
-    from qm_pin.atomic import OutputSet, save_json, save_npz
+    from qm_pin.infra.atomic import OutputSet, save_json, save_npz
 
     names = PARTIAL_NAMES if failed else NAMES
     summary = dict(sol.summary() if summary is None else summary)

@@ -1,7 +1,7 @@
 """Python binding (ctypes) of riccati.c: the Gauss-Newton LQ solve of :mod:`ocp.gauss_newton`.
 
 The C code is compiled once with gcc -O3 -march=native (reassociating) and cached on disk
-(:mod:`qm_pin.compile`).  Without a C compiler the same recursion runs in numpy
+(:mod:`qm_pin.infra.compile`).  Without a C compiler the same recursion runs in numpy
 (:mod:`ocp.riccati_numpy`: the same results up to rounding, slower).
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qm_pin.compile import compiled_c_library, compiler, note_no_compiler
+from qm_pin.infra.compile import compiled_c_library, compiler, note_no_compiler
 
 from . import riccati_numpy
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from qm_pin import checks as C
-from qm_pin.errors import InputError
+from qm_pin.infra import checks as C
+from qm_pin.infra.errors import InputError
 
 from .problem import OcpError, Problem
 from .results import Solution, save

@@ -67,7 +67,7 @@ class OptimalReference:
 
 def _inertial_velocity(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """p_dot_I = R_IB v_B at every knot (m/s)."""
-    from qm_pin.lie import quat_to_R
+    from qm_pin.model.lie import quat_to_R
 
     return np.array([np.asarray(quat_to_R(qq[3:BASE_NQ]), dtype=float) @ vv[:3]
                      for qq, vv in zip(q, v, strict=True)])
@@ -86,7 +86,7 @@ class TrackingReport:
     ee_error_rms: float
     ee_error_final: float
     paths: dict[str, Path] = field(default_factory=dict)
-    reason: str = ""   #: why the status is not ok (qm_pin.status), "" for ok
+    reason: str = ""   #: why the status is not ok (qm_pin.infra.status), "" for ok
 
     def text(self) -> str:
         return (f"closed-loop tracking ({self.status}): end-effector error against the "
@@ -102,7 +102,7 @@ def track(sol: Solution, out_dir: str | Path | None = None, dt: float = 1e-3,
           xy_feedback: tuple[float, float] | None = None) -> TrackingReport:
     """Simulate the paper's controller tracking ``sol``; save the run in out_dir/track (one
     set: the simulation's files and tracking.json)."""
-    from qm_pin.atomic import OutputSet, save_json
+    from qm_pin.infra.atomic import OutputSet, save_json
     from qm_pin.sim import SimConfig, save_results, simulate
 
     if sol.problem.vehicle.params is None:

@@ -11,10 +11,10 @@ tangent space of ``ndx = 2 nv``.
 Two constructors:
 
 * :meth:`Vehicle.from_params` (the default of :class:`ocp.problem.Problem`): the paper's
-  hand-derived, validated model (:func:`qm_pin.dynamics.exact_functions`, end effector by
-  the DH chain of :func:`qm_pin.kinematics.ee_pose_I_from_q`);
+  hand-derived, validated model (:func:`qm_pin.model.dynamics.exact_functions`, end effector by
+  the DH chain of :func:`qm_pin.model.kinematics.ee_pose_I_from_q`);
 * :meth:`Vehicle.from_urdf`: any URDF, its Pinocchio model through the project's own
-  rigid-body algorithms (:mod:`qm_pin.multibody`: the ABA, RNEA and frame kinematics on
+  rigid-body algorithms (:mod:`qm_pin.model.multibody`: the ABA, RNEA and frame kinematics on
   CasADi SX, equal to Pinocchio's; no C++ build).
 
 A URDF vehicle builds its CasADi Functions (``fd``, ``nle``, ``ee_pose``) only when a solver
@@ -39,8 +39,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from qm_pin.errors import ModelError
-from qm_pin.params import TABLE_II, Params
+from qm_pin.infra.errors import ModelError
+from qm_pin.model.params import TABLE_II, Params
 
 from . import lie
 
@@ -184,10 +184,10 @@ class Vehicle:
     @staticmethod
     def from_urdf(urdf: str | Path, ee_frame: str, name: str = "",
                   torque_max=None) -> "Vehicle":
-        """Any URDF on a free-flyer root, through :mod:`qm_pin.multibody`.
+        """Any URDF on a free-flyer root, through :mod:`qm_pin.model.multibody`.
 
         ``torque_max`` (N m, scalar or per joint) defaults to the URDF's effort limits.
-        Raises :class:`~qm_pin.errors.ModelError` naming the file and the frame or joint.
+        Raises :class:`~qm_pin.infra.errors.ModelError` naming the file and the frame or joint.
         """
         return _urdf_vehicle(str(urdf), ee_frame, name,
                              None if torque_max is None else tuple(np.ravel(torque_max)))
@@ -197,7 +197,7 @@ class Vehicle:
 def _extent(urdf_xml: str, ee_frame: str) -> tuple[float, float, float]:
     import pinocchio as pin
 
-    from qm_pin.pincasadi import parse_model
+    from qm_pin.model.pincasadi import parse_model
 
     model = parse_model(urdf_xml, "free-flyer")
     reach = np.zeros(model.njoints)         # bound on |origin of joint j - B's origin|
@@ -230,9 +230,9 @@ PAPER_TORQUE_MAX = 0.5
 
 @lru_cache(maxsize=8)
 def _paper_vehicle(p: Params) -> Vehicle:
-    from qm_pin.dynamics import exact_functions
-    from qm_pin.kinematics import ee_pose_I_from_q
-    from qm_pin.robot import load_robot
+    from qm_pin.model.dynamics import exact_functions
+    from qm_pin.model.kinematics import ee_pose_I_from_q
+    from qm_pin.model.robot import load_robot
 
     f = exact_functions(p)
     nq, nv = f["fd"].size1_in(0), f["fd"].size1_in(1)
@@ -270,8 +270,8 @@ def _captured_stderr():
 def _urdf_vehicle(urdf: str, ee_frame: str, name: str, torque_max) -> Vehicle:
     import pinocchio as pin
 
-    from qm_pin.multibody import Multibody
-    from qm_pin.pincasadi import parse_model, read_urdf
+    from qm_pin.model.multibody import Multibody
+    from qm_pin.model.pincasadi import parse_model, read_urdf
 
     xml = read_urdf(urdf)
     label = "URDF text" if urdf.lstrip().startswith("<") else urdf

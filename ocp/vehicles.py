@@ -2,8 +2,9 @@
 
 * ``paper``: the hand-derived model of ``Params`` and the paper's "+" rotors (the default);
 * ``borinot``: example-robot-data's Borinot hexarotor flying arm (URDF through
-  :mod:`qm_pin.multibody`; rotors :func:`qm_pin.thrusters.borinot_layout`; URDF effort limits);
-* :func:`from_files`: a URDF, a thruster TOML (:func:`qm_pin.thrusters.layout_from_toml`)
+  :mod:`qm_pin.model.multibody`; rotors :func:`qm_pin.model.thrusters.borinot_layout`; URDF effort
+  limits);
+* :func:`from_files`: a URDF, a thruster TOML (:func:`qm_pin.model.thrusters.layout_from_toml`)
   and an end-effector frame.
 """
 
@@ -13,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from qm_pin.params import TABLE_II, Params
-from qm_pin.pincasadi.vehicles import BORINOT_EE, borinot_urdf
-from qm_pin.thrusters import borinot_layout, layout_from_toml
+from qm_pin.model.params import TABLE_II, Params
+from qm_pin.model.pincasadi.vehicles import BORINOT_EE, borinot_urdf
+from qm_pin.model.thrusters import borinot_layout, layout_from_toml
 
 from .actuation import ActuationError, ThrusterActuation, actuation_for, paper_actuation
 from .vehicle import Vehicle

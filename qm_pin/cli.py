@@ -1,14 +1,14 @@
 """The ``qm-pin`` command line: a thin layer over the Python API.
 
 Each sub-command lives in :mod:`qm_pin.commands` as a module with ``register(subparsers)``
-(adds its parser and sets ``func``).  User errors (:class:`qm_pin.errors.QmPinError`) are
+(adds its parser and sets ``func``).  User errors (:class:`qm_pin.infra.errors.QmPinError`) are
 printed as one line and give exit status 2; no traceback.  Bad option values and option
-conflicts are refused by argparse or :mod:`qm_pin.checks` in one line, also with status 2.
-A run that completed but failed its purpose (:class:`qm_pin.errors.RunFailed`: a simulation
+conflicts are refused by argparse or :mod:`qm_pin.infra.checks` in one line, also with status 2.
+A run that completed but failed its purpose (:class:`qm_pin.infra.errors.RunFailed`: a simulation
 that diverged, saturated or did not track) is one line and exit status 3.
 Any other exception is a bug: one line with its type and a request for a bug report, exit
 status 1 (``QM_PIN_DEBUG=1`` shows the traceback).  SIGINT and SIGTERM stop a command
-cleanly (:mod:`qm_pin.interrupt`): temporary files removed, child processes ended, one line
+cleanly (:mod:`qm_pin.infra.interrupt`): temporary files removed, child processes ended, one line
 on stderr, exit status 130 (SIGINT) or 143 (SIGTERM): ``interrupted before writing: earlier
 results untouched``; a signal that arrives once the outputs are committed lets the run
 finish: ``finished: results written``, with the run's own exit status (never both lines);
@@ -24,10 +24,10 @@ import importlib
 import os
 import sys
 
-from ._version import __version__
+from .infra._version import __version__
 from .commands.options import HelpFormatter
-from .errors import QmPinError
-from .interrupt import committed, exit_status, handling_signals, kept, received
+from .infra.errors import QmPinError
+from .infra.interrupt import committed, exit_status, handling_signals, kept, received
 
 
 class OneLineParser(argparse.ArgumentParser):

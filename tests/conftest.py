@@ -9,8 +9,8 @@ import threading
 import numpy as np
 import pytest
 
-from qm_pin.params import TABLE_II
-from qm_pin.robot import load_robot
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.robot import load_robot
 
 
 #: Fixtures that need the real Pinocchio-CasADi generator (one C++ build of minutes and

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from qm_pin.thrusters import Thruster, ThrusterLayout
+from qm_pin.model.thrusters import Thruster, ThrusterLayout
 
 RADIUS = 0.25       #: m, rotor circle
 TILT_DEG = 20.0     #: rotor tilt about its arm

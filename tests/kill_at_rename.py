@@ -1,9 +1,9 @@
-"""Run ``qm-pin ARGS`` and signal the process at one rename of :mod:`qm_pin.atomic` (a helper
+"""Run ``qm-pin ARGS`` and signal the process at one rename of :mod:`qm_pin.infra.atomic` (a helper
 of tests/test_fault_injection.py, run as a program).
 
     python tests/kill_at_rename.py LOG K WHEN SIGNALS [no-exchange] -- ARGS...
 
-Every call of ``qm_pin.atomic._rename`` (the one place where qm-pin renames an output) is
+Every call of ``qm_pin.infra.atomic._rename`` (the one place where qm-pin renames an output) is
 counted and logged to the JSON file LOG as ``[how, src, dst]``.  At call K (1-based; 0: never)
 the process sends itself SIGNALS (``INT``, ``TERM``, ``KILL``, or two at once as
 ``TERM+TERM``) just ``before`` or ``after`` the rename.  ``no-exchange`` makes the file
@@ -27,7 +27,7 @@ def main() -> None:
     k = int(k)
     sigs = [getattr(signal, f"SIG{name}") for name in signals.split("+")] if signals else []
 
-    import qm_pin.atomic as atomic
+    import qm_pin.infra.atomic as atomic
 
     real_rename, real_renameat2 = atomic._rename, atomic._renameat2
     log: list[list[str]] = []

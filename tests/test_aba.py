@@ -1,4 +1,4 @@
-"""The CasADi port of Pinocchio's ABA (qm_pin.aba) against pin.aba."""
+"""The CasADi port of Pinocchio's ABA (qm_pin.model.aba) against pin.aba."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qm_pin.aba import aba_function, aba_numpy
-from qm_pin.errors import ModelError
-from qm_pin.params import TABLE_II
-from qm_pin.robot import load_robot, random_state
-from qm_pin.urdf import generate_urdf
+from qm_pin.model.aba import aba_function, aba_numpy
+from qm_pin.infra.errors import ModelError
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.robot import load_robot, random_state
+from qm_pin.model.urdf import generate_urdf
 
 
 @pytest.mark.parametrize("params", [TABLE_II, TABLE_II.replace(L1=0.3, m2=0.2, g=3.7)])

@@ -1,5 +1,5 @@
-"""qm_pin.atomic and qm_pin.interrupt: atomic files, output sets, deferred signals, child
-process groups, the CLI's exit status on SIGTERM (docs/reliability.md)."""
+"""qm_pin.infra.atomic and qm_pin.infra.interrupt: atomic files, output sets, deferred signals,
+child process groups, the CLI's exit status on SIGTERM (docs/reliability.md)."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qm_pin.atomic import (OutputError, OutputSet, atomic_path, is_temporary,
-                           live_temporaries, save_json, save_npz, write_text)
-from qm_pin.interrupt import Interrupted, handling_signals, run_child, signals_deferred
+from qm_pin.infra.atomic import (OutputError, OutputSet, atomic_path, is_temporary,
+                                 live_temporaries, save_json, save_npz, write_text)
+from qm_pin.infra.interrupt import Interrupted, handling_signals, run_child, signals_deferred
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -177,7 +177,7 @@ def test_cli_exits_143_or_130_with_one_line(tmp_path, signum):
 
 
 def test_a_diverged_simulation_keeps_the_previous_good_result(tmp_path):
-    from qm_pin.params import PID, TABLE_III
+    from qm_pin.model.params import PID, TABLE_III
     from qm_pin.sim import SimConfig, save_results, simulate
 
     good = simulate(SimConfig(controller="exact", t_final=0.2, duration=2.0))
@@ -239,7 +239,7 @@ def test_an_interrupt_swallowed_by_a_library_still_stops_the_writes(tmp_path, mo
                                                                      capsys):
     """CasADi turns an interrupt inside a solver into a status and goes on: qm-pin must
     still write nothing after the signal and exit 143."""
-    import qm_pin.validate
+    import qm_pin.validation.hand_model
     from qm_pin.cli import main
 
     def swallowing_run(samples, seed, params):
@@ -250,8 +250,8 @@ def test_an_interrupt_swallowed_by_a_library_still_stops_the_writes(tmp_path, mo
             pass  # what a library that catches everything does
         return {"passed": True}
 
-    monkeypatch.setattr(qm_pin.validate, "run", swallowing_run)
-    monkeypatch.setattr(qm_pin.validate, "format_report", lambda report: "report")
+    monkeypatch.setattr(qm_pin.validation.hand_model, "run", swallowing_run)
+    monkeypatch.setattr(qm_pin.validation.hand_model, "format_report", lambda report: "report")
     assert main(["validate", "--json", str(tmp_path / "v.json")]) == 143
     assert _files(tmp_path) == []
     assert capsys.readouterr().err.startswith("qm-pin: interrupted by SIGTERM")
@@ -304,7 +304,7 @@ def _state(folder: Path, sets: dict[str, dict[str, str]]) -> str:
 def test_a_set_replaces_the_folder_at_one_rename(tmp_path, monkeypatch):
     """Read at every rename of the commit (before and after it): the folder always holds the
     whole old set or the whole new one, and a single rename turns it from old to new."""
-    import qm_pin.atomic as atomic
+    import qm_pin.infra.atomic as atomic
 
     out = tmp_path / "out"
     old = {"summary.json": "old summary", "results.npz": "old results", "fig.png": "old fig"}
@@ -372,7 +372,7 @@ def test_nested_sets_and_extra_files_commit_with_the_outer_set(tmp_path):
 
 
 def test_a_failed_run_commits_what_it_wrote_before_raising(tmp_path):
-    from qm_pin.errors import QmPinError
+    from qm_pin.infra.errors import QmPinError
 
     out = tmp_path / "out"
     with pytest.raises(QmPinError):
@@ -390,7 +390,7 @@ def test_a_failed_run_commits_what_it_wrote_before_raising(tmp_path):
 @pytest.mark.parametrize("how", ["current folder", "too many entries"])
 def test_a_folder_that_cannot_be_swapped_is_committed_file_by_file(tmp_path, monkeypatch,
                                                                     how):
-    import qm_pin.atomic as atomic
+    import qm_pin.infra.atomic as atomic
 
     out = tmp_path / "out"
     write_text(out / "summary.json", "old")
@@ -410,8 +410,8 @@ def test_a_folder_that_cannot_be_swapped_is_committed_file_by_file(tmp_path, mon
 
 KILL_BETWEEN_RENAMES = """
 import errno, os, sys
-import qm_pin.atomic as atomic
-from qm_pin.atomic import OutputSet, write_text
+import qm_pin.infra.atomic as atomic
+from qm_pin.infra.atomic import OutputSet, write_text
 real, moves = atomic._rename, []
 def rename(src, dst, how="replace"):
     if how == "exchange":
@@ -432,7 +432,7 @@ def test_the_two_rename_fallback_is_mended_by_the_next_set(tmp_path, moves):
     """Where the file system cannot exchange two names: the old folder is moved aside, the
     new one moved in.  A kill between the two (folder missing) or after them (the old one
     left aside) is mended by the next set on that folder: whole old, or whole new."""
-    from qm_pin.atomic import recover
+    from qm_pin.infra.atomic import recover
 
     out = tmp_path / "out"
     write_text(out / "summary.json", "old")
@@ -450,8 +450,8 @@ def test_the_two_rename_fallback_is_mended_by_the_next_set(tmp_path, moves):
 def test_a_signal_during_the_commit_lets_the_run_finish(tmp_path, monkeypatch):
     """Under the CLI's handlers: SIGTERM (twice) during the folder's exchange is held, the
     set is committed, and the run is not interrupted afterwards: it says it finished."""
-    import qm_pin.atomic as atomic
-    from qm_pin.interrupt import committed, received
+    import qm_pin.infra.atomic as atomic
+    from qm_pin.infra.interrupt import committed, received
 
     real = atomic._rename
 
@@ -477,7 +477,7 @@ def test_a_second_signal_at_the_end_does_not_kill_the_program(tmp_path):
     """SIGTERM during the commit of `qm-pin urdf --out`, then another once main() has
     returned: the program reports that it finished and exits 0 (not killed by -15)."""
     code = ("import os, signal, sys, time\n"
-            "import qm_pin.atomic as atomic\n"
+            "import qm_pin.infra.atomic as atomic\n"
             "from qm_pin.cli import main\n"
             "real = atomic._rename\n"
             "def rename(src, dst, how='replace'):\n"

@@ -24,10 +24,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qm_pin import checks, cli
-from qm_pin import newton_euler as NE
-from qm_pin.errors import InputError, InputTypeError, ParameterError, QmPinError
-from qm_pin.params import TABLE_II, Params
+from qm_pin.infra import checks
+from qm_pin import cli
+from qm_pin.model import newton_euler as NE
+from qm_pin.infra.errors import InputError, InputTypeError, ParameterError, QmPinError
+from qm_pin.model.params import TABLE_II, Params
 
 SETTINGS = settings(derandomize=True, database=None, max_examples=40, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -69,7 +70,7 @@ def install_stubs(monkeypatch) -> None:
     """Replace the heavy engines by stubs that run the engines' own entry checks."""
     import ocp.run
     import qm_pin.sim
-    import qm_pin.validate
+    import qm_pin.validation.hand_model
     import qm_pin.viewer
 
     def fake_simulate(cfg, progress=False):
@@ -82,7 +83,7 @@ def install_stubs(monkeypatch) -> None:
         raise Accepted(pb)
 
     def fake_validate(samples=1000, seed=0, params=TABLE_II):
-        raise Accepted(qm_pin.validate.check_sampling(samples, seed, params))
+        raise Accepted(qm_pin.validation.hand_model.check_sampling(samples, seed, params))
 
     def fake_export(results, html_path, speed=1.0, fps=30.0, params=TABLE_II, frames=False):
         raise Accepted(qm_pin.viewer.results.check_playback(speed, fps))
@@ -92,7 +93,7 @@ def install_stubs(monkeypatch) -> None:
 
     monkeypatch.setattr(qm_pin.sim, "simulate", fake_simulate)
     monkeypatch.setattr(ocp.run, "optimize", fake_optimize)
-    monkeypatch.setattr(qm_pin.validate, "run", fake_validate)
+    monkeypatch.setattr(qm_pin.validation.hand_model, "run", fake_validate)
     monkeypatch.setattr(qm_pin.viewer, "export_html", fake_export)
     monkeypatch.setattr(qm_pin.viewer, "configuration_html", fake_configuration_html)
 
@@ -173,7 +174,7 @@ def test_simconfig_wrong_types_raise_at_the_call():
 
     with pytest.raises(InputTypeError, match="t_start must be a number"):
         SimConfig(t_start="a")
-    with pytest.raises(InputTypeError, match="params must be a qm_pin.params.Params"):
+    with pytest.raises(InputTypeError, match="params must be a qm_pin.model.params.Params"):
         SimConfig(params="table")
     with pytest.raises(TypeError, match="cfg must be a qm_pin.sim.SimConfig"):
         simulate("nonsense")
@@ -217,7 +218,7 @@ def test_simulate_routes_adaptive_to_the_engine_that_honours_it(stubs, tmp_path)
 
 
 def test_thruster_files_without_thrusters_or_binary(tmp_path):
-    from qm_pin.pincasadi.thrusters import layout_from_toml
+    from qm_pin.model.thrusters import layout_from_toml
 
     cases = {"empty.toml": b"", "none.toml": b"name = 'x'\nthruster = []\n",
              "rows.toml": b"thruster = [1, 2]\n", "bin.toml": b"\xff\xfe\x00garbage",
@@ -229,8 +230,8 @@ def test_thruster_files_without_thrusters_or_binary(tmp_path):
 
 
 def test_binary_parameter_and_urdf_files(tmp_path):
-    from qm_pin.errors import ModelError
-    from qm_pin.robot import load_urdf_file
+    from qm_pin.infra.errors import ModelError
+    from qm_pin.model.robot import load_urdf_file
 
     path = tmp_path / "bin"
     path.write_bytes(b"\x89PNG\r\n\x1a\n\x00\x00")
@@ -266,13 +267,13 @@ def test_newton_euler_arrays_of_the_wrong_length():
         NE.interaction_wrench_exact(TABLE_II, q, v, v[:7])
     with pytest.raises(InputError, match="xdd must be finite"):
         NE.inverse_dynamics_paper(TABLE_II, v, v, np.full(8, np.nan))
-    with pytest.raises(InputTypeError, match="p must be a qm_pin.params.Params"):
+    with pytest.raises(InputTypeError, match="p must be a qm_pin.model.params.Params"):
         NE.interaction_wrench_paper("table", v, v, v)
     assert np.all(np.isfinite(NE.inverse_dynamics_exact(TABLE_II, q, v, v)))
 
 
 def test_dynamics_functions_check_their_arguments():
-    from qm_pin import dynamics
+    from qm_pin.model import dynamics
 
     with pytest.raises(InputTypeError, match="p must be"):
         dynamics.exact_functions({"m": 1.0})
@@ -491,11 +492,11 @@ def test_newton_euler_property(n, fill, which):
 
 
 def test_api_writers_check_their_paths(tmp_path):
-    from qm_pin.urdf import generate_urdf, write_urdf
+    from qm_pin.model.urdf import generate_urdf, write_urdf
 
     with pytest.raises(InputError, match="path: .* is a folder"):
         write_urdf(tmp_path)
-    with pytest.raises(InputTypeError, match="p must be a qm_pin.params.Params"):
+    with pytest.raises(InputTypeError, match="p must be a qm_pin.model.params.Params"):
         generate_urdf({"m": 0.5})
     (tmp_path / "file").write_text("x")
     with pytest.raises(InputError, match="not a folder"):
@@ -532,9 +533,9 @@ def test_checks_module_units():
                                        b"m = [1, 2]\n", b"params = 3\n", b"\xef\xbb\xbfm = 1\n"])))
 def test_file_readers_property(tmp_path_factory, data):
     """Any bytes as a parameter, thruster or URDF file: a result or one clean error."""
-    from qm_pin.errors import ModelError
-    from qm_pin.pincasadi.thrusters import layout_from_toml
-    from qm_pin.robot import load_urdf_file
+    from qm_pin.infra.errors import ModelError
+    from qm_pin.model.thrusters import layout_from_toml
+    from qm_pin.model.robot import load_urdf_file
 
     path = tmp_path_factory.mktemp("files") / "f"
     path.write_bytes(data)
@@ -569,7 +570,7 @@ f_max = 10.0
 ])
 def test_thruster_fields_are_taken_as_written_or_refused(tmp_path, spin, c_f, words):
     """A value TOML gives as another type is refused, never converted (no int(1.5) == 1)."""
-    from qm_pin.thrusters import layout_from_toml
+    from qm_pin.model.thrusters import layout_from_toml
 
     path = tmp_path / "t.toml"
     path.write_text(THRUSTER.format(spin=spin, c_f=c_f))

@@ -1,5 +1,5 @@
 """The first build of the Pinocchio-CasADi generator says how long it will take and shows
-that it is progressing (qm_pin.pincasadi.build); tested on a fake slow compiler, never on
+that it is progressing (qm_pin.model.pincasadi.build); tested on a fake slow compiler, never on
 the real build (minutes, 4.7 GB)."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import io
 import re
 import time
 
-from qm_pin.interrupt import run_child
-from qm_pin.pincasadi import build
+from qm_pin.infra.interrupt import run_child
+from qm_pin.model.pincasadi import build
 
 LINE = re.compile(r"^qm-pin: compiling: (\d+) s elapsed( \(about 1 s in all\)| \(longer than "
                   r"the 1 s expected: the machine is busy or short of memory\))$")

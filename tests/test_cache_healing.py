@@ -23,9 +23,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from qm_pin import cache
-from qm_pin.compile import compiled, compiled_c_library, compiler
-from qm_pin.errors import QmPinError
+from qm_pin.infra import cache
+from qm_pin.infra.compile import compiled, compiled_c_library, compiler
+from qm_pin.infra.errors import QmPinError
 
 CORRUPTIONS = ("truncate", "garbage", "delete", "no-stamp", "wrong-version")
 REPO = Path(__file__).resolve().parents[1]
@@ -138,7 +138,7 @@ _BUILD_AND_PRINT = textwrap.dedent("""
     import json, sys, casadi as ca, numpy as np
     sys.path.insert(0, sys.argv[1])
     from test_cache_healing import _tiny_function, X_TEST
-    from qm_pin.compile import compiled
+    from qm_pin.infra.compile import compiled
     print(json.dumps(np.array(compiled(_tiny_function())(X_TEST)).ravel().tolist()))
 """)
 
@@ -245,7 +245,7 @@ def _read_only(root: Path, monkeypatch) -> None:
 
 
 def test_read_only_cache_with_valid_libraries_is_used_as_it_is(tmp_path, monkeypatch, capfd):
-    import qm_pin.compile as compile_module
+    import qm_pin.infra.compile as compile_module
 
     f = _tiny_function()
     clean = np.array(compiled(f)(X_TEST)).ravel()
@@ -331,7 +331,7 @@ def test_simulate_after_its_library_is_truncated_gives_the_clean_result(tmp_path
 @pytest.fixture
 def fake_toolchain(tmp_path, monkeypatch):
     """A 'compiler' that writes a small executable and counts its builds."""
-    from qm_pin.pincasadi import build
+    from qm_pin.model.pincasadi import build
 
     count = tmp_path / "builds"
     cxx = tmp_path / "fake-g++"
@@ -380,7 +380,7 @@ def real_generator():
     """The real generator executable of the cache, built now if it is not there (minutes,
     once; tests/test_pincasadi.py uses the same one).  Skipped only where it cannot be built
     (no C++ compiler or headers), and then a failure under QM_PIN_REQUIRE_PINCASADI=1."""
-    from qm_pin.pincasadi import build
+    from qm_pin.model.pincasadi import build
 
     try:
         tc = build.toolchain()
@@ -394,9 +394,9 @@ def real_generator():
 
 def test_corrupt_serialised_functions_are_regenerated(real_generator, tmp_path, monkeypatch,
                                                       capfd):
-    from qm_pin import pincasadi
-    from qm_pin.params import TABLE_II
-    from qm_pin.robot import load_robot
+    from qm_pin.model import pincasadi
+    from qm_pin.model.params import TABLE_II
+    from qm_pin.model.robot import load_robot
 
     build, tc, name, found = real_generator
     root = tmp_path / "clean"
@@ -446,9 +446,9 @@ def test_corrupt_serialised_functions_are_regenerated(real_generator, tmp_path, 
 
 _GENERATE_AND_PRINT = textwrap.dedent("""
     import json, sys, numpy as np, pinocchio as pin
-    from qm_pin import pincasadi
-    from qm_pin.params import TABLE_II
-    from qm_pin.robot import load_robot
+    from qm_pin.model import pincasadi
+    from qm_pin.model.params import TABLE_II
+    from qm_pin.model.robot import load_robot
     f = pincasadi.pinocchio_functions(load_robot(TABLE_II).urdf_xml, "free-flyer", ("ee",))
     q = pin.neutral(f.model)
     print(json.dumps(np.array(f.aba(q, np.full(8, 0.3), np.full(8, 0.1))).ravel().tolist()))
@@ -470,7 +470,7 @@ def test_two_processes_generating_the_same_functions_at_once_agree(real_generato
     outs = [p.communicate(timeout=120) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1] for o in outs]
     assert json.loads(outs[0][0]) == json.loads(outs[1][0])
-    from qm_pin import pincasadi
+    from qm_pin.model import pincasadi
 
     (folder,) = [p for p in (root / "functions").iterdir() if p.is_dir()]
     assert pincasadi.folder_problem(folder, pincasadi.functions_versions(exe)) is None

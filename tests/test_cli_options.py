@@ -20,7 +20,7 @@ import pytest
 
 from qm_pin import cli
 from qm_pin.commands import options as O
-from qm_pin.params import TABLE_II
+from qm_pin.model.params import TABLE_II
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -246,7 +246,7 @@ def test_version_is_the_package_metadata():
 
 
 def test_urdf_goes_to_stdout_or_out_never_over_the_committed_file(tmp_path, monkeypatch):
-    from qm_pin.urdf import URDF_PATH, generate_urdf
+    from qm_pin.model.urdf import URDF_PATH, generate_urdf
 
     monkeypatch.chdir(tmp_path)
     before = URDF_PATH.stat().st_mtime_ns

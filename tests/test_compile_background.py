@@ -1,4 +1,4 @@
-"""qm_pin.compile.Background and EXACT_FLAGS: a Function answers at once on CasADi's virtual
+"""qm_pin.infra.compile.Background and EXACT_FLAGS: a Function answers at once on CasADi's virtual
 machine while a detached process builds its library, and the library computes the same
 numbers bit for bit, so where a Function ran never changes a result.
 
@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 import generated_vehicle
-from qm_pin import compile as C
-from qm_pin.multibody import Multibody
-from qm_pin.pincasadi import parse_model
+from qm_pin.infra import compile as C
+from qm_pin.model.multibody import Multibody
+from qm_pin.model.pincasadi import parse_model
 
 pytestmark = pytest.mark.skipif(C.compiler() is None, reason="no C compiler (gcc or cc)")
 REPO = Path(__file__).resolve().parents[1]
@@ -50,7 +50,7 @@ def cache(tmp_path, monkeypatch):
 def _function(name: str = "mb_check", n: int = 6) -> ca.Function:
     """The generated vehicle's ABA and its Jacobian through the free-flyer retraction, mapped
     over n states (sin, cos, sqrt, divisions, sums: what the optimisers' graphs are made of)."""
-    from qm_pin.lie import integrate
+    from qm_pin.model.lie import integrate
 
     body = Multibody(parse_model(generated_vehicle.urdf()))
     q, v, tau, dq = (ca.SX.sym(k, size) for k, size in (("q", body.nq), ("v", body.nv),
@@ -148,7 +148,7 @@ _SCRIPT = textwrap.dedent("""
     import os, signal, sys, time
     sys.path.insert(0, sys.argv[1])
     import test_compile_background as T
-    from qm_pin import compile as C, interrupt
+    from qm_pin.infra import compile as C, interrupt
     f = T._function(sys.argv[3], 12)
     with interrupt.handling_signals():
         try:
@@ -267,7 +267,7 @@ def test_gn_goes_on_in_the_library_when_it_appears_mid_solve(cache):
 
 def test_optimize_refuses_an_unknown_compile_mode(tmp_path):
     from ocp.run import optimize
-    from qm_pin.errors import InputError
+    from qm_pin.infra.errors import InputError
 
     with pytest.raises(InputError, match="compile_c must be True, False or 'background'"):
         optimize(_paper_problem(), out_dir=tmp_path / "o", compile_c="sometimes")

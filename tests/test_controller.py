@@ -5,11 +5,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qm_pin.dynamics import exact_functions
-from qm_pin.errors import QmPinError
-from qm_pin.kinematics import R_IB_from_euler, euler_rate_jacobian
-from qm_pin.params import TABLE_II as P
-from qm_pin.robot import load_robot, random_state
+from qm_pin.model.dynamics import exact_functions
+from qm_pin.infra.errors import QmPinError
+from qm_pin.model.kinematics import R_IB_from_euler, euler_rate_jacobian
+from qm_pin.model.params import TABLE_II as P
+from qm_pin.model.robot import load_robot, random_state
 from qm_pin.sim import controller as C
 from qm_pin.sim.plant import PlantConfig, generalized_input
 from qm_pin.sim.reference import N_REF, ref_index, reference_function, sample_reference
@@ -62,7 +62,7 @@ def test_exact_controller_linearises_the_pinocchio_plant():
         R = meas.R_IB
         a_I = R @ (a[:3] + np.cross(v[3:6], v[:3]))
         J = euler_rate_jacobian(*meas.eta[:2])
-        from qm_pin.kinematics import euler_rate_jacobian_dot
+        from qm_pin.model.kinematics import euler_rate_jacobian_dot
 
         Jd = euler_rate_jacobian_dot(meas.eta[0], meas.eta[1], meas.eta_d[0], meas.eta_d[1])
         eta_dd = np.linalg.solve(J, a[3:6] - Jd @ meas.eta_d)
@@ -81,7 +81,7 @@ def test_exact_attitude_reference_is_consistent_with_the_model():
         eta_d = np.array([s[ref_index(c, 1)] for c in ("phi", "theta", "psi")])
         eta_dd = np.array([s[ref_index(c, 2)] for c in ("phi", "theta", "psi")])
         R = R_IB_from_euler(*eta)
-        from qm_pin.kinematics import euler_rate_jacobian_dot
+        from qm_pin.model.kinematics import euler_rate_jacobian_dot
 
         J = euler_rate_jacobian(eta[0], eta[1])
         Jd = euler_rate_jacobian_dot(eta[0], eta[1], eta_d[0], eta_d[1])
@@ -127,7 +127,7 @@ def test_bad_controller_options():
 
 
 def test_controller_errata_are_errata():
-    from qm_pin.validate import Erratum
+    from qm_pin.validation.hand_model import Erratum
 
     errata = C.controller_errata()
     assert errata and all(isinstance(e, Erratum) for e in errata)

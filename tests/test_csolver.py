@@ -17,7 +17,7 @@ from ocp.csolver import (TOL_COMPLEMENTARITY, TOL_FEASIBILITY, TOL_STATIONARITY,
                          CsolverError, solve_csolver)
 from ocp.csolver.adapter import control_bounds
 from ocp.model import NQ, thrust_map
-from qm_pin.robot import load_robot
+from qm_pin.model.robot import load_robot
 
 
 def _certified(sol):

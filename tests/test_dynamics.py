@@ -7,11 +7,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qm_pin import actuation as A
-from qm_pin import newton_euler as NE
-from qm_pin.dynamics import exact_functions, paper_functions
-from qm_pin.params import TABLE_II
-from qm_pin.robot import load_robot, random_state
+from qm_pin.model import actuation as A
+from qm_pin.model import newton_euler as NE
+from qm_pin.model.dynamics import exact_functions, paper_functions
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.robot import load_robot, random_state
 
 
 def _np(x) -> np.ndarray:

@@ -135,7 +135,7 @@ def _alive(token: str) -> list[str]:
 
 
 def _wait_for_background_builds(token: str, bound_s: float = 600.0) -> None:
-    """The builds a finished run left to detached processes (qm_pin.compile.Background) are
+    """The builds a finished run left to detached processes (qm_pin.infra.compile.Background) are
     done: only then is every later process of the token one that a kill must stop."""
     deadline = time.monotonic() + bound_s
     while _alive(token):
@@ -281,7 +281,7 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
         assert proc.returncode == 128 + signum, err.decode()
         assert _check_after_kill(proc, signum, err, folder, names, timing, old, None,
                                  token, f"compile kill {signum.name}") == "old"
-        # a build's lock file (qm_pin.cache.build_lock) stays by design: removing a flock'd
+        # a build's lock file (qm_pin.infra.cache.build_lock) stays by design: removing a flock'd
         # file races with the next process; it holds no data
         stray = [p.name for p in cache.rglob("*")
                  if p.is_file() and p.suffix not in (".so", ".lock")]
@@ -357,7 +357,7 @@ def _readable(path: str) -> bool:
 
 def _leftovers(tmp: Path) -> list[str]:
     """Temporaries or sibling folders of a set anywhere under ``tmp``."""
-    from qm_pin.atomic import is_temporary
+    from qm_pin.infra.atomic import is_temporary
 
     return [str(p) for p in tmp.rglob(".*") if is_temporary(p.name) or ".qm-pin-" in p.name]
 
@@ -373,7 +373,7 @@ def _kill_run(args, log: Path, k: int, when: str, signals: str, env, cwd, *optio
 
 def _is_commit(entry: list[str]) -> bool:
     """A rename that puts something in its final place (the folder, a single file)."""
-    from qm_pin.atomic import is_temporary
+    from qm_pin.infra.atomic import is_temporary
 
     how, _, dst = entry
     return how != "replace" or not (is_temporary(Path(dst).name) or ".qm-pin-" in dst)
@@ -394,7 +394,7 @@ def test_a_kill_at_every_rename_leaves_each_set_wholly_old_or_wholly_new(command
              "params": str(tmp_path / "heavier.toml")}
     t = np.linspace(0.0, 1.0, 21)
     np.savez(tmp_path / "motion.npz", t=t, q=np.tile([0, 0, 0.5, 0, 0, 0, 1, 0, 0], (21, 1)))
-    from qm_pin.params import TABLE_II
+    from qm_pin.model.params import TABLE_II
 
     TABLE_II.replace(m=0.5).to_toml(tmp_path / "heavier.toml")
     if command in ("view", "urdf"):
@@ -458,8 +458,8 @@ def test_a_kill_at_every_rename_leaves_each_set_wholly_old_or_wholly_new(command
 def test_sigkill_at_a_commit_rename_is_mended_by_the_next_run(tmp_path, exchange):
     """SIGKILL (no handler, no clean-up) right after each rename of simulate's commit, with
     the file system's exchange and with the two-rename fall-back: after the next set opens
-    on the folder (qm_pin.atomic.recover), the folder is wholly old or wholly new."""
-    from qm_pin.atomic import recover
+    on the folder (qm_pin.infra.atomic.recover), the folder is wholly old or wholly new."""
+    from qm_pin.infra.atomic import recover
 
     old_args, new_args, covers, _ = SETS["simulate"]
     work = tmp_path / "work"

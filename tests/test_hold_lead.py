@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from qm_pin.robot import load_robot
+from qm_pin.model.robot import load_robot
 from qm_pin.sim import SimConfig, simulate
 from qm_pin.sim.controller import ControllerConfig, predict_half_period
 from qm_pin.sim.plant import integrate_casadi

@@ -7,10 +7,10 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from qm_pin import kinematics as K
-from qm_pin.params import TABLE_II
-from qm_pin.robot import random_state
-from qm_pin.urdf import URDF_PATH
+from qm_pin.model import kinematics as K
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.robot import random_state
+from qm_pin.model.urdf import URDF_PATH
 
 
 def _rpy(rng):

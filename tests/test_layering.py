@@ -118,7 +118,7 @@ def test_the_graph_reader_sees_imports_inside_functions(tmp_path):
     """The checker itself: a cycle through a function-level import is found."""
     graph = {"a": {"b": 3}, "b": {"a": 9}, "c": {"a": 1}}
     assert cycles(graph) == [["a", "b"]]
-    edges = {t for t, _, _ in _imports("qm_pin.validate", MODULES["qm_pin.validate"])}
+    edges = {t for t, _, _ in _imports("qm_pin.validation.hand_model", MODULES["qm_pin.validation.hand_model"])}
     assert "qm_pin.sim.controller" in edges  # imported inside errata()
 
 
@@ -174,10 +174,10 @@ def _private_attributes(module: str, path: Path) -> set[tuple[str, str, int]]:
 
 def test_the_private_name_reader_sees_attribute_access(tmp_path):
     path = tmp_path / "probe.py"
-    path.write_text("from qm_pin import validate as V\nfrom . import checks\n"
+    path.write_text("from qm_pin.validation import hand_model as V\nfrom . import checks\n"
                     "x = V._sym(1)\ny = checks.compare\n")
     found = _private_attributes("qm_pin.probe", path)
-    assert found == {("qm_pin.probe", "qm_pin.validate._sym", 3)}
+    assert found == {("qm_pin.probe", "qm_pin.validation.hand_model._sym", 3)}
 
 
 def test_benchmarks_use_public_names_only():
@@ -242,8 +242,8 @@ _IMPORT_EACH_ALONE = textwrap.dedent("""
 
 def test_every_module_imports_alone_in_a_fresh_interpreter():
     names = sorted(MODULES)
-    assert len(names) > 30 and {"qm_pin.cache", "ocp.results", "ocp.vehicle",
-                                "qm_pin.thrusters"} <= set(names)
+    assert len(names) > 30 and {"qm_pin.infra.cache", "ocp.results", "ocp.vehicle",
+                                "qm_pin.model.thrusters"} <= set(names)
     res = subprocess.run([sys.executable, "-c", _IMPORT_EACH_ALONE, json.dumps(names)],
                          capture_output=True, text=True, timeout=300, cwd=REPO,
                          env={**__import__("os").environ, "PYTHONPATH": str(REPO)})

@@ -18,7 +18,7 @@ from ocp.gauss_newton import solve_gn
 from ocp.mpc import MpcConfig, Noise, PlantError, run_mpc
 from ocp.mpc.reference import TrajectoryReference, load_trajectory
 from qm_pin.cli import main
-from qm_pin.errors import InfeasibleReferenceError, InputError
+from qm_pin.infra.errors import InfeasibleReferenceError, InputError
 
 FAST = dict(step="euler")            # 25 knots of 20 ms, 1 iteration, 10 ms period
 ERROR = PlantError(mass_scale=1.1, payload=0.025)
@@ -101,7 +101,7 @@ def test_a_failed_step_is_logged_and_the_previous_plan_applied(optimum, monkeypa
 
 
 def test_a_plant_that_cannot_hover_ends_failed_with_partial_files(tmp_path, capsys):
-    from qm_pin.params import TABLE_II
+    from qm_pin.model.params import TABLE_II
 
     out = tmp_path / "m"
     # a body three times heavier (the plant's TOML) and all masses 1.2 x: hover needs more

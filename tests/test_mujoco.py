@@ -14,10 +14,10 @@ import pytest
 pytest.importorskip("mujoco")
 import mujoco  # noqa: E402
 
-from qm_pin import mujoco_engine as E  # noqa: E402
+from qm_pin.validation import mujoco_engine as E  # noqa: E402
 from qm_pin.cli import main  # noqa: E402
-from qm_pin.params import TABLE_II  # noqa: E402
-from qm_pin.validate import draw_states  # noqa: E402
+from qm_pin.model.params import TABLE_II  # noqa: E402
+from qm_pin.validation.hand_model import draw_states  # noqa: E402
 
 
 @pytest.fixture(scope="module")

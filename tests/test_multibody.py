@@ -1,4 +1,4 @@
-"""qm_pin.multibody: the project's own rigid-body algorithms (forward kinematics, RNEA, CRBA,
+"""qm_pin.model.multibody: the project's own rigid-body algorithms (forward kinematics, RNEA, CRBA,
 ABA) of any free-flying Pinocchio model, against Pinocchio's and the paper's hand model.
 
 Every comparison runs at seeded random states (unit quaternion, joints in [-pi, pi], v, a,
@@ -15,10 +15,10 @@ import pinocchio as pin
 import pytest
 
 import generated_vehicle
-from qm_pin.errors import ModelError
-from qm_pin.multibody import Multibody
-from qm_pin.pincasadi import GENERATOR_GRAVITY, parse_model, read_urdf
-from qm_pin.robot import load_robot, package_dirs
+from qm_pin.infra.errors import ModelError
+from qm_pin.model.multibody import Multibody
+from qm_pin.model.pincasadi import GENERATOR_GRAVITY, parse_model, read_urdf
+from qm_pin.model.robot import load_robot, package_dirs
 
 SEED = 20261221
 STATES = 40
@@ -154,10 +154,10 @@ def test_every_frame_placement_equals_pinocchio(model):
 
 def test_aba_derivatives_equal_pinocchio(model):
     """The CasADi Jacobians of the ABA that the solvers use -- d a / d dq through the
-    free-flyer retraction q (+) dq (qm_pin.lie.integrate), d a / d v, d a / d tau --
+    free-flyer retraction q (+) dq (qm_pin.model.lie.integrate), d a / d v, d a / d tau --
     equal pin.computeABADerivatives [2.9e-12 on the paper's ill-conditioned model, 4.2e-13
     elsewhere]."""
-    from qm_pin.lie import integrate
+    from qm_pin.model.lie import integrate
 
     name, m = model
     data, body = m.createData(), Multibody(m)
@@ -199,12 +199,12 @@ def test_gravity_is_the_generators_and_the_urdf_default():
 
 # ----------------------------------------------------------------------- the paper's model
 def test_paper_model_equals_the_hand_derived_one():
-    """Multibody of the paper's URDF against qm_pin.dynamics (hand-derived Newton-Euler) and
-    the DH end-effector pose of qm_pin.kinematics [fd 6.5e-16, b 3.3e-16, M 1.4e-17,
+    """Multibody of the paper's URDF against qm_pin.model.dynamics (hand-derived Newton-Euler) and
+    the DH end-effector pose of qm_pin.model.kinematics [fd 6.5e-16, b 3.3e-16, M 1.4e-17,
     ee 5.3e-16]."""
-    from qm_pin.dynamics import exact_functions
-    from qm_pin.kinematics import ee_pose_I_from_q
-    from qm_pin.params import TABLE_II
+    from qm_pin.model.dynamics import exact_functions
+    from qm_pin.model.kinematics import ee_pose_I_from_q
+    from qm_pin.model.params import TABLE_II
 
     robot = load_robot()
     body, F = Multibody(robot.model), exact_functions()
@@ -236,14 +236,14 @@ def test_joints_it_cannot_handle_are_named():
 def test_urdf_vehicle_functions_are_pinocchios_without_the_generator(monkeypatch):
     """ocp's URDF vehicle: fd = pin.aba, nle = pin.nle (gravity 9.81 m/s^2 along -z, as the
     generator's), ee_pose = the frame's oMf (R, p), with the generator out of reach."""
-    import qm_pin.pincasadi
+    import qm_pin.model.pincasadi
     from ocp.vehicle import Vehicle, _urdf_vehicle
 
     def no_generator(*args, **kwargs):
         raise AssertionError("the Pinocchio-CasADi generator was asked for")
 
     for name in ("pinocchio_functions", "generator"):
-        monkeypatch.setattr(qm_pin.pincasadi, name, no_generator)
+        monkeypatch.setattr(qm_pin.model.pincasadi, name, no_generator)
     _urdf_vehicle.cache_clear()
     veh = Vehicle.from_urdf(generated_vehicle.urdf(), "tool", "tilthex")
     m = veh.pin_model

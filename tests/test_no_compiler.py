@@ -30,7 +30,7 @@ import pytest
 from ocp import riccati_numpy
 from ocp.csolver import kernels_numpy
 from ocp.riccati import RiccatiSolver, stage_length
-from qm_pin.compile import NO_COMPILER_NOTE, compiler
+from qm_pin.infra.compile import NO_COMPILER_NOTE, compiler
 
 REPO = Path(__file__).resolve().parents[1]
 needs_cc = pytest.mark.skipif(compiler() is None, reason="no C compiler: no C to compare with")
@@ -275,7 +275,7 @@ def test_study_without_compiler_gives_the_rows_of_the_default_path(runs):
 
 
 def test_urdf_vehicle_without_compiler_answers_uncompiled(runs):
-    """A URDF vehicle needs no compiler (its dynamics are qm_pin.multibody's, no generator):
+    """A URDF vehicle needs no compiler (its dynamics are qm_pin.model.multibody's, no generator):
     Borinot's canonical reach runs uncompiled to the optimum of the compiled command (33
     iterations, cost 0.444086: the README's figures), with the one note line."""
     (res,) = runs["urdf"]

@@ -14,7 +14,7 @@ from ocp.canonical import CANONICAL_TARGET
 from ocp.model import NQ, thrust_map
 from ocp.results import bound_report
 from ocp.run import optimize
-from qm_pin.params import TABLE_II
+from qm_pin.model.params import TABLE_II
 
 
 def _ee_positions(robot, X):

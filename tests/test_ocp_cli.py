@@ -97,8 +97,8 @@ def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys
     paper's vehicle (4 x 3.7 N on 0.606 kg) reaches at most 50.0 m, Borinot (6 x 19.2 N on
     2.91 kg) 80.8 m.  Refused before anything is built: neither the Pinocchio-CasADi
     generator nor any compiled code is asked for, whatever the cache holds."""
-    import qm_pin.compile
-    import qm_pin.pincasadi
+    import qm_pin.infra.compile
+    import qm_pin.model.pincasadi
     from ocp.vehicle import _urdf_vehicle
 
     def no_build(*args, **kwargs):
@@ -106,9 +106,9 @@ def test_target_outside_the_workspace_is_refused_before_solving(tmp_path, capsys
 
     _urdf_vehicle.cache_clear()      # a vehicle built by an earlier test must not hide a build
     request.addfinalizer(_urdf_vehicle.cache_clear)   # nor one built here serve later tests
-    for module, name in ((qm_pin.pincasadi, "pinocchio_functions"),
-                         (qm_pin.pincasadi, "generator"),
-                         (qm_pin.compile, "_library")):
+    for module, name in ((qm_pin.model.pincasadi, "pinocchio_functions"),
+                         (qm_pin.model.pincasadi, "generator"),
+                         (qm_pin.infra.compile, "_library")):
         monkeypatch.setattr(module, name, no_build)
     out = tmp_path / "o"
     rc = main(["optimize", *vehicle, "--target", x, "0", "0", "--out", str(out),

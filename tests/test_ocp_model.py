@@ -9,8 +9,8 @@ import pytest
 
 from ocp import lie
 from ocp.model import NQ, hover_controls, hover_state, step_function, thrust_map
-from qm_pin.actuation import generalized_force
-from qm_pin.params import TABLE_II
+from qm_pin.model.actuation import generalized_force
+from qm_pin.model.params import TABLE_II
 
 
 def _random_state(robot, rng):

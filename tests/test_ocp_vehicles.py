@@ -1,7 +1,7 @@
 """One OCP layer for every vehicle: the paper's (hand model and URDF), Borinot, a generated one.
 
 The canonical problem has one optimum whichever way the paper's vehicle is built (hand-derived
-model, or its URDF + examples/paper_thrusters.toml through qm_pin.multibody) and whichever
+model, or its URDF + examples/paper_thrusters.toml through qm_pin.model.multibody) and whichever
 solver runs it.  A vehicle unlike the paper's (tests/generated_vehicle.py: six tilted rotors,
 a 3-joint arm) goes through the same Problem and solvers.
 """
@@ -19,8 +19,8 @@ from ocp.actuation import ActuationError, ThrusterActuation, actuation_for
 from ocp.vehicle import Vehicle
 from ocp.vehicles import from_files, vehicle_named
 from qm_pin.cli import main
-from qm_pin.errors import ModelError
-from qm_pin.thrusters import Thruster, ThrusterLayout
+from qm_pin.infra.errors import ModelError
+from qm_pin.model.thrusters import Thruster, ThrusterLayout
 
 import generated_vehicle
 

@@ -1,5 +1,6 @@
 """`qm-pin optimize --urdf --thrusters --ee`: the OCP of `ocp` on any URDF + thruster layout
-(qm_pin.multibody); on the paper's own URDF it finds the canonical optimum of the hand model."""
+(qm_pin.model.multibody); on the paper's own URDF it finds the canonical optimum of the hand
+model."""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from qm_pin.cli import main
-from qm_pin.errors import ParameterError
-from qm_pin.params import TABLE_II
-from qm_pin.pincasadi.thrusters import layout_from_toml, paper_layout
+from qm_pin.infra.errors import ParameterError
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.thrusters import layout_from_toml, paper_layout
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 URDF = Path(__file__).resolve().parent.parent / "urdf" / "qm_pin.urdf"

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from qm_pin.urdf import generate_urdf
+from qm_pin.model.urdf import generate_urdf
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -35,10 +35,10 @@ def _project_version() -> str:
     return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
 
 #: Files the package reads at run time, and where they must be in the wheel.
-WHEEL_FILES = ("ocp/riccati.c", "ocp/csolver/csolver.c", "qm_pin/pincasadi/generator.cpp",
+WHEEL_FILES = ("ocp/riccati.c", "ocp/csolver/csolver.c", "qm_pin/model/pincasadi/generator.cpp",
                "qm_pin-0.1.0.data/data/share/qm-pin/urdf/qm_pin.urdf")
 SDIST_FILES = ("urdf/qm_pin.urdf", "ocp/riccati.c", "ocp/csolver/csolver.c",
-               "qm_pin/pincasadi/generator.cpp",
+               "qm_pin/model/pincasadi/generator.cpp",
                "docs/conventions.md", "tests/test_packaging.py", "MANIFEST.in",
                "LICENSE", "CITATION.cff", "CHANGELOG.md", "mkdocs.yml", "docs/index.md",
                "examples/README.md")
@@ -113,7 +113,7 @@ def test_installed_wheel_validates_from_another_folder(dists, tmp_path):
     where = _run([str(py), "-c", "import qm_pin, ocp, importlib.resources as r, sys; "
                   "print(qm_pin.__file__); print(r.files('ocp').joinpath('riccati.c').is_file());"
                   "print(r.files('qm_pin').joinpath('pincasadi/generator.cpp').is_file());"
-                  "from qm_pin.urdf import shipped_urdf_path; print(shipped_urdf_path())"],
+                  "from qm_pin.model.urdf import shipped_urdf_path; print(shipped_urdf_path())"],
                  cwd=work, env=env).stdout.split()
     assert where[0].startswith(str(venv)), where  # the installed wheel, not the checkout
     assert where[1:3] == ["True", "True"]

@@ -1,7 +1,7 @@
 """Every parameter reaches every model built from it (issue: a custom gravity never reached
 the physics).
 
-For each field of :class:`~qm_pin.params.Params` the test perturbs it and evaluates each model
+For each field of :class:`~qm_pin.model.params.Params` the test perturbs it and evaluates each model
 built from the parameter set at fixed seeded states: the URDF text, the Pinocchio model
 (``pin.rnea`` and its gravity), the hand-derived Newton-Euler model, the mixer of eq. 55, the
 plant (the Pinocchio reference plant and the CasADi plant of the compiled loop), the
@@ -27,16 +27,16 @@ import pinocchio as pin
 import pytest
 
 from ocp.model import hover_controls, step_function
-from qm_pin import newton_euler as NE
-from qm_pin.actuation import mixer_matrix
-from qm_pin.params import PID, TABLE_II, TABLE_III, Gains, Params
-from qm_pin.robot import load_robot
+from qm_pin.model import newton_euler as NE
+from qm_pin.model.actuation import mixer_matrix
+from qm_pin.model.params import PID, TABLE_II, TABLE_III, Gains, Params
+from qm_pin.model.robot import load_robot
 from qm_pin.sim.controller import ControllerConfig, casadi_mass_bias, control
 from qm_pin.sim.plant import (PinocchioPlant, PlantConfig, plant_inputs, runtime_aba_function,
                               runtime_step)
 from qm_pin.sim.reference import sample_reference
 from qm_pin.sim.trajectory import paper_reference
-from qm_pin.urdf import generate_urdf
+from qm_pin.model.urdf import generate_urdf
 
 RNG_SEED = 7
 DT = 1e-3
@@ -188,7 +188,7 @@ def test_independent_models_agree_at_the_perturbed_parameters(name):
         tau_pin = pin.rnea(robot.model, data, q, v, a) + robot.model.damping * v
         tau_hand = NE.inverse_dynamics_exact(p, q, v, a)
         assert np.max(np.abs(tau_pin - tau_hand)) < 1e-12 * max(1.0, np.max(np.abs(tau_pin)))
-    # the compiled loop's CasADi plant (qm_pin.aba, parameters as inputs) against the
+    # the compiled loop's CasADi plant (qm_pin.model.aba, parameters as inputs) against the
     # reference Pinocchio plant, without and with rotor saturation
     for cfg in (PlantConfig(), PlantConfig(saturation=True)):
         assert np.max(np.abs(_plant_casadi(p, cfg) - _plant_pin(p, cfg))) < 1e-9
@@ -228,7 +228,7 @@ def test_every_gain_reaches_the_controller(channel, gain):
 def test_validate_passes_for_other_parameter_sets(changes):
     """`qm-pin validate --params` checks the hand model against Pinocchio built from the same
     parameters (with g = 0 it reported FAIL: Pinocchio kept g = 9.81)."""
-    from qm_pin.validate import cross_validate
+    from qm_pin.validation.hand_model import cross_validate
 
     checks = cross_validate(samples=40, seed=3, params=TABLE_II.replace(**changes))
     failed = [c.name for c in checks if not c.passed]
@@ -251,7 +251,7 @@ def test_simulate_tracks_with_other_parameters(changes):
 def test_free_space_paper_scenario_is_refused_before_the_run():
     """g = 0: at rest the thrust must vanish and eqs. 56-57 give no attitude; one clear
     error before any step (it diverged at t = 0)."""
-    from qm_pin.errors import InfeasibleReferenceError
+    from qm_pin.infra.errors import InfeasibleReferenceError
     from qm_pin.sim import SimConfig, simulate
 
     with pytest.raises(InfeasibleReferenceError, match="free space"):

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qm_pin.cli import main
-from qm_pin.errors import ParameterError
-from qm_pin.params import TABLE_II, TABLE_III, Params
+from qm_pin.infra.errors import ParameterError
+from qm_pin.model.params import TABLE_II, TABLE_III, Params
 
 
 def test_table_ii_check_figure():

@@ -1,4 +1,4 @@
-"""qm_pin.pincasadi: Pinocchio's algorithms as CasADi Functions, built from pip wheels.
+"""qm_pin.model.pincasadi: Pinocchio's algorithms as CasADi Functions, built from pip wheels.
 
 Tests that need the C++ generator carry the ``generator`` mark (tests/conftest.py): left out
 of a plain ``pytest`` run, run by ``pytest -m generator``.  They skip (with the reason) when no
@@ -17,12 +17,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qm_pin.actuation import wrench_from_speeds_squared
+from qm_pin.model.actuation import wrench_from_speeds_squared
 from qm_pin.cli import main
-from qm_pin.errors import ModelError
-from qm_pin.params import TABLE_II
-from qm_pin.pincasadi import build
-from qm_pin.pincasadi.thrusters import allocation_matrix, borinot_layout, paper_layout
+from qm_pin.infra.errors import ModelError
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.pincasadi import build
+from qm_pin.model.thrusters import allocation_matrix, borinot_layout, paper_layout
 
 
 def _require_generator() -> None:
@@ -37,7 +37,7 @@ def _require_generator() -> None:
 @pytest.fixture(scope="module")
 def paper_funcs():
     _require_generator()
-    from qm_pin.pincasadi import paper_vehicle_functions
+    from qm_pin.model.pincasadi import paper_vehicle_functions
 
     return paper_vehicle_functions(TABLE_II, ("ee",))
 
@@ -45,8 +45,8 @@ def paper_funcs():
 @pytest.fixture(scope="module")
 def borinot_funcs():
     _require_generator()
-    from qm_pin.pincasadi import pinocchio_functions
-    from qm_pin.pincasadi.vehicles import BORINOT_EE, borinot_urdf
+    from qm_pin.model.pincasadi import pinocchio_functions
+    from qm_pin.model.pincasadi.vehicles import BORINOT_EE, borinot_urdf
 
     return pinocchio_functions(borinot_urdf(), "free-flyer", (BORINOT_EE,))
 
@@ -124,8 +124,8 @@ def test_bad_optimisation_level_is_a_user_error(monkeypatch):
 
 
 def test_default_paths_never_import_the_generator():
-    code = ("import sys, qm_pin.cli, qm_pin.validate, qm_pin.dynamics, qm_pin.robot; "
-            "print(any(m.startswith('qm_pin.pincasadi') for m in sys.modules))")
+    code = ("import sys, qm_pin.cli, qm_pin.validation.hand_model, qm_pin.model.dynamics, qm_pin.model.robot; "
+            "print(any(m.startswith('qm_pin.model.pincasadi') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
@@ -156,7 +156,7 @@ def test_borinot_layout_controls_every_body_axis():
 @pytest.mark.generator
 def test_functions_match_pin_on_both_vehicles():
     _require_generator()
-    from qm_pin.pincasadi.validate import run
+    from qm_pin.validation.pincasadi_engine import run
 
     report = run(samples=60, seed=7)
     failed = [c for c in report["checks"] if not c["passed"]]
@@ -187,17 +187,17 @@ def test_falling_body_accelerates_at_g(borinot_funcs):
 
 
 def test_functions_are_cached_by_urdf_content(paper_funcs, tmp_path, monkeypatch):
-    from qm_pin import pincasadi
-    from qm_pin.robot import load_robot
+    from qm_pin.model import pincasadi
+    from qm_pin.model.robot import load_robot
 
     exe = build.generator()
     monkeypatch.setenv("QM_PIN_CACHE_DIR", str(tmp_path))  # empty cache, same generator
     (tmp_path / exe.parent.name).mkdir()
     (tmp_path / exe.parent.name / build.EXECUTABLE).symlink_to(exe)
-    stamp = exe.with_name(exe.name + ".stamp.json")  # its integrity stamp (qm_pin.cache)
+    stamp = exe.with_name(exe.name + ".stamp.json")  # its integrity stamp (qm_pin.infra.cache)
     (tmp_path / exe.parent.name / stamp.name).symlink_to(stamp)
     calls = []
-    real_run = pincasadi.run_child  # the generator runs through qm_pin.interrupt.run_child
+    real_run = pincasadi.run_child  # the generator runs through qm_pin.infra.interrupt.run_child
 
     def run(cmd, *a, **k):
         if str(cmd[0]).endswith(build.EXECUTABLE):
@@ -218,8 +218,8 @@ def test_functions_are_cached_by_urdf_content(paper_funcs, tmp_path, monkeypatch
 
 
 def test_fixed_root_gives_the_arm_alone(borinot_funcs):
-    from qm_pin.pincasadi import pinocchio_functions
-    from qm_pin.pincasadi.vehicles import borinot_urdf
+    from qm_pin.model.pincasadi import pinocchio_functions
+    from qm_pin.model.pincasadi.vehicles import borinot_urdf
 
     arm = pinocchio_functions(borinot_urdf(), "fixed")
     assert (arm.nq, arm.nv) == (2, 2)
@@ -232,8 +232,8 @@ def test_fixed_root_gives_the_arm_alone(borinot_funcs):
 @pytest.mark.generator
 def test_bad_inputs_are_user_errors(tmp_path):
     _require_generator()
-    from qm_pin.pincasadi import pinocchio_functions
-    from qm_pin.pincasadi.vehicles import borinot_urdf
+    from qm_pin.model.pincasadi import pinocchio_functions
+    from qm_pin.model.pincasadi.vehicles import borinot_urdf
 
     with pytest.raises(ModelError, match="cannot read URDF"):
         pinocchio_functions(tmp_path / "missing.urdf")
@@ -263,9 +263,9 @@ def test_gravity_of_the_parameters_reaches_the_generated_functions(g):
     aba, rnea and nle (they stayed at 9.81): compared with pin on the model of load_robot(p),
     whose gravity is p.g, and with the hand model."""
     _require_generator()
-    from qm_pin import newton_euler as NE
-    from qm_pin.pincasadi import paper_vehicle_functions
-    from qm_pin.robot import load_robot
+    from qm_pin.model import newton_euler as NE
+    from qm_pin.model.pincasadi import paper_vehicle_functions
+    from qm_pin.model.robot import load_robot
 
     p = TABLE_II.replace(g=g)
     f = paper_vehicle_functions(p, ("ee",))

@@ -123,7 +123,7 @@ def test_the_package_docstrings_say_what_is_internal():
 def test_import_qm_pin_is_light():
     """``import qm_pin`` loads neither CasADi nor Pinocchio: names are imported on first use."""
     code = ("import sys, qm_pin; heavy = [m for m in ('casadi', 'pinocchio', 'meshcat') "
-            "if m in sys.modules]; qm_pin.Params; assert 'qm_pin.params' in sys.modules; "
+            "if m in sys.modules]; qm_pin.Params; assert 'qm_pin.model.params' in sys.modules; "
             "print(heavy)")
     env = dict(os.environ, PYTHONPATH=str(REPO))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qm_pin.params import TABLE_II
+from qm_pin.model.params import TABLE_II
 from qm_pin.sim import SimConfig, simulate
 from qm_pin.sim.reference import add_rate_jumps, kick_velocity, ref_index, sample_reference
 from qm_pin.sim.trajectory import Quintic, paper_reference
@@ -60,7 +60,7 @@ def test_kick_velocity_conserves_pinocchio_momentum(robot, rng):
     Pinocchio's linear momentum zero is kick_velocity's."""
     import pinocchio as pin
 
-    from qm_pin.kinematics import R_IB_from_euler, euler_rate_jacobian
+    from qm_pin.model.kinematics import R_IB_from_euler, euler_rate_jacobian
 
     model, data = robot.model, robot.data()
     ref = paper_reference(5.0)

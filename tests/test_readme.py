@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from qm_pin.cli import build_parser
-from qm_pin.validate import errata
+from qm_pin.validation.hand_model import errata
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"

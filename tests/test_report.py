@@ -8,7 +8,7 @@ import json
 import pytest
 
 from qm_pin.cli import main
-from qm_pin.report import emit_json, fmt, progress_bar, simulation_table, table
+from qm_pin.infra.report import emit_json, fmt, progress_bar, simulation_table, table
 
 SHORT_SIM = ["simulate", "--controller", "paper", "--t-final", "0.2", "--duration", "2",
              "--no-html"]
@@ -114,7 +114,7 @@ def test_progress_bar_shows_in_a_jupyter_kernel():
     nb = nbformat.v4.new_notebook()
     nb.cells = [nbformat.v4.new_code_cell(
         f"import sys; sys.path.insert(0, {root!r})\n"
-        "from qm_pin.report import progress_bar\n"
+        "from qm_pin.infra.report import progress_bar\n"
         "bar = progress_bar(1.0)\n"
         "for t in (0.25, 0.5, 1.0):\n    bar(t)\n"
         "bar.close()")]

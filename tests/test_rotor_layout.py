@@ -1,4 +1,4 @@
-"""One home for the paper's rotor layout: qm_pin.thrusters.paper_layout.
+"""One home for the paper's rotor layout: qm_pin.model.thrusters.paper_layout.
 
 The mixer of eq. 55, the OCP's thrust map, the viewer's rotor arrows, the example thruster
 file and the Crocoddyl benchmark's rotors are each compared with that one source (not with
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qm_pin.actuation import GYRO_SIGNS, mixer_matrix
-from qm_pin.params import TABLE_II
-from qm_pin.thrusters import allocation_matrix, layout_from_toml, paper_layout, paper_toml
+from qm_pin.model.actuation import GYRO_SIGNS, mixer_matrix
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.thrusters import allocation_matrix, layout_from_toml, paper_layout, paper_toml
 from qm_pin.viewer.scene import rotor_positions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +55,7 @@ def test_gyroscopic_signs_are_the_rotor_spins():
 def test_example_thruster_file_is_current():
     path = ROOT / "examples" / "paper_thrusters.toml"
     assert path.read_text(encoding="utf-8") == paper_toml(), (
-        "examples/paper_thrusters.toml is stale: python -m qm_pin.thrusters > " + str(path))
+        "examples/paper_thrusters.toml is stale: python -m qm_pin.model.thrusters > " + str(path))
     assert layout_from_toml(path).thrusters == paper_layout(TABLE_II).thrusters
 
 

@@ -1,4 +1,4 @@
-"""The status of a run from its physics (qm_pin.status; docs/reliability.md, "Run status"):
+"""The status of a run from its physics (qm_pin.infra.status; docs/reliability.md, "Run status"):
 ok, saturated, diverged, did not track, in summary.json and in the exit status (3 for a run
 that completed but failed its purpose, 2 for a request refused up front)."""
 
@@ -10,11 +10,11 @@ import math
 import pytest
 
 from qm_pin.cli import main
-from qm_pin.errors import InputError
-from qm_pin.params import TABLE_II
+from qm_pin.infra.errors import InputError
+from qm_pin.model.params import TABLE_II
 from qm_pin.sim import SimConfig, save_results, simulate
-from qm_pin.status import (ANGLE_ERROR_MAX, POSITION_ERROR_MAX, SATURATED_FRACTION,
-                           hover_speed, run_status)
+from qm_pin.infra.status import (ANGLE_ERROR_MAX, POSITION_ERROR_MAX, SATURATED_FRACTION,
+                                 hover_speed, run_status)
 
 
 def test_the_classifier_checks_in_order_and_at_its_thresholds():
@@ -109,7 +109,7 @@ def test_a_run_shorter_than_one_control_step_runs_one_step(tmp_path, control_eve
 def test_a_mapaccum_of_one_step_keeps_its_name():
     import casadi as ca
 
-    from qm_pin.compile import named_mapaccum
+    from qm_pin.infra.compile import named_mapaccum
 
     x = ca.SX.sym("x")
     step = ca.Function("step", [x], [2 * x])

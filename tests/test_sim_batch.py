@@ -7,15 +7,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qm_pin.errors import QmPinError
-from qm_pin.params import PID, TABLE_II, TABLE_III
-from qm_pin.robot import load_robot, random_state
+from qm_pin.infra.errors import QmPinError
+from qm_pin.model.params import PID, TABLE_II, TABLE_III
+from qm_pin.model.robot import load_robot, random_state
 from qm_pin.sim import SimConfig, simulate
 from qm_pin.sim.batch import (METRICS, BatchSimulator, compute_scenario_arrays,
                               ee_positions_fast, run_metrics, scenario_arrays, simulate_batch,
                               yaw_from_quaternions)
 from qm_pin.sim.engines import Rollout, compiled_loop
-from qm_pin.compile import cache_dir
+from qm_pin.infra.compile import cache_dir
 from qm_pin.sim.layout import PLANT, RECORD, REF, STATE
 from qm_pin.sim.reference import COORDS, N_REF, ref_index
 from qm_pin.sim.outputs import ee_positions

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from qm_pin.cli import main
-from qm_pin.dynamics import exact_functions
-from qm_pin.errors import QmPinError
-from qm_pin.params import PID, TABLE_II, TABLE_III
-from qm_pin.robot import load_robot, random_state
+from qm_pin.model.dynamics import exact_functions
+from qm_pin.infra.errors import QmPinError
+from qm_pin.model.params import PID, TABLE_II, TABLE_III
+from qm_pin.model.robot import load_robot, random_state
 from qm_pin.sim import SimConfig, save_results, simulate
 from qm_pin.sim.plant import PinocchioPlant, PlantConfig, casadi_step
 

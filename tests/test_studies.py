@@ -327,7 +327,7 @@ def test_sampled_parameters_reach_the_plant_only():
     changed on purpose: the former adapter gave them to the controller's model too)."""
     from dataclasses import replace
 
-    from qm_pin.params import TABLE_II
+    from qm_pin.model.params import TABLE_II
     from qm_pin.sim import simulate
     from qm_pin.studies.runner import sim_config
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from qm_pin.errors import QmPinError
+from qm_pin.infra.errors import QmPinError
 from qm_pin.sim.trajectory import CHANNELS, Quintic, paper_reference
 
 

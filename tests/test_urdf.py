@@ -7,10 +7,10 @@ import pinocchio as pin
 import pytest
 import yourdfpy
 
-from qm_pin.errors import ModelError
-from qm_pin.params import TABLE_II
-from qm_pin.robot import FRAME_NAMES, build_model_from_xml, load_robot, load_urdf_file
-from qm_pin.urdf import URDF_PATH, generate_urdf
+from qm_pin.infra.errors import ModelError
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.robot import FRAME_NAMES, build_model_from_xml, load_robot, load_urdf_file
+from qm_pin.model.urdf import URDF_PATH, generate_urdf
 
 
 def test_committed_urdf_equals_generator():

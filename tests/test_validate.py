@@ -6,11 +6,11 @@ import json
 
 import pytest
 
-from qm_pin import dynamics
-from qm_pin import newton_euler as NE
+from qm_pin.model import dynamics
+from qm_pin.model import newton_euler as NE
 from qm_pin.cli import main
-from qm_pin.params import TABLE_II
-from qm_pin.validate import cross_validate, errata, small_angle_error
+from qm_pin.model.params import TABLE_II
+from qm_pin.validation.hand_model import cross_validate, errata, small_angle_error
 
 
 def test_cli_json_schema_and_pass(tmp_path, capsys):

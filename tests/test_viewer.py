@@ -16,10 +16,11 @@ import pinocchio as pin
 import pytest
 import umsgpack
 
-from qm_pin import cli, kinematics
-from qm_pin.errors import QmPinError
-from qm_pin.params import TABLE_II
-from qm_pin.robot import load_robot
+from qm_pin import cli
+from qm_pin.model import kinematics
+from qm_pin.infra.errors import QmPinError
+from qm_pin.model.params import TABLE_II
+from qm_pin.model.robot import load_robot
 from qm_pin.viewer import (
     configuration,
     export_html,

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from qm_pin.errors import QmPinError
+from qm_pin.infra.errors import QmPinError
 
 from ..certificate import Kkt
 from ..riccati import stage_length

@@ -2,7 +2,7 @@
 or plain multiple-shooting forward pass, eq. S6) with the LQ data of every stage there
 (:func:`ocp.stage.lq_function`, Lagrangian Hessian with weight wc), the shooting gaps of a
 guess, and the condensing / costate loops of csolver.c.  Each is built once per structure
-and cached in memory (:class:`ocp.memo.BoundedCache`) and on disk (:mod:`qm_pin.compile`).
+and cached in memory (:class:`ocp.memo.BoundedCache`) and on disk (:mod:`qm_pin.infra.compile`).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import (EXACT_FLAGS, Background, code_stamp, compiled, compiled_c_library,
-                            compiler, indexed, note_no_compiler, record_index)
+from qm_pin.infra.compile import (EXACT_FLAGS, Background, code_stamp, compiled, compiled_c_library,
+                                  compiler, indexed, note_no_compiler, record_index)
 
 from ..memo import CODE_DIRS, BoundedCache
 from ..stage import StageModel, lq_function, terminal_lq_function
@@ -109,7 +109,7 @@ def _structure_key(ocp: StageModel, N: int, n_p: int, n_pN: int, rollout: str) -
 _CACHE: BoundedCache[ca.Function] = BoundedCache(16)
 #: Background builds of trial Functions served on the virtual machine meanwhile.
 _PENDING: dict[str, Background] = {}
-#: The virtual machine's results bit for bit (qm_pin.compile.EXACT_FLAGS; against the former
+#: The virtual machine's results bit for bit (qm_pin.infra.compile.EXACT_FLAGS; against the former
 #: -O3 -march=native: benchmarks/README.md, "Cold start").
 _CASADI_FLAGS = EXACT_FLAGS
 _KEYS: BoundedCache[tuple[StageModel, str]] = BoundedCache(64)
@@ -142,7 +142,7 @@ def trial_function(ocp: StageModel, N: int, n_p: int, n_pN: int,
 
     ``compile_c``: True (compiled, built now if needed), False (CasADi's virtual machine)
     or 'background' (compiled if the library is there, else the virtual machine while a
-    detached process builds it: :class:`qm_pin.compile.Background`; the same results).
+    detached process builds it: :class:`qm_pin.infra.compile.Background`; the same results).
     """
     if compile_c not in (True, False, "background"):
         raise CsolverError(f"compile_c must be True, False or 'background', not {compile_c!r}")

@@ -61,7 +61,7 @@ def comparison_rows(mpc_summary: dict, fl: dict) -> list[dict]:
 
 
 def comparison_table(rows: list[dict]) -> str:
-    from qm_pin.report import table
+    from qm_pin.infra.report import table
 
     return table(("controller", "status", "ee max (mm)", "ee rms (mm)", "ee at T (mm)"),
                  [(r["controller"], r["status"], r["ee_max_mm"], r["ee_rms_mm"],

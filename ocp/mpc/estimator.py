@@ -20,7 +20,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import InPlaceCall, compiled
+from qm_pin.infra.compile import InPlaceCall, compiled
 
 from .. import lie
 from ..vehicle import Vehicle

@@ -7,8 +7,8 @@ and joint torques applied), ``disturbance`` (the estimate d), ``solve_time_s``,
 ``solve_ok``, ``mpc_cost``, and the predicted end-effector paths of the plan at a few
 instants, ``horizon_t`` (S,) and ``horizon_ee`` (S, N+1, 3) (also drawn on the viewer
 page).  Written as one set
-(:class:`qm_pin.atomic.OutputSet`); an episode whose status is not ``ok`` (diverged,
-saturated, did not track: :mod:`qm_pin.status`) writes ``*.partial.*`` names instead
+(:class:`qm_pin.infra.atomic.OutputSet`); an episode whose status is not ``ok`` (diverged,
+saturated, did not track: :mod:`qm_pin.infra.status`) writes ``*.partial.*`` names instead
 (summary status ``failed``, ``failure`` ``"<status>: <reason>"``), never over an earlier good
 result.
 """
@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from qm_pin.atomic import OutputSet, save_json, save_npz, savefig
-from qm_pin.checks import output_dir
-from qm_pin.status import OK, failure_text
+from qm_pin.infra.atomic import OutputSet, save_json, save_npz, savefig
+from qm_pin.infra.checks import output_dir
+from qm_pin.infra.status import OK, failure_text
 
 NAMES = {"results": "results.npz", "summary": "summary.json", "png": "mpc.png",
          "svg": "mpc.svg", "html": "results.html"}
@@ -89,7 +89,7 @@ def write_page(arrays: dict, path: Path, params=None) -> Path:
     """The viewer's standalone page (qm_pin.viewer: robot, actual end-effector path, the
     reference path) plus the plan's predicted end-effector paths at the saved instants
     (``qm_pin/mpc_horizons/<i>``, thin red tubes)."""
-    from qm_pin.atomic import write_text
+    from qm_pin.infra.atomic import write_text
     from qm_pin.viewer import recording_visualizer, show_motion
     from qm_pin.viewer.scene import draw_line
 

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from qm_pin import checks as C
-from qm_pin.compile import InPlaceCall, compiled
-from qm_pin.params import Params
+from qm_pin.infra import checks as C
+from qm_pin.infra.compile import InPlaceCall, compiled
+from qm_pin.model.params import Params
 from qm_pin.sim.layout import PLANT
 from qm_pin.sim.plant import PlantConfig, plant_inputs, runtime_step
 
@@ -51,7 +51,7 @@ class PlantError:
 
     def __post_init__(self) -> None:
         if self.base is not None:
-            C.instance("base", self.base, Params, "a qm_pin.params.Params")
+            C.instance("base", self.base, Params, "a qm_pin.model.params.Params")
         C.number("mass_scale", self.mass_scale, 0.1, 10.0)
         C.number("inertia_scale", self.inertia_scale, 0.1, 10.0)
         C.number("payload", self.payload, 0.0, 10.0, unit="kg")

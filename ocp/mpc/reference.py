@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qm_pin.errors import InputError
+from qm_pin.infra.errors import InputError
 
 from ..model import hover
 from ..problem import Problem
@@ -89,8 +89,8 @@ class TrajectoryReference:
 def _rest_at(pb: Problem, x_end: np.ndarray, ee_end: np.ndarray):
     """A static equilibrium with the end effector at ``ee_end``: level, the final yaw and
     joint angles, at rest, base placed under the end effector; its hover controls."""
-    from qm_pin.kinematics import R_IB_from_euler
-    from qm_pin.lie import euler_zyx_deg
+    from qm_pin.model.kinematics import R_IB_from_euler
+    from qm_pin.model.lie import euler_zyx_deg
 
     import pinocchio as pin
 
@@ -149,7 +149,7 @@ def load_trajectory(path: str | Path, problem: Problem) -> TrajectoryReference:
     :class:`InputError` (one line) for a missing or unreadable file, a file of another
     vehicle, or arrays of the wrong shape.
     """
-    from qm_pin.checks import read_npz
+    from qm_pin.infra.checks import read_npz
 
     path = Path(path)
     need = ("t", "q", "v", "thrust", "joint_torque", "ee_position")

@@ -16,10 +16,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from qm_pin import checks as C
-from qm_pin.errors import InfeasibleReferenceError, InputError
-from qm_pin.lie import euler_zyx_deg
-from qm_pin.status import run_status
+from qm_pin.infra import checks as C
+from qm_pin.infra.errors import InfeasibleReferenceError, InputError
+from qm_pin.model.lie import euler_zyx_deg
+from qm_pin.infra.status import run_status
 
 from ..problem import Problem
 from . import model as Mo
@@ -322,7 +322,7 @@ class _Episode:
         ee_fn = Mo.ee_function(veh).map(N + 1)
         log: list[str] = []
         x_prev = u_prev = None
-        bad, k_done = None, 0   # why the episode stopped early (qm_pin.status: diverged)
+        bad, k_done = None, 0   # why the episode stopped early (qm_pin.infra.status: diverged)
         fraction = cfg.period / cfg.knot_dt
         for k in range(K):
             t = k * cfg.period
@@ -406,7 +406,7 @@ class _Episode:
         return MpcResult(arrays, summary, log)
 
     def _summary(self, a: dict, bad: str | None, log: list[str]) -> dict:
-        """The figures of summary.json; ``status`` from the physics (:mod:`qm_pin.status`:
+        """The figures of summary.json; ``status`` from the physics (:mod:`qm_pin.infra.status`:
         the end-effector error over the whole episode, the time at a rotor limit)."""
         cfg = self.cfg
         t = a["t"]

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from qm_pin.compile import InPlaceCall, compiled
+from qm_pin.infra.compile import InPlaceCall, compiled
 
 from ..memo import BoundedCache
 from ..riccati import RiccatiSolver, stage_length

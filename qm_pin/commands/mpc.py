@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..checks import arg_float, arg_int, as_option, output_dir
-from ..errors import InputError, QmPinError, RunFailed
+from ..infra.checks import arg_float, arg_int, as_option, output_dir
+from ..infra.errors import InputError, QmPinError, RunFailed
 from . import options as O
 
 
@@ -98,7 +98,7 @@ _OPTION_NAMES = {"horizon": "--prediction-horizon", "knots": "--prediction-knots
 
 def _params(args):
     """The controller's model (--params), also the plant's without --plant-params."""
-    from ..params import TABLE_II, Params
+    from ..model.params import TABLE_II, Params
 
     return Params.from_toml(args.params) if args.params else TABLE_II
 
@@ -106,7 +106,7 @@ def _params(args):
 def _config(args):
     from ocp.mpc import MpcConfig, MpcWeights, Noise, PlantError
 
-    from ..params import Params
+    from ..model.params import Params
 
     base = Params.from_toml(args.plant_params) if args.plant_params else None
     try:
@@ -167,9 +167,9 @@ def run(args: argparse.Namespace) -> int:
         table_text = comparison_table(rows)
     from ocp.mpc.outputs import save_results
 
-    from ..atomic import OutputSet
-    from ..report import emit_json
-    from ..status import OK, failure_text
+    from ..infra.atomic import OutputSet
+    from ..infra.report import emit_json
+    from ..infra.status import OK, failure_text
 
     summary = {**result.summary, **extra}
     json_file = args.json if args.json and args.json != "-" else None
@@ -208,7 +208,7 @@ def reference_solution(reference, pb):
 
 
 def _print(args, summary: dict, paths: dict, table_text: str | None) -> None:
-    from ..report import emit_json, files_lines
+    from ..infra.report import emit_json, files_lines
 
     if args.json == "-":
         emit_json(summary, "-")

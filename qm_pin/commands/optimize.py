@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..checks import (MAX_HORIZON, MAX_KNOTS, MAX_LENGTH, arg_float, as_option,
-                      integer, number, output_dir)
-from ..errors import InputError, QmPinError, RunFailed
-from ..params import TABLE_II, Params
+from ..infra.checks import (MAX_HORIZON, MAX_KNOTS, MAX_LENGTH, arg_float, as_option,
+                            integer, number, output_dir)
+from ..infra.errors import InputError, QmPinError, RunFailed
+from ..model.params import TABLE_II, Params
 from . import options as O
 
 #: Iterations of one solve (ocp.solvers.DEFAULT_MAX_ITER, not imported here: ocp takes a
@@ -72,11 +72,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     other = p.add_argument_group(
         "the vehicle (default: the paper's quadrotor on its hand-derived model); every option "
         "above applies to every vehicle (its rigid-body dynamics in CasADi by "
-        "qm_pin.multibody)")
+        "qm_pin.model.multibody)")
     other.add_argument("--urdf", metavar="FILE",
                        help="URDF of the vehicle (free-flyer root) (default: the paper's)")
     other.add_argument("--thrusters", metavar="TOML",
-                       help="its thruster layout (see qm_pin.thrusters.layout_from_toml) "
+                       help="its thruster layout (see qm_pin.model.thrusters.layout_from_toml) "
                             "(default: the paper's)")
     other.add_argument("--ee", metavar="FRAME",
                        help="end-effector frame of the URDF (default: the paper's)")
@@ -172,9 +172,9 @@ def run(args: argparse.Namespace) -> int:
 
     from ocp.run import MAX_ITER, optimize
 
-    from ..atomic import OutputSet
-    from ..report import emit_json
-    from ..status import OK, failure_text
+    from ..infra.atomic import OutputSet
+    from ..infra.report import emit_json
+    from ..infra.status import OK, failure_text
 
     if not 1 <= args.max_iter <= MAX_ITER:
         raise QmPinError(f"--max-iter must be >= 1 and <= {MAX_ITER}, got {args.max_iter}")
@@ -252,7 +252,7 @@ def _track_mpc(sol, out_dir):
 def _print(args: argparse.Namespace, summary: dict, paths: dict, notes=(),
            tracking: dict | None = None, tracking_text: str | None = None) -> None:
     """The short table (or the JSON with --json -, nothing with --quiet)."""
-    from ..report import emit_json, optimization_table
+    from ..infra.report import emit_json, optimization_table
 
     if args.json == "-":
         emit_json(summary if tracking is None else {**summary, "tracking": tracking}, "-")

@@ -23,7 +23,7 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from ..checks import arg_float, arg_int
+from ..infra.checks import arg_float, arg_int
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -101,7 +101,7 @@ OPTIONS: dict[str, Option] = _options(
     Option(("--engine",), "the implementation that computes the rigid-body dynamics",
            choices={"pinocchio": "Pinocchio's own algorithms (pin.aba, pin.rnea)",
                     "pinocchio-casadi": "Pinocchio's algorithms as CasADi Functions "
-                                        "(qm_pin.pincasadi)",
+                                        "(qm_pin.model.pincasadi)",
                     "mujoco": "MuJoCo on the same URDF",
                     "casadi": "pin.aba's CasADi port, compiled (qm_pin.sim)"}),
     # ---------------------------------------------------------------- trajectory optimisation

@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..checks import arg_float, arg_int, as_option, output_dir, output_file
-from ..errors import InputError, RunFailed
-from ..params import TABLE_II, Params
+from ..infra.checks import arg_float, arg_int, as_option, output_dir, output_file
+from ..infra.errors import InputError, RunFailed
+from ..model.params import TABLE_II, Params
 from . import options as O
 
 
@@ -58,9 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..atomic import OutputSet
+    from ..infra.atomic import OutputSet
     from ..sim import save_results, simulate
-    from ..status import OK, failure_text
+    from ..infra.status import OK, failure_text
 
     output_dir("--out", args.out)
     if args.json and args.json != "-":
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = _config(args, engine, params)
     except InputError as exc:
         raise as_option(exc) from None
-    from ..report import emit_json, simulation_table
+    from ..infra.report import emit_json, simulation_table
 
     progress = not (args.no_progress or args.quiet or args.json == "-")
     try:

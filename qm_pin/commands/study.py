@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..checks import arg_int
-from ..errors import QmPinError
+from ..infra.checks import arg_int
+from ..infra.errors import QmPinError
 from . import options as O
 
 
@@ -84,7 +84,7 @@ def definition(args: argparse.Namespace):
             raise QmPinError(f"--{name.replace('_', '-')} does not apply to a {args.kind} study")
     scenario.update({n: getattr(args, n) for n in own if getattr(args, n) is not None})
     if args.params:  # the values themselves: they are part of the study's id
-        from ..params import Params
+        from ..model.params import Params
 
         scenario["params"] = Params.from_toml(args.params).as_dict()
     factors = {f.name: f for f in base.get("factors", ())}

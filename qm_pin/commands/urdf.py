@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..checks import output_file
-from ..params import TABLE_II, Params
-from ..urdf import generate_urdf, write_urdf
+from ..infra.checks import output_file
+from ..model.params import TABLE_II, Params
+from ..model.urdf import generate_urdf, write_urdf
 from . import options as O
 
 
@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(generate_urdf(params))
         return 0
-    from ..atomic import OutputSet
+    from ..infra.atomic import OutputSet
 
     with OutputSet(files=(args.out,)):  # committed as the run's output
         path = write_urdf(args.out, params)

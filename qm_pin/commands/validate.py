@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..checks import arg_int, output_file
-from ..errors import QmPinError
-from ..params import TABLE_II, Params
+from ..infra.checks import arg_int, output_file
+from ..infra.errors import QmPinError
+from ..model.params import TABLE_II, Params
 from . import options as O
 
 
@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..validate import MAX_SAMPLES, MAX_SEED
+    from ..validation.hand_model import MAX_SAMPLES, MAX_SEED
 
     if not 1 <= args.samples <= MAX_SAMPLES:
         raise QmPinError(f"--samples must be >= 1 and <= {MAX_SAMPLES}, got {args.samples}")
@@ -35,21 +35,21 @@ def run(args: argparse.Namespace) -> int:
     if args.json and args.json != "-":
         output_file("--json", args.json)
     if getattr(args, "engine", "pinocchio") == "pinocchio-casadi":
-        from ..pincasadi.validate import format_report, run as validate
+        from ..validation.pincasadi_engine import format_report, run as validate
     elif getattr(args, "engine", "pinocchio") == "mujoco":
-        from ..mujoco_engine import format_report, require_mujoco, run as validate
+        from ..validation.mujoco_engine import format_report, require_mujoco, run as validate
 
         require_mujoco()
     else:
-        from ..validate import format_report, run as validate
+        from ..validation.hand_model import format_report, run as validate
 
     params = Params.from_toml(args.params) if args.params else TABLE_II
-    from ..report import emit_json, files_lines
+    from ..infra.report import emit_json, files_lines
 
     report = validate(args.samples, args.seed, params)
     written = None
     if args.json and args.json != "-":
-        from ..atomic import OutputSet
+        from ..infra.atomic import OutputSet
 
         with OutputSet(files=(args.json,)):  # committed as the run's output
             written = emit_json(report, args.json)

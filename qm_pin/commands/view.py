@@ -16,10 +16,10 @@ import time
 import webbrowser
 from pathlib import Path
 
-from ..checks import arg_float, arg_int, host, number, output_file
-from ..errors import QmPinError
-from ..interrupt import handled
-from ..params import TABLE_II, Params
+from ..infra.checks import arg_float, arg_int, host, number, output_file
+from ..infra.errors import QmPinError
+from ..infra.interrupt import handled
+from ..model.params import TABLE_II, Params
 from . import options as O
 
 # The viewer (meshcat, pinocchio.visualize) takes ~2 s to import: it is imported inside the
@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_html(args: argparse.Namespace, params: Params) -> int:
-    from ..atomic import OutputSet
+    from ..infra.atomic import OutputSet
     from ..viewer import configuration_html, export_html
 
     with OutputSet(files=(args.html,)):  # committed as the run's output

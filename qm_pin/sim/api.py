@@ -21,11 +21,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .. import checks as C
-from ..errors import InfeasibleReferenceError, QmPinError
-from ..params import TABLE_II, TABLE_III, Gains, Params
-from ..report import progress_bar
-from ..status import check_can_hover, hover_speed, run_status
+from ..infra import checks as C
+from ..infra.errors import InfeasibleReferenceError, QmPinError
+from ..model.params import TABLE_II, TABLE_III, Gains, Params
+from ..infra.report import progress_bar
+from ..infra.status import check_can_hover, hover_speed, run_status
 from .closed_loop import RECORD, LoopSpec
 from .controller import MODELS, ControllerConfig, euler_from_R
 from .engines import Rollout, balanced_chunk, run_casadi, run_pinocchio
@@ -128,8 +128,8 @@ class SimConfig:
         C.number("settle", self.settle, 0.0, MAX_TIME, unit="s")
         C.number("tilt_min", self.tilt_min, 0.0, 1.0, lo_open=True, hi_open=True)
         C.integer("chunk", self.chunk, 1, 100_000)
-        C.instance("gains", self.gains, Gains, "a qm_pin.params.Gains")
-        C.instance("params", self.params, Params, "a qm_pin.params.Params")
+        C.instance("gains", self.gains, Gains, "a qm_pin.model.params.Gains")
+        C.instance("params", self.params, Params, "a qm_pin.model.params.Params")
         C.check_steps(f"t_final = {self.t_final:g} s at dt = {self.dt:g} s",
                       self.t_final / self.dt, MAX_PLANT_STEPS)
         self.controller_config()  # xy_feedback, hold_lead, gains: ControllerConfig's checks
@@ -138,7 +138,7 @@ class SimConfig:
             raise QmPinError("the adaptive integrator needs engine 'pinocchio' (the compiled "
                              "'casadi' loop is fixed-step RK4)")
         if self.plant_params is not None:
-            C.instance("plant_params", self.plant_params, Params, "a qm_pin.params.Params")
+            C.instance("plant_params", self.plant_params, Params, "a qm_pin.model.params.Params")
 
     def controller_config(self) -> ControllerConfig:
         return ControllerConfig(model=self.controller, gains=self.gains,
@@ -187,7 +187,7 @@ class SimResult:
 def initial_state(cfg: SimConfig, r0: np.ndarray) -> np.ndarray:
     """x0 (:data:`qm_pin.sim.layout.STATE`) = [q, v, xi = 0, W_m = hover speed of the
     nominal model, v_prev = v]: on the reference at t = 0, or at rest there."""
-    from ..kinematics import R_IB_from_euler, euler_rate_jacobian
+    from ..model.kinematics import R_IB_from_euler, euler_rate_jacobian
     import pinocchio as pin
 
     p = cfg.params
@@ -227,7 +227,7 @@ def time_grid(cfg: SimConfig) -> np.ndarray:
 # ----------------------------------------------------------------------------- run
 def check_memory(cfg: SimConfig) -> None:
     """Refuse a run whose records and result arrays exceed the memory ceiling
-    (:data:`qm_pin.checks.MEMORY_FRACTION` of the memory available now)."""
+    (:data:`qm_pin.infra.checks.MEMORY_FRACTION` of the memory available now)."""
     steps = cfg.t_final / cfg.dt + 1
     C.check_memory(f"simulating {cfg.t_final:g} s at dt = {cfg.dt:g} s",
                    steps * BYTES_PER_STEP)
@@ -235,9 +235,9 @@ def check_memory(cfg: SimConfig) -> None:
 
 def simulate(cfg: SimConfig = SimConfig(), progress: bool = False) -> SimResult:
     """Run the closed loop.  The summary's ``status`` says how it went, from the physics
-    (:mod:`qm_pin.status`: ``ok``, ``saturated``, ``diverged``, ``did not track``), and
+    (:mod:`qm_pin.infra.status`: ``ok``, ``saturated``, ``diverged``, ``did not track``), and
     ``status_reason`` why (empty for ``ok``).  With saturation, a plant whose W_max is below
-    its hover speed is refused first (:class:`qm_pin.errors.InputError`)."""
+    its hover speed is refused first (:class:`qm_pin.infra.errors.InputError`)."""
     C.instance("cfg", cfg, SimConfig, "a qm_pin.sim.SimConfig")
     check_memory(cfg)
     if cfg.saturation:  # rotors that cannot carry the vehicle cannot fly any reference
@@ -299,7 +299,7 @@ def _split(records: np.ndarray) -> dict[str, np.ndarray]:
 
 def _arrays(cfg: SimConfig, rollout: Rollout, R: np.ndarray) -> dict[str, np.ndarray]:
     """results.npz arrays (see :func:`qm_pin.sim.outputs.save_results`)."""
-    from ..robot import load_robot
+    from ..model.robot import load_robot
     from .outputs import ee_positions
 
     t = rollout.t
@@ -322,7 +322,7 @@ def _arrays(cfg: SimConfig, rollout: Rollout, R: np.ndarray) -> dict[str, np.nda
 def reference_configurations(desired: np.ndarray, att_d: np.ndarray) -> np.ndarray:
     import pinocchio as pin
 
-    from ..kinematics import R_IB_from_euler
+    from ..model.kinematics import R_IB_from_euler
 
     q = np.zeros((len(desired), 9))
     for k, (d, a) in enumerate(zip(desired, att_d)):
@@ -333,7 +333,7 @@ def reference_configurations(desired: np.ndarray, att_d: np.ndarray) -> np.ndarr
 
 def _euler(q: np.ndarray) -> np.ndarray:
     """(K, 3) ZYX Euler angles (phi, theta, psi) of the configurations, rad."""
-    from .._math import quat_to_R
+    from ..model._math import quat_to_R
 
     return np.array([euler_from_R(quat_to_R(*qq[3:7])) for qq in q]).reshape(len(q), 3)
 

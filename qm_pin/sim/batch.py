@@ -16,7 +16,7 @@ machine (:class:`~qm_pin.sim.engines.VmLoop`) and the metrics in numpy
 
 A sample is a mapping with any of:
 
-* a :class:`qm_pin.params.Params` field (``m``, ``Ix``, ``L1``, ``b``, ``Kd``, ``g``,
+* a :class:`qm_pin.model.params.Params` field (``m``, ``Ix``, ``L1``, ``b``, ``Kd``, ``g``,
   ``W_max``, ...): that parameter of the plant;
 * ``payload`` (kg), ``motor_lag`` (s, or None), ``saturation`` (bool): plant options
   (default: the base configuration's);
@@ -50,10 +50,10 @@ from typing import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .. import cache
-from ..errors import QmPinError
-from ..params import PID, Gains, Params
-from ..robot import load_robot
+from ..infra import cache
+from ..infra.errors import QmPinError
+from ..model.params import PID, Gains, Params
+from ..model.robot import load_robot
 from .api import (SimConfig, control_reference, reference_configurations, time_grid,
                   initial_state)
 from .closed_loop import gain_inputs
@@ -146,7 +146,7 @@ def scenario_arrays(base: SimConfig) -> dict:
     (``$QM_PIN_CACHE_DIR/scenarios``) when a checked copy is there, else computed (about
     1.4 s for the 7 s paper scenario) and stored, so that each study worker loads them in
     milliseconds.  The key covers every field of ``base`` and the source of the qm_pin
-    package; the stamp, numpy's version too (see :mod:`qm_pin.cache`).  Any cache problem
+    package; the stamp, numpy's version too (see :mod:`qm_pin.infra.cache`).  Any cache problem
     means: computed here, not stored.  ``"loaded"``: whether they came from the cache."""
     content = repr((SCENARIO_FORMAT, asdict(base), _source_digest())).encode()
     name = f"batch-{hashlib.sha256(content).hexdigest()[:24]}.npz"

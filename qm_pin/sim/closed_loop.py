@@ -8,7 +8,7 @@ saturation -- is a runtime input ``theta`` (:data:`qm_pin.sim.layout.PLANT`), an
 controller's PID gains ``k`` (:data:`qm_pin.sim.layout.GAINS`), so one compiled function
 serves every perturbed plant and every gain set (``spec.controller.gains`` is not compiled
 in: it is the default of the ``k`` input, see :func:`gain_inputs`).  ``Function.mapaccum``
-chains ``chunk`` control steps; the result is compiled (:mod:`qm_pin.compile`) and called
+chains ``chunk`` control steps; the result is compiled (:mod:`qm_pin.infra.compile`) and called
 chunk by chunk (:mod:`qm_pin.sim.engines`), so the caller can check for divergence between chunks.
 
 State ``x`` (:data:`qm_pin.sim.layout.STATE`) ``= [q (9), v (8), xi (6), W_m (4), v_prev (8)]``
@@ -25,8 +25,8 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..compile import compiled, compiled_library, named_mapaccum
-from ..params import PID, TABLE_III, Gains, Params
+from ..infra.compile import compiled, compiled_library, named_mapaccum
+from ..model.params import PID, TABLE_III, Gains, Params
 from .controller import ControllerConfig, casadi_mass_bias, control, predict_half_period
 from .layout import GAIN_CHANNELS, GAINS, PLANT, RECORD as RECORD_LAYOUT, STATE
 from .plant import integrate_casadi, runtime_applied_speeds, runtime_step
@@ -62,7 +62,7 @@ def state_size() -> int:
 
 
 def gain_inputs(gains: Gains) -> np.ndarray:
-    """The GAINS input vector of a :class:`qm_pin.params.Gains`."""
+    """The GAINS input vector of a :class:`qm_pin.model.params.Gains`."""
     return GAINS.pack(**{f"{c}_{k}": getattr(getattr(gains, c), k) for c in GAIN_CHANNELS
                          for k in ("Kp", "Kd", "Ki")})
 

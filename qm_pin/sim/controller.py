@@ -16,7 +16,7 @@ and the inputs are chosen so that c_dd = U_c in the controller's model:
 * ``paper``: the paper's laws as printed (corrected): T from eq. (59), Ta from eqs. (62),
   (64), (66) (Euler rates for body rates, ``psi_dot`` for the misprinted ``psi``),
   T_m1, T_m2 from eqs. (68), (70); F_mq, M_mq and N_1, N_2 are the paper model's
-  (:func:`qm_pin.newton_euler.inverse_dynamics_paper`) at the commanded accelerations
+  (:func:`qm_pin.model.newton_euler.inverse_dynamics_paper`) at the commanded accelerations
   (X_dd, Y_dd the desired ones).
 * ``exact``: the same linearisation on the model that equals Pinocchio.  The arm's wrench
   depends on the accelerations (F_mq of eqs. 59-66 contains X_dd, Y_dd, the body and joint
@@ -40,13 +40,13 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .. import _math as M
-from .. import checks as C
-from .. import newton_euler as NE
-from ..actuation import GYRO_SIGNS, mixer_matrix
-from ..comparison import Erratum
-from ..kinematics import euler_rate_jacobian, euler_rate_jacobian_dot
-from ..params import TABLE_III, Gains, Params
+from ..model import _math as M
+from ..infra import checks as C
+from ..model import newton_euler as NE
+from ..model.actuation import GYRO_SIGNS, mixer_matrix
+from ..validation.comparison import Erratum
+from ..model.kinematics import euler_rate_jacobian, euler_rate_jacobian_dot
+from ..model.params import TABLE_III, Gains, Params
 from .layout import REF
 from .reference import asin, atan2, attitude_from_constraints, ref_index
 
@@ -89,7 +89,7 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         C.choice("model", self.model, MODELS)
-        C.instance("gains", self.gains, Gains, "a qm_pin.params.Gains")
+        C.instance("gains", self.gains, Gains, "a qm_pin.model.params.Gains")
         C.number("period", self.period, 0.0, 1.0, lo_open=True, unit="s")
         C.flag("hold_lead", self.hold_lead)
         if self.xy_feedback is not None:
@@ -295,8 +295,8 @@ def pinocchio_mass_bias(model: pin.Model) -> MassBias:
 
 
 def casadi_mass_bias(p: Params) -> MassBias:
-    """(M, M a + b) of :func:`qm_pin.dynamics.exact_functions` (equal to Pinocchio's)."""
-    from ..dynamics import exact_functions
+    """(M, M a + b) of :func:`qm_pin.model.dynamics.exact_functions` (equal to Pinocchio's)."""
+    from ..model.dynamics import exact_functions
 
     F = exact_functions(p)
     return lambda q, v, a: (F["M"](q), F["id"](q, v, a))
@@ -315,7 +315,8 @@ def controller_function(p: Params, cfg: ControllerConfig) -> ca.Function:
 
 # ----------------------------------------------------------------------------- errata
 def controller_errata() -> list:
-    """Errata of the controller equations (eqs. 56-71) as :class:`qm_pin.comparison.Erratum`."""
+    """Errata of the controller equations (eqs. 56-71) as
+    :class:`qm_pin.validation.comparison.Erratum`."""
     return [
         Erratum("eqs. 62, 64", False, None,
                 "the gyroscopic-coupling terms print 'theta_dot psi' and 'phi_dot psi'; the "

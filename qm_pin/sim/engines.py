@@ -27,10 +27,10 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ..compile import compiler, note_no_compiler
-from ..errors import QmPinError
-from ..params import Params
-from ..robot import load_robot
+from ..infra.compile import compiler, note_no_compiler
+from ..infra.errors import QmPinError
+from ..model.params import Params
+from ..model.robot import load_robot
 from .closed_loop import (RECORD_SIZE, ROLLOUT_NAME, LoopSpec, gain_inputs, rollout_function,
                           rollout_library)
 from .controller import ControllerConfig, control, pinocchio_mass_bias, predict_half_period
@@ -251,7 +251,7 @@ def _state_vector(x0) -> np.ndarray:
 
 def compiled_loop(spec: LoopSpec) -> CompiledLoop | None:
     """A :class:`CompiledLoop` of ``spec`` (library built or loaded), None without a C
-    compiler or a usable library (:func:`qm_pin.compile.note_no_compiler` says the
+    compiler or a usable library (:func:`qm_pin.infra.compile.note_no_compiler` says the
     former)."""
     if compiler() is None:
         note_no_compiler()

@@ -9,7 +9,8 @@ work on numpy arrays (last axis) and on CasADi column vectors.
 * :data:`RECORD` one plant step: state at its start, rotor speeds applied, joint torques,
   cos(phi) cos(theta), min W^2 demanded, max W commanded.
 * :data:`PLANT`  the plant's parameters, runtime inputs of the compiled loop (the controller
-  keeps its own nominal :class:`qm_pin.params.Params`); see :func:`qm_pin.sim.plant.plant_inputs`.
+  keeps its own nominal :class:`qm_pin.model.params.Params`); see
+  :func:`qm_pin.sim.plant.plant_inputs`.
 * :data:`GAINS`  the controller's PID gains (Table III rows), runtime inputs too:
   ``<channel>_Kp``, ``_Kd``, ``_Ki`` for z, phi, theta, psi, th1, th2.
 * :data:`REF`    a reference sample (:mod:`qm_pin.sim.reference`): value, rate and

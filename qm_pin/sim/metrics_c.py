@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..compile import compiled_c_library, compiler, note_no_compiler
+from ..infra.compile import compiled_c_library, compiler, note_no_compiler
 from .layout import Layout, RECORD
 
 #: Outputs of the kernel, in order.

@@ -8,9 +8,9 @@
   phi_d, theta_d (rad); ``euler`` (K, 3) actual phi, theta, psi (rad);
 * ``ee_position``, ``ee_desired`` (K, 3) m (Pinocchio frame ``ee``); ``saturated`` (K,).
 
-The files of a run are committed together (:class:`qm_pin.atomic.OutputSet`): an
+The files of a run are committed together (:class:`qm_pin.infra.atomic.OutputSet`): an
 interrupted run writes nothing, and a run that did not end ``ok`` (diverged, saturated, did
-not track: :mod:`qm_pin.status`) writes its results under their own names
+not track: :mod:`qm_pin.infra.status`) writes its results under their own names
 (``results.partial.npz``, ``summary.partial.json`` with ``"status": "failed"`` and
 ``"failure": "<status>: <reason>"``, ``fig7.partial.png/svg``), never over a previous good
 result.
@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..atomic import OutputSet, save_json, save_npz, savefig
-from ..checks import output_dir
-from ..robot import Robot
-from ..status import OK, failure_text
+from ..infra.atomic import OutputSet, save_json, save_npz, savefig
+from ..infra.checks import output_dir
+from ..model.robot import Robot
+from ..infra.status import OK, failure_text
 
 #: File names of a complete run and of a failed run's partial results (same keys).
 NAMES = {"results": "results.npz", "summary": "summary.json", "png": "fig7.png",

@@ -17,7 +17,7 @@ Integration: classical RK4 in the tangent space at the step's start,
 ``q+ = integrate(q, dt/6 (k1 + 2 k2 + 2 k3 + k4))`` with stages at
 ``integrate(q, c dt k)`` (pin.integrate; the free flyer's SE(3) exponential).  The same step
 exists twice: :class:`PinocchioPlant` (pin.aba, the reference) and :func:`casadi_step`
-(CasADi: any ``fd(q, v, tau)``; the compiled loop passes :mod:`qm_pin.aba`, Pinocchio's ABA
+(CasADi: any ``fd(q, v, tau)``; the compiled loop passes :mod:`qm_pin.model.aba`, Pinocchio's ABA
 ported to CasADi, and an SE(3) exponential), which a test proves equal to 1e-9.
 
 The compiled closed loop uses :func:`runtime_step`: the same RK4 with the plant's
@@ -37,14 +37,14 @@ import pinocchio as pin
 from functools import lru_cache
 from types import SimpleNamespace
 
-from .. import _math as M
-from .. import checks as C
-from .. import lie
-from ..aba import aba, bodies_from_params
-from ..actuation import generalized_force
-from ..errors import QmPinError
-from ..params import Params
-from ..robot import load_robot
+from ..model import _math as M
+from ..infra import checks as C
+from ..model import lie
+from ..model.aba import aba, bodies_from_params
+from ..model.actuation import generalized_force
+from ..infra.errors import QmPinError
+from ..model.params import Params
+from ..model.robot import load_robot
 from .layout import PLANT, PLANT_PARAMS
 
 
@@ -150,7 +150,7 @@ def _rk4(rhs, integ, q, v, W_m, dt: float):
 
 
 # ----------------------------------------------------------------------------- CasADi
-#: pin.integrate of the free flyer + joints in CasADi: one home, :mod:`qm_pin.lie`.
+#: pin.integrate of the free flyer + joints in CasADi: one home, :mod:`qm_pin.model.lie`.
 integrate_casadi = lie.integrate_pinocchio
 
 
@@ -188,7 +188,7 @@ def symbolic_plant(theta) -> SimpleNamespace:
 
 @lru_cache(maxsize=1)
 def runtime_aba_function() -> ca.Function:
-    """``(q, v, tau, theta) -> a``: Pinocchio's ABA (:mod:`qm_pin.aba`) on the bodies of
+    """``(q, v, tau, theta) -> a``: Pinocchio's ABA (:mod:`qm_pin.model.aba`) on the bodies of
     the plant parameters ``theta`` (PLANT layout, payload at the end effector, gravity
     (0, 0, -g)); equal to ``pin.aba`` of :func:`plant_model` of those parameters."""
     q, v, tau = ca.SX.sym("q", 9), ca.SX.sym("v", 8), ca.SX.sym("tau", 8)

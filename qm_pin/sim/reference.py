@@ -29,10 +29,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .. import _math as M
-from .. import newton_euler as NE
-from ..kinematics import R_IB_from_euler, euler_rate_jacobian, euler_rate_jacobian_dot
-from ..params import TABLE_III, Gains, Params
+from ..model import _math as M
+from ..model import newton_euler as NE
+from ..model.kinematics import R_IB_from_euler, euler_rate_jacobian, euler_rate_jacobian_dot
+from ..model.params import TABLE_III, Gains, Params
 from .trajectory import CHANNELS, MAX_ORDER, Reference
 
 #: Layout of a reference sample: 8 coordinates x [value, 1st, 2nd derivative], then F_mq/m.
@@ -228,7 +228,7 @@ def kick_velocity(p: Params, sample: np.ndarray, d_phi_dot: float,
     Momentum is conserved over the jump: ``m_tot dv + dw x (m_tot c) = 0`` with ``c`` the
     system's CoM relative to the body origin, so ``dv_I = -R_IB (dw_B x c_B)``.
     """
-    from ..kinematics import com_B
+    from ..model.kinematics import com_B
 
     phi, theta, psi = (sample[ref_index(c)] for c in ("phi", "theta", "psi"))
     R_IB = np.asarray(R_IB_from_euler(phi, theta, psi), dtype=float)

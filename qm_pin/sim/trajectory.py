@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import QmPinError
+from ..infra.errors import QmPinError
 
 #: The six reference channels of the paper, in this order everywhere.
 CHANNELS = ("x", "y", "z", "psi", "th1", "th2")

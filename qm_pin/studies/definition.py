@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import QmPinError
+from ..infra.errors import QmPinError
 
 #: The kinds of study (``qm-pin study KIND``).
 KINDS = ("robustness", "reach-map", "gains")
@@ -287,7 +287,7 @@ def load_study_file(path: str | Path) -> dict:
     """Read a TOML study file: ``kind``, ``runs``, ``seed``, ``[scenario]`` (SimConfig or
     problem options), ``[factors]`` (see :func:`factor_from_toml`).  Returns the fields
     of a :class:`StudyDefinition` found in it."""
-    from ..checks import read_text
+    from ..infra.checks import read_text
 
     path = Path(path)
     try:

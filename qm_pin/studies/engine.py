@@ -31,7 +31,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import QmPinError
+from ..infra.errors import QmPinError
 from .definition import StudyDefinition, StudyError
 from .runner import check_scenario, run_chunk
 
@@ -55,7 +55,7 @@ class StudyRun:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp name in the same folder, fsync, rename).
 
-    Not :func:`qm_pin.atomic.write_bytes`, which refuses to write once a signal has arrived:
+    Not :func:`qm_pin.infra.atomic.write_bytes`, which refuses to write once a signal has arrived:
     a study interrupted by Ctrl-C still records its finished chunks and ``study.json``'s
     "interrupted" status, so that ``--resume`` knows what is done."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -113,7 +113,7 @@ def versions() -> dict:
     import pinocchio
     import pyarrow
 
-    from .._version import __version__
+    from ..infra._version import __version__
 
     return {"qm_pin": __version__, "python": platform.python_version(),
             "numpy": numpy.__version__, "pinocchio": pinocchio.__version__,
@@ -122,7 +122,7 @@ def versions() -> dict:
 
 
 def machine() -> dict:
-    from ..compile import cpu_model
+    from ..infra.compile import cpu_model
 
     return {"cpu": cpu_model(), "cores": os.cpu_count(), "platform": platform.platform(),
             "hostname": platform.node()}
@@ -133,7 +133,7 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def read_study_json(out_dir: str | Path) -> dict | None:
-    from ..checks import read_text
+    from ..infra.checks import read_text
 
     path = Path(out_dir) / STUDY_JSON
     if not path.exists():
@@ -272,7 +272,7 @@ def run_study(defn: StudyDefinition, out_dir: str | Path, *, scheduler: str | No
     tic = time.perf_counter()
     dashboard, computed = None, 0
     if missing:  # the index says "running" while rows are added (nothing to add: untouched)
-        from ..interrupt import note_kept
+        from ..infra.interrupt import note_kept
 
         _write_json(out / STUDY_JSON, meta)
         note_kept(f"the finished rows are kept in {out / ROWS_DIR} (--resume completes the "
@@ -288,7 +288,7 @@ def run_study(defn: StudyDefinition, out_dir: str | Path, *, scheduler: str | No
                 finished=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
     meta["runs_log"] = meta.pop("runs_before", []) + [
         {"computed": computed, "wall_time_s": wall, "workers": meta.get("workers")}]
-    from ..atomic import OutputSet, write_text
+    from ..infra.atomic import OutputSet, write_text
     from .report import FIGURE_NAMES, write_figures
 
     with OutputSet(out, stale=FIGURE_NAMES):  # the report: study.json and figures at once

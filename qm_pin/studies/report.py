@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import savefig, write_bytes
+from ..infra.atomic import savefig, write_bytes
 from .definition import StudyDefinition
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile

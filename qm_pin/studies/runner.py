@@ -26,7 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import QmPinError
+from ..infra.errors import QmPinError
 from .definition import GAIN_CHANNELS, INERTIA_FACTOR, PARAM_FACTORS, STATE_FACTORS, StudyError
 
 CHANNELS = ("x", "y", "z", "psi", "th1", "th2")
@@ -89,7 +89,7 @@ def base_config(scenario: dict):
 
 def nominal_params(scenario: dict):
     """The scenario's nominal Params: its ``params`` mapping over Table II."""
-    from ..params import TABLE_II, Params
+    from ..model.params import TABLE_II, Params
 
     if "params" not in scenario:
         return TABLE_II
@@ -100,7 +100,7 @@ def plant_values(values: dict, nominal=None) -> dict:
     """The row's plant parameters (Params fields: the ``nominal`` value, Table II by default,
     x (1 + e)), plant options (payload, motor_lag) and gains (``<channel>_<K>``) as a batch
     sample's keys; the initial-state factors are left to :func:`plant_sample`."""
-    from ..params import TABLE_II
+    from ..model.params import TABLE_II
 
     p = TABLE_II if nominal is None else nominal
     out = {k: getattr(p, k) * (1.0 + v) for k, v in values.items() if k in PARAM_FACTORS}
@@ -166,7 +166,7 @@ def sim_config(scenario: dict, values: dict):
     gain_keys = {k: v for k, v in sample.items() if k.split("_")[0] in GAIN_CHANNELS
                  and k not in changes}
     if gain_keys:
-        from ..params import PID, Gains
+        from ..model.params import PID, Gains
 
         g = {c: getattr(cfg.gains, c) for c in GAIN_CHANNELS}
         for k, v in gain_keys.items():

@@ -25,10 +25,10 @@ import meshcat
 import numpy as np
 import pinocchio as pin
 
-from .. import checks as C
-from ..atomic import OutputError, write_text
-from ..kinematics import R_IB_from_euler
-from ..params import TABLE_II, Params
+from ..infra import checks as C
+from ..infra.atomic import OutputError, write_text
+from ..model.kinematics import R_IB_from_euler
+from ..model.params import TABLE_II, Params
 from .animation import DEFAULT_FPS, play_motion
 from .recording import RecordingWindow
 from .results import (Motion, ResultsError, ResultsSource, check_playback, load_motion,
@@ -94,7 +94,7 @@ def show_motion(vis: meshcat.Visualizer, results: ResultsSource, speed: float = 
 
 
 def _write(vis: meshcat.Visualizer, html_path: str | Path) -> Path:
-    """The standalone page, written atomically (:mod:`qm_pin.atomic`)."""
+    """The standalone page, written atomically (:mod:`qm_pin.infra.atomic`)."""
     path = Path(html_path)
     try:
         return write_text(path, vis.static_html())

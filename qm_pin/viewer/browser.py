@@ -14,8 +14,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-from ..atomic import atomic_path
-from ..errors import QmPinError
+from ..infra.atomic import atomic_path
+from ..infra.errors import QmPinError
 
 CHROMIUM = os.environ.get("QM_PIN_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
@@ -156,6 +156,6 @@ def screenshot(url: str, png_path: str | Path, time_s: float | None = None,
         if time_s is not None:
             seek(page, time_s)
         page.wait_for_timeout(500)
-        with atomic_path(png_path) as tmp:  # qm_pin.atomic: never a half-written PNG
+        with atomic_path(png_path) as tmp:  # qm_pin.infra.atomic: never a half-written PNG
             page.screenshot(path=str(tmp), type="png")
     return png_path

@@ -31,10 +31,10 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from .. import checks as C
-from ..errors import InputError, QmPinError
-from ..params import TABLE_II, Params
-from ..robot import NQ, load_robot
+from ..infra import checks as C
+from ..infra.errors import InputError, QmPinError
+from ..model.params import TABLE_II, Params
+from ..model.robot import NQ, load_robot
 
 
 class ResultsError(QmPinError):
@@ -70,7 +70,7 @@ def load_motion(source: ResultsSource, params: Params = TABLE_II) -> Motion:
     if not isinstance(source, (str, Path, Mapping)) or isinstance(source, bool):
         raise ResultsError(f"results must be a path of an .npz file or a mapping of arrays, "
                            f"got {type(source).__name__}")
-    C.instance("params", params, Params, "a qm_pin.params.Params")
+    C.instance("params", params, Params, "a qm_pin.model.params.Params")
     name = "results" if isinstance(source, Mapping) else str(source)
     arrays = dict(source) if isinstance(source, Mapping) else _read_npz(Path(source))
     t = _time(arrays, name)
@@ -92,7 +92,7 @@ def load_motion(source: ResultsSource, params: Params = TABLE_II) -> Motion:
 
 def _other_vehicle(arrays: Mapping[str, Any], name: str, t: np.ndarray) -> Motion:
     """A motion of a URDF vehicle with its own thrusters (see the module docstring)."""
-    from ..robot import build_model_from_xml
+    from ..model.robot import build_model_from_xml
 
     k = len(t)
     xml = str(np.asarray(arrays["urdf_xml"]))
@@ -116,7 +116,7 @@ def _other_vehicle(arrays: Mapping[str, Any], name: str, t: np.ndarray) -> Motio
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     """All arrays of an ``.npz`` file (one-line errors for missing or foreign files)."""
-    from ..checks import read_npz
+    from ..infra.checks import read_npz
 
     if not path.exists():
         raise ResultsError(f"results file {path} not found (run qm-pin simulate or "

@@ -38,8 +38,8 @@ import numpy as np
 import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
 
-from ..params import TABLE_II, Params
-from ..robot import Robot, load_robot
+from ..model.params import TABLE_II, Params
+from ..model.robot import Robot, load_robot
 
 #: Arrow length per newton of thrust, m/N (hover, ~1.5 N per rotor, gives ~0.15 m).
 THRUST_SCALE = 0.1
@@ -69,8 +69,9 @@ ROOT = "qm_pin"
 
 
 def rotor_positions(params: Params = TABLE_II) -> np.ndarray:
-    """(n, 3) rotor centres in B, m: the paper's layout (:func:`qm_pin.thrusters.paper_layout`)."""
-    from ..thrusters import paper_layout
+    """(n, 3) rotor centres in B, m: the paper's layout
+    (:func:`qm_pin.model.thrusters.paper_layout`)."""
+    from ..model.thrusters import paper_layout
 
     return np.array([t.position_B for t in paper_layout(params).thrusters], dtype=float)
 
@@ -110,8 +111,8 @@ class Rotors:
 
 
 def paper_rotors(params: Params = TABLE_II) -> Rotors:
-    """The paper's four rotors (:func:`qm_pin.thrusters.paper_layout`), thrust along +z_B."""
-    from ..thrusters import paper_layout
+    """The paper's four rotors (:func:`qm_pin.model.thrusters.paper_layout`), thrust along +z_B."""
+    from ..model.thrusters import paper_layout
 
     axes = np.array([t.axis_B for t in paper_layout(params).thrusters], dtype=float)
     return Rotors(rotor_positions(params), axes)
@@ -141,7 +142,7 @@ class Scene:
 def urdf_robot(xml: str) -> Robot:
     """A Robot (model and visual meshes, package:// paths through package_dirs) of a URDF text
     on a free-flyer root, for drawing another vehicle (``params`` None)."""
-    from ..robot import build_model_from_xml, build_visual_model
+    from ..model.robot import build_model_from_xml, build_visual_model
 
     model = build_model_from_xml(xml, "the vehicle's URDF")
     return Robot(model=model, params=None, urdf_xml=xml,

@@ -23,7 +23,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 
-from ..errors import QmPinError
+from ..infra.errors import QmPinError
 
 LOOPBACK = "127.0.0.1"
 #: First port tried for the web page when none is given (meshcat's default).

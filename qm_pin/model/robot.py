@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .checks import read_text
-from .errors import ModelError
+from ..infra.checks import read_text
+from ..infra.errors import ModelError
 from .params import TABLE_II, Params
 from .urdf import generate_urdf
 

@@ -11,7 +11,7 @@ A run that writes several files commits them as one :class:`OutputSet`: the whol
 written into a fresh sibling folder (``.NAME.qm-pin-new-PID-XXXXXXXX`` beside ``NAME``), the
 entries of the old folder that the new set does not replace are carried over as hard links,
 and the two folders are exchanged by one ``renameat2(RENAME_EXCHANGE)`` with SIGINT and
-SIGTERM deferred (:func:`qm_pin.interrupt.signals_deferred`).  Whoever opens
+SIGTERM deferred (:func:`qm_pin.infra.interrupt.signals_deferred`).  Whoever opens
 ``NAME/summary.json`` -- with any tool, at any moment -- finds the whole old set or the whole
 new one.  See ``docs/reliability.md`` ("Outputs") for the fall-backs (two renames with
 recovery on the next run where the file system cannot exchange; file by file where the
@@ -414,7 +414,7 @@ class OutputSet:
     a ``track`` folder of another trajectory), which the new set drops.
 
     The block ends with a commit when it ends normally, or -- for the outermost set -- on a
-    :class:`qm_pin.errors.QmPinError` other than :class:`OutputError` (a failed run raises
+    :class:`qm_pin.infra.errors.QmPinError` other than :class:`OutputError` (a failed run raises
     it after it wrote its partial results).  Any other exception (a signal, a bug, a write
     that failed) discards everything written and leaves the folder as it was; so does a
     nested set for any exception inside it.  Nothing written: no commit, nothing changes.

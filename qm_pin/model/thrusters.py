@@ -12,7 +12,7 @@ unit axis ``a_j`` (in B), and spins with direction ``s_j`` (+1: counter-clockwis
 that is ``[F_B; M_B] = A f`` with the 6 x n allocation matrix :func:`allocation_matrix`.  For a
 free-flyer root the generalised force of the base is exactly ``[F_B; M_B]`` (Pinocchio's base
 velocity is expressed in B), so ``tau = [A f; tau_joints]``.  The rotors' gyroscopic moment is
-neglected (as in :func:`qm_pin.dynamics.exact_functions`'s ``fd_u``).
+neglected (as in :func:`qm_pin.model.dynamics.exact_functions`'s ``fd_u``).
 """
 
 from __future__ import annotations
@@ -46,9 +46,9 @@ class Thruster:
     f_max: float
 
     def __post_init__(self) -> None:
-        """Types and ranges (qm_pin.checks: InputError, a ValueError, naming the field)."""
-        from . import checks as C
-        from .errors import InputError
+        """Types and ranges (qm_pin.infra.checks: InputError, a ValueError, naming the field)."""
+        from ..infra import checks as C
+        from ..infra.errors import InputError
 
         spin = self.spin
         if isinstance(spin, (bool, np.bool_)) or not isinstance(spin, numbers.Integral) \
@@ -168,13 +168,13 @@ def layout_from_toml(path) -> ThrusterLayout:
         f_min = 0.0                   # N
         f_max = 19.0                  # N
 
-    Raises :class:`qm_pin.errors.ParameterError` naming the thruster and field at fault.
+    Raises :class:`qm_pin.infra.errors.ParameterError` naming the thruster and field at fault.
     """
     import tomllib
     from pathlib import Path
 
-    from .checks import read_text
-    from .errors import ParameterError
+    from ..infra.checks import read_text
+    from ..infra.errors import ParameterError
 
     path = Path(path)
     try:
@@ -202,7 +202,7 @@ def layout_from_toml(path) -> ThrusterLayout:
         try:  # the values as written: no conversion (1.5 is not a spin, "3" not a length)
             thrusters.append(Thruster(row["position"], row["axis"], row["spin"], row["c_f"],
                                       row["c_m"], row["f_min"], row["f_max"]))
-        except (TypeError, ValueError) as exc:  # InputError(TypeError) of qm_pin.checks
+        except (TypeError, ValueError) as exc:  # InputError(TypeError) of qm_pin.infra.checks
             raise ParameterError(f"{path}: thruster {j}: {exc}") from None
     return ThrusterLayout(str(data.get("name", path.stem)), tuple(thrusters))
 
@@ -227,10 +227,10 @@ def layout_to_toml(layout: ThrusterLayout, header: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-#: Header of examples/paper_thrusters.toml (``python -m qm_pin.thrusters > FILE`` writes it).
+#: Header of examples/paper_thrusters.toml (``python -m qm_pin.model.thrusters > FILE`` writes it).
 PAPER_TOML_HEADER = ("The paper's \"+\" quadrotor (docs/conventions.md) as a thruster layout for "
-                     "qm-pin optimize --urdf.\nGenerated from Table II by qm_pin.thrusters."
-                     "paper_layout (python -m qm_pin.thrusters); f_max = b W_max^2.")
+                     "qm-pin optimize --urdf.\nGenerated from Table II by qm_pin.model.thrusters."
+                     "paper_layout (python -m qm_pin.model.thrusters); f_max = b W_max^2.")
 
 
 def paper_toml(p: Params | None = None) -> str:

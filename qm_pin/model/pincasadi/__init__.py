@@ -1,14 +1,14 @@
 """Pinocchio's own algorithms as CasADi Functions, for any URDF, from pip wheels alone.
 
 The PyPI wheel of pin ships no ``pinocchio.casadi``.  This package compiles (once, cached: see
-:mod:`qm_pin.pincasadi.build`) a small C++ program that casts the ``ModelTpl<double>`` parsed
+:mod:`qm_pin.model.pincasadi.build`) a small C++ program that casts the ``ModelTpl<double>`` parsed
 from a URDF to ``ModelTpl<casadi::SX>``, runs Pinocchio's templates on SX symbols and saves
 ``casadi.Function`` files; the Functions of a URDF are cached by the URDF's SHA-256.  Each
 cached folder has a ``manifest.json`` with the size and SHA-256 of every file and the versions
 it was made with; a folder that does not match it (a truncated, altered or missing file, other
 versions) is regenerated before anything in it is deserialised (see ``docs/reliability.md``).
 
->>> from qm_pin.pincasadi import pinocchio_functions
+>>> from qm_pin.model.pincasadi import pinocchio_functions
 >>> f = pinocchio_functions("robot.urdf", frames=("ee",))    # doctest: +SKIP
 >>> a = f.aba(q, v, tau)                                      # doctest: +SKIP
 
@@ -39,10 +39,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .. import cache
-from ..checks import read_text
-from ..errors import ModelError
-from ..interrupt import run_child
+from ...infra import cache
+from ...infra.checks import read_text
+from ...infra.errors import ModelError
+from ...infra.interrupt import run_child
 from ..params import TABLE_II, Params
 from .build import PinCasadiBuildError, PinCasadiUnavailable, generator, toolchain
 
@@ -142,7 +142,7 @@ def pinocchio_functions(urdf: str | Path, root: str = "free-flyer",
     environment), then generates the Functions of this URDF once (cached by content hash).
     ``gravity`` is g (m/s^2) along -Z of the world.
     Raises :class:`PinCasadiUnavailable` (what is missing) when no compiler or header is found,
-    :class:`~qm_pin.errors.ModelError` for a bad URDF or an unknown frame.
+    :class:`~qm_pin.infra.errors.ModelError` for a bad URDF or an unknown frame.
     """
     xml = read_urdf(urdf)
     model = parse_model(xml, root)

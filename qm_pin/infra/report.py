@@ -108,7 +108,7 @@ def to_json(report: Any) -> str:
 def emit_json(report: Any, target: str, stream=None) -> Path | None:
     """Write ``report`` as JSON to ``target``: '-' is stdout (returns None), else a file.
 
-    The file is written atomically (:func:`qm_pin.atomic.write_text`): an interrupted run
+    The file is written atomically (:func:`qm_pin.infra.atomic.write_text`): an interrupted run
     never leaves half a JSON file, and nothing is written once a signal has arrived.
     """
     text = to_json(report)

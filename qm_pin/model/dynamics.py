@@ -1,4 +1,4 @@
-"""CasADi Functions of the hand-derived model (:mod:`qm_pin.newton_euler`), for later use.
+"""CasADi Functions of the hand-derived model (:mod:`qm_pin.model.newton_euler`), for later use.
 
 Built once per parameter set and variant (memoised), from SX symbols, so they can be
 differentiated, mapped over many states, embedded in an optimal control problem or compiled.
@@ -27,7 +27,7 @@ import casadi as ca
 from . import _math as M
 from . import newton_euler as NE
 from .kinematics import R_IB_from_euler
-from .checks import choice, instance
+from ..infra.checks import choice, instance
 from .params import TABLE_II, Params
 
 __all__ = ["exact_functions", "functions", "paper_functions"]
@@ -37,7 +37,7 @@ NQ, NV = 9, 8
 
 def exact_functions(p: Params = TABLE_II) -> dict[str, ca.Function]:
     """CasADi Functions of the exact variant (see module docstring)."""
-    return _exact_functions(instance("p", p, Params, "a qm_pin.params.Params"))
+    return _exact_functions(instance("p", p, Params, "a qm_pin.model.params.Params"))
 
 
 @lru_cache(maxsize=16)
@@ -68,7 +68,7 @@ def _exact_functions(p: Params) -> dict[str, ca.Function]:
 def paper_functions(p: Params = TABLE_II,
                     mp: NE.Misprints = NE.CORRECTED) -> dict[str, ca.Function]:
     """CasADi Functions of the paper variant (see module docstring)."""
-    return _paper_functions(instance("p", p, Params, "a qm_pin.params.Params"),
+    return _paper_functions(instance("p", p, Params, "a qm_pin.model.params.Params"),
                             instance("mp", mp, NE.Misprints, "a Misprints"))
 
 

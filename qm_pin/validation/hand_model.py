@@ -2,7 +2,7 @@
 
 :func:`cross_validate` draws ``samples`` random states (seeded): uniform attitude, joint
 angles in [-pi, pi], velocities, accelerations and generalised forces in [-2, 2], and
-compares the ``exact`` variant of :mod:`qm_pin.newton_euler` with Pinocchio's RNEA, CRBA,
+compares the ``exact`` variant of :mod:`qm_pin.model.newton_euler` with Pinocchio's RNEA, CRBA,
 non-linear effects and ABA, and the arm's wrench on the quadrotor (eq. 38) with the same
 wrench assembled from Pinocchio's joint forces.  It also checks total mass, centre of mass
 and hover thrust.  :func:`errata` measures, for each printed equation the tool checks, the
@@ -22,14 +22,14 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from . import checks as C
-from . import kinematics as K
-from . import newton_euler as NE
-from .actuation import ROTOR_POSITIONS_D, YAW_SIGNS, mixer_matrix
+from ..infra import checks as C
+from ..model import kinematics as K
+from ..model import newton_euler as NE
+from ..model.actuation import ROTOR_POSITIONS_D, YAW_SIGNS, mixer_matrix
 from .comparison import TOLERANCE, Check, Erratum, columns, compare
-from .dynamics import exact_functions, paper_functions
-from .params import TABLE_II, Params
-from .robot import load_robot, random_state
+from ..model.dynamics import exact_functions, paper_functions
+from ..model.params import TABLE_II, Params
+from ..model.robot import load_robot, random_state
 
 
 def _sym(Mq: np.ndarray) -> np.ndarray:
@@ -48,7 +48,7 @@ def check_sampling(samples: Any, seed: Any, params: Any) -> tuple[int, int]:
     """(samples, seed) checked at the boundary of the validation entry points."""
     samples = C.integer("samples", samples, 1, MAX_SAMPLES)
     seed = C.integer("seed", seed, 0, MAX_SEED)
-    C.instance("params", params, Params, "a qm_pin.params.Params")
+    C.instance("params", params, Params, "a qm_pin.model.params.Params")
     C.check_memory(f"validating at {samples} random states", samples * BYTES_PER_SAMPLE)
     return samples, seed
 
@@ -164,7 +164,7 @@ def errata(samples: int = 200, seed: int = 0, params: Params = TABLE_II) -> list
     out.append(_erratum_small_angle(params, seed))
     out.append(_erratum_constraints(params, seed))
     out.append(_erratum_mixer(params, rng))
-    from .sim.controller import controller_errata  # eqs. 59-71, stated by the controller
+    from ..sim.controller import controller_errata  # eqs. 59-71, stated by the controller
 
     out += controller_errata()
     return out

@@ -1,4 +1,4 @@
-"""Build (once) and cache the C++ generator of :mod:`qm_pin.pincasadi`, from pip wheels only.
+"""Build (once) and cache the C++ generator of :mod:`qm_pin.model.pincasadi`, from pip wheels only.
 
 What the build uses, all found in the Python environment:
 
@@ -13,12 +13,12 @@ The compile definitions are read from ``cmeel.prefix/lib/cmake/pinocchio/pinocch
 (``INTERFACE_COMPILE_DEFINITIONS`` of ``pinocchio_headers`` and ``pinocchio_parsers``).  No
 ``-march=native`` (it breaks Eigen's alignment across Pinocchio's pre-built libraries).
 
-The executable is cached under :func:`~qm_pin.cache.usable_root` in a folder keyed by the
+The executable is cached under :func:`~qm_pin.infra.cache.usable_root` in a folder keyed by the
 versions of pin and casadi, the compiler, the flags and the generator source, so it is built
 once per machine and environment.  A build takes a few minutes and several GB of memory (see
 benchmarks/README.md); it runs under ``nice`` and an exclusive file lock (one build at a
 time).  The executable is used only if it matches its stamp (size, SHA-256, versions:
-:func:`qm_pin.cache.check`); a truncated, altered or other-version executable is rebuilt; one
+:func:`qm_pin.infra.cache.check`); a truncated, altered or other-version executable is rebuilt; one
 without a stamp (built before stamps existed) is stamped if it runs and answers with the
 generator's usage line, else rebuilt.
 """
@@ -39,10 +39,10 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
-from .. import cache
-from ..atomic import write_text
-from ..errors import QmPinError
-from ..interrupt import run_child
+from ...infra import cache
+from ...infra.atomic import write_text
+from ...infra.errors import QmPinError
+from ...infra.interrupt import run_child
 
 GENERATOR_SOURCE = Path(__file__).with_name("generator.cpp")
 EXECUTABLE = "qm_pin_pincasadi_gen"
@@ -228,7 +228,7 @@ _FAILED: dict[Path, str] = {}
 
 
 def generator_versions(tc: Toolchain, opt: str) -> dict[str, str]:
-    """Version stamp of the generator executable (:func:`qm_pin.cache.version_stamp`)."""
+    """Version stamp of the generator executable (:func:`qm_pin.infra.cache.version_stamp`)."""
     return cache.version_stamp(libpinocchio=_version("libpinocchio"),
                                compiler=_compiler_version(tc.compiler),
                                flags=" ".join(tc.flags(opt)), key=generator_key(tc, opt))

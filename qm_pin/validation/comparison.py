@@ -1,9 +1,9 @@
 """Records of the validation reports (:class:`Check`, :class:`Erratum`) and how a check compares.
 
-Shared by :mod:`qm_pin.validate` (hand model vs Pinocchio), :mod:`qm_pin.pincasadi.validate`
-(generated Functions vs Pinocchio) and :mod:`qm_pin.sim.controller` (which states the errata
-of the controller equations).  It depends on numpy and CasADi only, so each of them can import
-it without importing the others.
+Shared by :mod:`qm_pin.validation.hand_model` (hand model vs Pinocchio),
+:mod:`qm_pin.validation.pincasadi_engine` (generated Functions vs Pinocchio) and
+:mod:`qm_pin.sim.controller` (which states the errata of the controller equations).  It depends on
+numpy and CasADi only, so each of them can import it without importing the others.
 """
 
 from __future__ import annotations

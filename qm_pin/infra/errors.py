@@ -41,7 +41,7 @@ class InfeasibleReferenceError(QmPinError):
 class InputError(QmPinError, ValueError):
     """A value given to a command or a public function is out of its allowed range, or two
     options conflict: the message names the field and the allowed range
-    (see :mod:`qm_pin.checks`)."""
+    (see :mod:`qm_pin.infra.checks`)."""
 
 
 class InputTypeError(InputError, TypeError):
@@ -51,6 +51,7 @@ class InputTypeError(InputError, TypeError):
 
 class RunFailed(QmPinError):
     """A run completed and its results were written, but it failed its purpose (its status
-    is not ``ok``: diverged, saturated, did not track; :mod:`qm_pin.status`).  Exit status 3."""
+    is not ``ok``: diverged, saturated, did not track; :mod:`qm_pin.infra.status`).  Exit status
+    3."""
 
     exit_status = 3

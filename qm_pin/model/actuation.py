@@ -34,14 +34,14 @@ def mixer_matrix(p: Params) -> np.ndarray:
 
     The paper prints rows 2-3 garbled ("0 -d b 0 d b"); from eqs. 48-52 they are
     d b (0, -1, 0, 1) and d b (-1, 0, 1, 0).  Derived from the rotor layout of
-    :mod:`qm_pin.thrusters` (see :func:`_mixer_rows`; equal to the allocation of
-    :func:`qm_pin.thrusters.paper_layout`, tests/test_rotor_layout.py).
+    :mod:`qm_pin.model.thrusters` (see :func:`_mixer_rows`; equal to the allocation of
+    :func:`qm_pin.model.thrusters.paper_layout`, tests/test_rotor_layout.py).
     """
     return np.array(_mixer_rows(p), dtype=float)
 
 
 def _mixer_rows(p) -> tuple:
-    """Rows of G (eq. 55) from the "+" layout of :mod:`qm_pin.thrusters` (rotor j at
+    """Rows of G (eq. 55) from the "+" layout of :mod:`qm_pin.model.thrusters` (rotor j at
     ``d ROTOR_POSITIONS_D[j]``, axis z_B, yaw sign ``YAW_SIGNS[j]``): column j is
     ``b (1, (r_j x z_B)_x, (r_j x z_B)_y)`` and ``YAW_SIGNS[j] Kd``.  Numbers, or CasADi
     symbols for symbolic parameters (the simulator's plant takes its parameters as inputs)."""

@@ -4,12 +4,12 @@ All values are SI: kilograms, metres, seconds, radians.  A :class:`Params` is im
 (frozen dataclass) and validated on construction; load or save it as TOML to model another
 vehicle::
 
-    from qm_pin.params import Params
+    from qm_pin.model.params import Params
     p = Params.from_toml("my_vehicle.toml")   # keys are the field names below
     p.to_toml("copy.toml")
 
 The frames and the geometry these numbers describe are fixed by ``docs/conventions.md``
-(see :mod:`qm_pin.kinematics`).
+(see :mod:`qm_pin.model.kinematics`).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .checks import read_text
-from .errors import ParameterError
+from ..infra.checks import read_text
+from ..infra.errors import ParameterError
 
 #: Upper end of the sane physical range of each field (SI units): far beyond any vehicle
 #: this tool models, low enough that no product of parameters overflows a double (a mass
@@ -158,11 +158,11 @@ class Params:
 
     def to_toml(self, path: str | Path | None = None) -> str:
         """TOML text of this parameter set (written to ``path`` if given)."""
-        lines = ["# qm-pin vehicle parameters (SI units); see qm_pin/params.py for meanings"]
+        lines = ["# qm-pin vehicle parameters (SI units); see qm_pin/model/params.py for meanings"]
         lines += [f"{k} = {v!r}" for k, v in self.as_dict().items()]
         text = "\n".join(lines) + "\n"
         if path is not None:
-            from .atomic import write_text
+            from ..infra.atomic import write_text
 
             write_text(path, text)
         return text

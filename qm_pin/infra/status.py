@@ -5,7 +5,7 @@ One home for the words and their thresholds, used by ``qm-pin simulate`` and
 :func:`qm_pin.sim.simulate` (and so ``optimize --track``) and by ``qm-pin mpc``
 (:mod:`ocp.mpc`).  A run whose status is not ``ok`` completed and wrote its results
 (under the ``*.partial.*`` names, never over an earlier good result), and the command exits
-with :attr:`qm_pin.errors.RunFailed.exit_status` (3).  In the order checked:
+with :attr:`qm_pin.infra.errors.RunFailed.exit_status` (3).  In the order checked:
 
 * ``diverged``: the loop stopped on a bad state (non-finite or blown-up state, tilt past
   the eq. 59 singularity; for the MPC also an end effector more than 1 m from its

@@ -4,7 +4,7 @@ A port of ``pinocchio.aba`` for a free-flyer root and revolute joints (RX, RY, R
 from a ``pinocchio.Model`` (joint placements, axes, inertias, gravity): the same algorithm on
 the same numbers, so it agrees with ``pin.aba`` to round-off, and in CasADi SX it costs
 about half the operations of ``M(q)^-1 (tau - b(q, v))`` with the mass matrix built from the
-RNEA's Jacobian (:mod:`qm_pin.dynamics`).  The compiled closed loop of the simulator uses it.
+RNEA's Jacobian (:mod:`qm_pin.model.dynamics`).  The compiled closed loop of the simulator uses it.
 
 Spatial vectors are pairs ``(linear, angular)`` of 3-vectors in each joint's frame
 (Pinocchio's LOCAL convention); an articulated inertia is the 6x6 symmetric matrix
@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _math as M
-from .errors import ModelError
+from ..infra.errors import ModelError
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
          "JointModelRZ": (0.0, 0.0, 1.0)}
@@ -60,9 +60,9 @@ def _bodies(model: pin.Model) -> list[_Body]:
 def bodies_from_params(p, payload=0.0) -> list[_Body]:
     """The bodies of ``load_robot(p)``'s model straight from the parameters.
 
-    ``p``: anything with the :class:`qm_pin.params.Params` attributes (floats, or CasADi
+    ``p``: anything with the :class:`qm_pin.model.params.Params` attributes (floats, or CasADi
     symbols: then the ABA is a function of the parameters); ``payload``: a point mass (kg)
-    at the end effector.  The same layout as the generated URDF (:mod:`qm_pin.urdf`,
+    at the end effector.  The same layout as the generated URDF (:mod:`qm_pin.model.urdf`,
     docs/conventions.md "The arm"): the base body with link 0 fixed to it, joint 1 (RX) at
     (0, 0, -L0), link 1 along -x to joint 2 (RY) at (-L1, 0, -L0), link 2 down to the end
     effector at (0, 0, -L2) of joint 2.  Rods: ``m L^2 / 12`` across, ``rod_axial_inertia``

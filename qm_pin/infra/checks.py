@@ -3,8 +3,8 @@
 Each check takes the *name* of the field as the user knows it (``--dt`` on the command
 line, ``dt`` in the API), the value, and the allowed range; it returns the value in its
 canonical type or raises one line naming the field and the range:
-:class:`qm_pin.errors.InputTypeError` (a ``TypeError``) for a wrong type,
-:class:`qm_pin.errors.InputError` (a ``ValueError``) for a value out of range.  The command
+:class:`qm_pin.infra.errors.InputTypeError` (a ``TypeError``) for a wrong type,
+:class:`qm_pin.infra.errors.InputError` (a ``ValueError``) for a value out of range.  The command
 line prints that line and exits with status 2 (``docs/reliability.md``, "Bad input").
 
 Ceilings (refused up front, before any work): :func:`check_memory` refuses a run that would

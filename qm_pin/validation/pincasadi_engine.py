@@ -7,13 +7,13 @@ a, tau uniform in [-2, 2], the Functions are compared with
 
 * the pin Python bindings: aba, rnea, crba, nle, integrate, difference, the end-effector
   frame's placement (p_W, R_WF) and Jacobian (LOCAL_WORLD_ALIGNED);
-* the hand-derived model (paper's vehicle only): ``qm_pin.dynamics.exact_functions``
+* the hand-derived model (paper's vehicle only): ``qm_pin.model.dynamics.exact_functions``
   fd, id, M, b;
 * the derivatives of aba (CasADi AD of the generated graph: d a / d dq at dq = 0 of
   ``aba(q (+) dq, v, tau)``, d a / d v, d a / d tau) with ``pin.computeABADerivatives``.
 
-Pass criterion per state as in :mod:`qm_pin.validate`: ``|err|_inf <= 1e-10 max(1, |ref|_inf)``.
-The derivatives of aba involve M(q)^-1, so both sides carry a rounding error of about
+Pass criterion per state as in :mod:`qm_pin.validation.hand_model`: ``|err|_inf <= 1e-10 max(1,
+|ref|_inf)``. The derivatives of aba involve M(q)^-1, so both sides carry a rounding error of about
 ``eps cond(M)``; near the paper's singular arm posture (th2 = +-pi/2, where the rods' tiny
 axial inertia makes cond(M) reach 1e8 and more) that exceeds 1e-10.  The derivative checks
 therefore take the states with ``cond(M) <= 1e5`` at 1e-10, and report the others apart as
@@ -30,10 +30,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from ..params import TABLE_II, Params
-from ..comparison import Check, columns, compare
-from ..validate import check_sampling, format_checks
-from . import PinFunctions, paper_vehicle_functions, pinocchio_functions
+from ..model.params import TABLE_II, Params
+from .comparison import Check, columns, compare
+from .hand_model import check_sampling, format_checks
+from ..model.pincasadi import PinFunctions, paper_vehicle_functions, pinocchio_functions
 
 TOLERANCE = 1e-10
 #: Condition number of M(q) above which a state counts as near-singular (see docstring).
@@ -152,7 +152,7 @@ def _conditioned_check(name: str, got: np.ndarray, ref: np.ndarray, cond: np.nda
 
 def hand_model_checks(f: PinFunctions, s: dict[str, np.ndarray], p: Params) -> list[Check]:
     """Generated Functions vs the hand-derived model of the paper's vehicle."""
-    from ..dynamics import exact_functions
+    from ..model.dynamics import exact_functions
 
     F, n, q, v = exact_functions(p), len(s["q"]), s["q"], s["v"]
     pairs = [("aba vs hand fd", f.aba, F["fd"], (q, v, s["tau"]), "m/s^2, rad/s^2"),
@@ -166,8 +166,9 @@ def hand_model_checks(f: PinFunctions, s: dict[str, np.ndarray], p: Params) -> l
 
 
 def run(samples: int = 200, seed: int = 0, params: Params = TABLE_II) -> dict[str, Any]:
-    """Checks of both vehicles as a JSON-ready dictionary (same layout as qm_pin.validate)."""
-    from .vehicles import BORINOT_EE, borinot_urdf
+    """Checks of both vehicles as a JSON-ready dictionary (same layout as
+    qm_pin.validation.hand_model)."""
+    from ..model.pincasadi.vehicles import BORINOT_EE, borinot_urdf
 
     samples, seed = check_sampling(samples, seed, params)
     t0 = time.perf_counter()

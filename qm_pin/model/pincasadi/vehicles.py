@@ -1,4 +1,4 @@
-"""Where example-robot-data's Borinot flying arm lives (its rotors: :mod:`qm_pin.thrusters`).
+"""Where example-robot-data's Borinot flying arm lives (its rotors: :mod:`qm_pin.model.thrusters`).
 
 The OCP's vehicles (the paper's, Borinot, any URDF with a thruster layout) are built by
 ``ocp.vehicles``.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import ModelError
+from ...infra.errors import ModelError
 
 BORINOT_URDF = "robots/borinot_description/urdf/borinot_flying_arm_2.urdf"
 BORINOT_EE = "flying_arm_2__ee"

@@ -1,8 +1,8 @@
 """The on-disk cache of built artefacts: where it is, and how an artefact is trusted.
 
 One home for the cache rules of the project (see ``docs/reliability.md``, "The compile
-cache").  Users of the cache are :mod:`qm_pin.compile` (shared libraries of generated C code)
-and :mod:`qm_pin.pincasadi` (the C++ generator executable and the serialised CasADi Functions
+cache").  Users of the cache are :mod:`qm_pin.infra.compile` (shared libraries of generated C code)
+and :mod:`qm_pin.model.pincasadi` (the C++ generator executable and the serialised CasADi Functions
 of each URDF).
 
 * **Where.** :func:`cache_root` is ``$QM_PIN_CACHE_DIR``, else ``$XDG_CACHE_HOME/qm-pin``,
@@ -204,7 +204,7 @@ def sha256_of(path: Path) -> str:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary name in the same folder (fsync, rename).
 
-    Kept apart from :mod:`qm_pin.atomic` on purpose: its temporary carries the cache's
+    Kept apart from :mod:`qm_pin.infra.atomic` on purpose: its temporary carries the cache's
     prefix (:func:`temp_prefix`), so the next build removes what a killed one left, and the
     file is made world-readable like the rest of the shared cache.
     """

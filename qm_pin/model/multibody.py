@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 
 from . import _math as M
-from .errors import ModelError
+from ..infra.errors import ModelError
 
 FREE_FLYER, REVOLUTE, PRISMATIC = "free-flyer", "revolute", "prismatic"
 
@@ -195,7 +195,7 @@ def _subspace_t(body: Body, f):
 class Multibody:
     """A free-flying tree of rigid bodies read from a ``pinocchio.Model`` (module docstring).
 
-    Raises :class:`~qm_pin.errors.ModelError` naming the joint that is not supported.
+    Raises :class:`~qm_pin.infra.errors.ModelError` naming the joint that is not supported.
     """
 
     def __init__(self, model) -> None:
@@ -493,7 +493,8 @@ def _out_matrix(rows):
 
 
 def _quat_to_R(x, y, z, w):
-    """Rotation of a unit quaternion (x, y, z, w): :func:`qm_pin._math.quat_to_R` (Eigen's)."""
+    """Rotation of a unit quaternion (x, y, z, w): :func:`qm_pin.model._math.quat_to_R`
+    (Eigen's)."""
     R = M.quat_to_R(x, y, z, w)
     return tuple(tuple(R[i, j] for j in range(3)) for i in range(3))
 

@@ -2,12 +2,12 @@
 
 The one place where qm-pin calls the C compiler for generated code (the simulator's closed
 loop, the optimiser's stage functions and Riccati pass; the C++ generator of
-:mod:`qm_pin.pincasadi` shares the cache folder).  Libraries live under
-:func:`~qm_pin.cache.usable_root` ``/compiled``, named by a SHA-256 of the serialised Function
+:mod:`qm_pin.model.pincasadi` shares the cache folder).  Libraries live under
+:func:`~qm_pin.infra.cache.usable_root` ``/compiled``, named by a SHA-256 of the serialised Function
 (or source), the flags, the CPU and the CasADi version, so each is built once per machine
 and a later process only loads it.
 
-Each library is trusted only after :func:`qm_pin.cache.check` (size, SHA-256 and versions of
+Each library is trusted only after :func:`qm_pin.infra.cache.check` (size, SHA-256 and versions of
 its stamp) and loaded in a guarded way: a corrupt, missing or stale library is rebuilt, a
 library that still does not load is rebuilt once more, and after that the Function runs on
 CasADi's virtual machine (``fallback=True``) or a :class:`QmPinError` is raised.  Builds
@@ -122,7 +122,7 @@ def _link(cc: str, flags: tuple[str, ...], source: Path, lib: Path) -> None:
     """Compile ``source`` to ``lib`` (temporary name, rename, then the stamp)."""
     partial = cache.temp_path(lib)
     cmd = [cc, *flags, "-fPIC", "-shared", str(source), "-o", str(partial), "-lm"]
-    try:  # the compiler dies with us on a signal (qm_pin.interrupt.run_child)
+    try:  # the compiler dies with us on a signal (qm_pin.infra.interrupt.run_child)
         res = run_child(cmd)
         if res.returncode != 0:
             raise QmPinError(f"compiling {source.name} failed: {res.stderr.strip()[:200]}")
@@ -316,7 +316,7 @@ class InPlaceCall:
 #: until a foreground build (:func:`compiled`) succeeds and removes it.
 FAILED_SUFFIX = ".failed"
 _NOTED_FAILED: set[str] = set()
-_WORKER = ("import sys; from qm_pin.compile import _build_worker; "
+_WORKER = ("import sys; from qm_pin.infra.compile import _build_worker; "
            "sys.exit(_build_worker(sys.argv[1:]))")
 
 
@@ -378,7 +378,7 @@ class Background:
     :attr:`function` is the library of ``f`` (``key``, ``flags`` as for :func:`compiled`)
     when the cache holds one that passes its check; otherwise ``f`` itself (CasADi's virtual
     machine) while a detached process builds the library, at low priority, for the next run
-    (:func:`qm_pin.interrupt.detached`: it outlives this process, unless a signal stops
+    (:func:`qm_pin.infra.interrupt.detached`: it outlives this process, unless a signal stops
     this one).  :meth:`poll` swaps the library in once it is there.  With
     :data:`EXACT_FLAGS` the swap changes no result.  Nothing is started without a C
     compiler, in a private cache folder (it ends with this process), while another process

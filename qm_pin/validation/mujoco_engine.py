@@ -1,7 +1,7 @@
 """MuJoCo as a third engine of ``qm-pin validate`` (``--engine mujoco``).
 
 The MuJoCo model is compiled from the same generated URDF as the Pinocchio model
-(:func:`qm_pin.urdf.generate_urdf`), with a free joint added on ``base``.  Conventions
+(:func:`qm_pin.model.urdf.generate_urdf`), with a free joint added on ``base``.  Conventions
 reconciled here (docs/conventions.md, section "MuJoCo"):
 
 * ``qpos = [x y z, qw qx qy qz, th1 th2]`` (quaternion scalar first; Pinocchio: last);
@@ -26,11 +26,11 @@ reconciled here (docs/conventions.md, section "MuJoCo"):
   link0 moves 0.5 mm below B: along z_B, so for the rotors' z_B forces the moment about it
   equals that about B), set at every RK4 stage through MuJoCo's control callback.
 
-Checks (pass criterion of :func:`qm_pin.comparison.compare`): inverse dynamics
+Checks (pass criterion of :func:`qm_pin.validation.comparison.compare`): inverse dynamics
 (``mj_inverse``), bias forces (``qfrc_bias``), mass matrix (``mj_fullM``) and forward
 dynamics (``mj_forward``'s ``qacc``), each against Pinocchio and the hand-derived model at
-the states of :func:`qm_pin.validate.draw_states`; a 1 s rollout under the same rotor speeds
-and joint torques with MuJoCo's RK4 against :class:`qm_pin.sim.plant.PinocchioPlant` (RK4,
+the states of :func:`qm_pin.validation.hand_model.draw_states`; a 1 s rollout under the same rotor
+speeds and joint torques with MuJoCo's RK4 against :class:`qm_pin.sim.plant.PinocchioPlant` (RK4,
 same step).  The two RK4 differ in how they integrate the base pose (MuJoCo on R^3 x SO(3)
 with the world-frame velocity, the plant on SE(3) with the body velocity), so the rollout
 agrees to the integrators' truncation error, not to round-off: its tolerance is stated apart.
@@ -45,12 +45,12 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .actuation import GYRO_SIGNS, ROTOR_POSITIONS_D, YAW_SIGNS, gyroscopic_moment
+from ..model.actuation import GYRO_SIGNS, ROTOR_POSITIONS_D, YAW_SIGNS, gyroscopic_moment
 from .comparison import TOLERANCE, Check, columns, compare
-from .errors import QmPinError
-from .params import TABLE_II, Params
-from .urdf import generate_urdf
-from .validate import States, draw_states
+from ..infra.errors import QmPinError
+from ..model.params import TABLE_II, Params
+from ..model.urdf import generate_urdf
+from .hand_model import States, draw_states
 
 #: The ``<mujoco>`` element added to the URDF: compiler options of the import.
 COMPILER = ('<mujoco><compiler discardvisual="true" fusestatic="true" '
@@ -204,7 +204,7 @@ def mujoco_quantities(robot: MjRobot, s: States, damping: bool = False
 
 def algebraic_checks(params: Params, s: States, robot: MjRobot | None = None) -> list[Check]:
     """MuJoCo's ID, bias, M and FD against Pinocchio and the hand-derived model."""
-    from .dynamics import exact_functions
+    from ..model.dynamics import exact_functions
 
     robot = robot or build_model(params)
     mj = mujoco_quantities(robot, s)
@@ -263,8 +263,8 @@ def rollout_inputs(params: Params, t: float) -> tuple[np.ndarray, np.ndarray]:
     trim of ``ROLLOUT_Q0`` (inverse dynamics at rest, mixer eq. 55) with the rotor speeds
     modulated by 0.5 % and the joint torques by 5 mN m, so the vehicle tilts, turns and
     moves its arm."""
-    from . import newton_euler as NE
-    from .actuation import speeds_squared_from_wrench
+    from ..model import newton_euler as NE
+    from ..model.actuation import speeds_squared_from_wrench
 
     trim = NE.inverse_dynamics_exact(params, ROLLOUT_Q0, np.zeros(8), np.zeros(8))
     W_trim = np.sqrt(speeds_squared_from_wrench(params, trim[2], trim[3:6]))
@@ -279,7 +279,7 @@ def rollout(params: Params = TABLE_II, t_final: float = ROLLOUT_T, dt: float = R
     """MuJoCo RK4 and the Pinocchio RK4 plant from the same state under the same inputs
     (held over each step), returning both trajectories of (q, v) in Pinocchio's terms."""
     mujoco = require_mujoco()
-    from .sim.plant import PinocchioPlant
+    from ..sim.plant import PinocchioPlant
 
     robot = robot if robot is not None and robot.model.opt.timestep == dt \
         else build_model(params, dt)
@@ -363,7 +363,8 @@ def rollout_check(params: Params, robot: MjRobot | None = None) -> tuple[list[Ch
 
 # ----------------------------------------------------------------------------- report
 def run(samples: int = 1000, seed: int = 0, params: Params = TABLE_II) -> dict[str, Any]:
-    """Checks as a JSON-ready dictionary (same layout as :func:`qm_pin.validate.run`)."""
+    """Checks as a JSON-ready dictionary (same layout as
+    :func:`qm_pin.validation.hand_model.run`)."""
     mujoco = require_mujoco()
     t0 = time.perf_counter()
     robot = build_model(params)
@@ -381,7 +382,7 @@ def run(samples: int = 1000, seed: int = 0, params: Params = TABLE_II) -> dict[s
 
 def format_report(report: dict[str, Any]) -> str:
     """Readable table of the checks."""
-    from .validate import format_checks
+    from .hand_model import format_checks
 
     lines = [f"Cross-validation: MuJoCo {report['mujoco_version']} vs Pinocchio and the "
              f"hand-derived model ({report['samples']} random states, seed {report['seed']}; "

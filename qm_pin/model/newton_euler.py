@@ -19,7 +19,7 @@ inertial and gravity wrench is added to the arm's wrench on the quadrotor, which
 eq. (38) leaves out.
 
 Conventions (docs/conventions.md): vectors named ``*_B`` are in the body frame B, ``*_I`` in the
-inertial frame; ``g_I = (0, 0, -g)``; DH frames 0, 1, 2 as in :mod:`qm_pin.kinematics`.
+inertial frame; ``g_I = (0, 0, -g)``; DH frames 0, 1, 2 as in :mod:`qm_pin.model.kinematics`.
 Units SI (m, s, rad, N, N m).  All functions accept numpy arrays or CasADi SX/MX.
 """
 
@@ -28,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from . import _math as M
-from .checks import instance, vector
+from ..infra.checks import instance, vector
 from .kinematics import A_0B, A_10, A_21, DH_THETA1_OFFSET, R_IB_from_euler
 from .params import Params
 
@@ -188,7 +188,7 @@ def quadrotor_wrench_exact(p: Params, R_IB, w_B, a_B, dw_B, F_mq_B, M_mq_B):
 def _checked(p, **arrays):
     """The entry checks of the public functions: ``p`` a Params, each array of its length
     (numbers or CasADi expressions); InputError/InputTypeError naming the argument."""
-    instance("p", p, Params, "a qm_pin.params.Params")
+    instance("p", p, Params, "a qm_pin.model.params.Params")
     return [vector(name, value, n, symbolic=True) for name, (value, n) in arrays.items()]
 
 

@@ -5,9 +5,9 @@ Denavit-Hartenberg frames 0, 1, 2 of the arm (Fig. 2, Table I, eqs. 3-5).  Attit
 Euler angles ``eta = (phi, theta, psi)``: ``R_IB = Rz(psi) Ry(theta) Rx(phi)`` maps B
 coordinates to I coordinates (the paper's ``R_B^I``).
 
-Every function runs on numpy numbers and on CasADi symbols (see :mod:`qm_pin._math`).
+Every function runs on numpy numbers and on CasADi symbols (see :mod:`qm_pin.model._math`).
 Functions named ``*_as_printed`` reproduce an equation exactly as the paper prints it, for
-the errata report of :mod:`qm_pin.validate`; the others are the corrected forms.
+the errata report of :mod:`qm_pin.validation.hand_model`; the others are the corrected forms.
 """
 
 from __future__ import annotations

@@ -3,26 +3,26 @@
 :func:`handling_signals` (used by :func:`qm_pin.cli.main`) makes SIGTERM take the same path
 as Ctrl-C: the first SIGINT or SIGTERM raises :class:`Interrupted` (a KeyboardInterrupt)
 wherever Python is running, so every ``finally`` and ``with`` block on the way out runs
-(temporary files removed by :mod:`qm_pin.atomic`, child processes killed by
+(temporary files removed by :mod:`qm_pin.infra.atomic`, child processes killed by
 :func:`run_child`, the viewer's server stopped).  Further signals in the next
 ``CLEANUP_WINDOW`` seconds are ignored, not raised, so the clean-up finishes.  If a library
-swallows the exception and carries on, :func:`check` (called by :mod:`qm_pin.atomic` before
+swallows the exception and carries on, :func:`check` (called by :mod:`qm_pin.infra.atomic` before
 any write) raises it again, so nothing is written after a signal; where Python itself
 ignores it (``__del__``, weakref callbacks) it is raised again at the next line.  The CLI then exits
 with 128 + the signal number (130 for SIGINT, 143 for SIGTERM) and says that nothing was
 written.
 
-Once a run's outputs are committed (:class:`qm_pin.atomic.OutputSet` calls
+Once a run's outputs are committed (:class:`qm_pin.infra.atomic.OutputSet` calls
 :func:`note_committed` inside the renames, which run with the signals deferred), a signal no
 longer stops the run: the results are complete and what is left is printing; the CLI then
 says "finished: results written" and exits with the run's own status.  What a run keeps
 when it is stopped part-way (a study's finished rows) is stated with :func:`note_kept`.
 
-:func:`run_child` runs a command (the C compilers of :mod:`qm_pin.compile` and
-:mod:`qm_pin.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
+:func:`run_child` runs a command (the C compilers of :mod:`qm_pin.infra.compile` and
+:mod:`qm_pin.model.pincasadi.build`, the Pinocchio-CasADi generator) in its own process group and
 stops the whole group (gcc's cc1, as, ld included) if anything interrupts the wait.
 A process registered with :func:`detached` (the background builds of
-:class:`qm_pin.compile.Background`) outlives a normal exit, and is stopped the same way when a
+:class:`qm_pin.infra.compile.Background`) outlives a normal exit, and is stopped the same way when a
 signal stops the run.
 """
 
@@ -104,7 +104,7 @@ def check() -> None:
 
     A library may swallow the exception raised by the handler (CasADi turns an interrupt
     inside a solver into a solver status, Python ignores exceptions raised in ``__del__``)
-    and go on; :mod:`qm_pin.atomic` calls this before it writes or commits anything, so an
+    and go on; :mod:`qm_pin.infra.atomic` calls this before it writes or commits anything, so an
     interrupted run never writes results after the signal.
     """
     if _received is not None:
@@ -222,7 +222,7 @@ def _exiting(signum, frame) -> None:
 def signals_deferred() -> Iterator[None]:
     """SIGINT and SIGTERM received inside the block take effect when it ends.
 
-    For the few renames that commit a set of outputs (:class:`qm_pin.atomic.OutputSet`):
+    For the few renames that commit a set of outputs (:class:`qm_pin.infra.atomic.OutputSet`):
     inside the block a signal is only recorded (a second one too); at the end the previous
     handlers are put back and the recorded signal is raised again, so it then does what it
     would have done: in the CLI, ``Interrupted`` if nothing was committed in the block, else
