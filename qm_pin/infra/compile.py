@@ -58,7 +58,7 @@ from .interrupt import run_child
 #: Bump to invalidate every cached library when the generated code changes meaning.
 CACHE_VERSION = "2"
 #: The folder of the qm_pin package (its sources are part of the callers' index keys).
-PACKAGE_DIR = str(Path(__file__).resolve().parent)
+PACKAGE_DIR = str(Path(__file__).resolve().parents[1])
 #: gcc flags whose code gives CasADi's virtual machine's results bit for bit: no fused
 #: multiply-add (``-ffp-contract=off``: -march=native alone contracts a * b + c at -O2) and
 #: no vectoriser (-O2's SLP pass reorders some sums: 6e-17 differences measured), so a
@@ -445,7 +445,7 @@ class Background:
         try:
             spec.write_text(self.vm.serialize(), encoding="utf-8")
             env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-                [str(Path(__file__).resolve().parents[1])]
+                [str(Path(__file__).resolve().parents[2])]
                 + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]))
             proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(spec), str(lib), cc,
                                      *flags], stdin=subprocess.DEVNULL,

@@ -30,7 +30,7 @@ from ..infra.checks import instance, output_file
 from .params import TABLE_II, Params
 
 #: Where the committed URDF lives (top level of the repository).
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 URDF_PATH = REPO_ROOT / "urdf" / "qm_pin.urdf"
 #: Where a wheel installs that file, under the environment's prefix (pyproject's data-files).
 SHARED_URDF = Path("share") / "qm-pin" / "urdf" / "qm_pin.urdf"
