@@ -127,7 +127,7 @@ def test_bad_controller_options():
 
 
 def test_controller_errata_are_errata():
-    from qm_pin.validation.hand_model import Erratum
+    from qm_pin.validation.hand_model import Erratum, controller_errata
 
-    errata = C.controller_errata()
+    errata = controller_errata()
     assert errata and all(isinstance(e, Erratum) for e in errata)

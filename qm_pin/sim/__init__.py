@@ -8,7 +8,7 @@ sets in one call: simulate_batch), :mod:`.layout` (named layouts of the flat vec
 :mod:`.outputs` (files and figure).
 """
 
-from .controller import ControllerConfig, controller_errata
+from .controller import ControllerConfig
 from .outputs import save_results
 from .plant import PlantConfig
 from .api import SimConfig, SimResult, simulate
@@ -16,5 +16,5 @@ from .batch import BatchSimulator, simulate_batch
 from .trajectory import Quintic, Reference, paper_reference
 
 __all__ = ["BatchSimulator", "ControllerConfig", "PlantConfig", "Quintic", "Reference",
-           "SimConfig", "SimResult", "controller_errata", "paper_reference", "save_results",
-           "simulate", "simulate_batch"]
+           "SimConfig", "SimResult", "paper_reference", "save_results", "simulate",
+           "simulate_batch"]

@@ -44,7 +44,6 @@ from ..model import _math as M
 from ..infra import checks as C
 from ..model import newton_euler as NE
 from ..model.actuation import GYRO_SIGNS, mixer_matrix
-from ..validation.comparison import Erratum
 from ..model.kinematics import euler_rate_jacobian, euler_rate_jacobian_dot
 from ..model.params import TABLE_III, Gains, Params
 from .layout import REF
@@ -311,27 +310,3 @@ def controller_function(p: Params, cfg: ControllerConfig) -> ca.Function:
     names = ["W", "W2", "tau_joint", "e", "tilt_cos"]
     return ca.Function(f"controller_{cfg.model}", [q, v, xi, r], [out[n] for n in names],
                        ["q", "v", "xi", "r"], names)
-
-
-# ----------------------------------------------------------------------------- errata
-def controller_errata() -> list:
-    """Errata of the controller equations (eqs. 56-71) as
-    :class:`qm_pin.validation.comparison.Erratum`."""
-    return [
-        Erratum("eqs. 62, 64", False, None,
-                "the gyroscopic-coupling terms print 'theta_dot psi' and 'phi_dot psi'; the "
-                "model (eqs. 45-46) has theta_dot psi_dot and phi_dot psi_dot",
-                "not evaluable as printed (psi is an angle, not a rate)"),
-        Erratum("eq. 59", True, None,
-                "m is the quadrotor's own mass (Table II's m): the arm enters through F_mq, "
-                "evaluated at the commanded accelerations", ""),
-        Erratum("eqs. 62, 64, 66", False, None,
-                "exact only for small angles (Euler rates taken as body rates, eqs. 45-47); "
-                "the exact law uses w_B = J(eta) eta_dot and w_dot = J U_eta + J_dot eta_dot",
-                ""),
-        Erratum("eqs. 68-71", False, None,
-                "N_1, N_2 depend on the joint and base accelerations (eqs. 40-41), an "
-                "algebraic loop with T_m1, T_m2 and F_mq, M_mq; solved here by evaluating "
-                "them at the commanded accelerations (exact controller: the two unactuated "
-                "rows of M a + b = tau give X_dd, Y_dd)", ""),
-    ]

@@ -1,8 +1,8 @@
 """Records of the validation reports (:class:`Check`, :class:`Erratum`) and how a check compares.
 
-Shared by :mod:`qm_pin.validation.hand_model` (hand model vs Pinocchio),
-:mod:`qm_pin.validation.pincasadi_engine` (generated Functions vs Pinocchio) and
-:mod:`qm_pin.sim.controller` (which states the errata of the controller equations).  It depends on
+Shared by the engines of ``qm-pin validate``: :mod:`qm_pin.validation.hand_model` (hand model
+vs Pinocchio, and the errata), :mod:`qm_pin.validation.mujoco_engine` (vs MuJoCo) and
+:mod:`qm_pin.validation.pincasadi_engine` (generated Functions vs Pinocchio).  It depends on
 numpy and CasADi only, so each of them can import it without importing the others.
 """
 

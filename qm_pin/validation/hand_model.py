@@ -164,10 +164,31 @@ def errata(samples: int = 200, seed: int = 0, params: Params = TABLE_II) -> list
     out.append(_erratum_small_angle(params, seed))
     out.append(_erratum_constraints(params, seed))
     out.append(_erratum_mixer(params, rng))
-    from ..sim.controller import controller_errata  # eqs. 59-71, stated by the controller
-
     out += controller_errata()
     return out
+
+
+def controller_errata() -> list:
+    """Errata of the controller equations (eqs. 56-71) that :mod:`qm_pin.sim.controller`
+    implements corrected: stated, not measured (``error_as_printed`` is None)."""
+    return [
+        Erratum("eqs. 62, 64", False, None,
+                "the gyroscopic-coupling terms print 'theta_dot psi' and 'phi_dot psi'; the "
+                "model (eqs. 45-46) has theta_dot psi_dot and phi_dot psi_dot",
+                "not evaluable as printed (psi is an angle, not a rate)"),
+        Erratum("eq. 59", True, None,
+                "m is the quadrotor's own mass (Table II's m): the arm enters through F_mq, "
+                "evaluated at the commanded accelerations", ""),
+        Erratum("eqs. 62, 64, 66", False, None,
+                "exact only for small angles (Euler rates taken as body rates, eqs. 45-47); "
+                "the exact law uses w_B = J(eta) eta_dot and w_dot = J U_eta + J_dot eta_dot",
+                ""),
+        Erratum("eqs. 68-71", False, None,
+                "N_1, N_2 depend on the joint and base accelerations (eqs. 40-41), an "
+                "algebraic loop with T_m1, T_m2 and F_mq, M_mq; solved here by evaluating "
+                "them at the commanded accelerations (exact controller: the two unactuated "
+                "rows of M a + b = tau give X_dd, Y_dd)", ""),
+    ]
 
 
 _RNEA_MISPRINTS: dict[str, tuple[str, str]] = {
