@@ -10,7 +10,7 @@ own ``__all__``)::
     from qm_pin import SimConfig, simulate              # the paper's controller in closed loop
     from qm_pin import export_html                      # the viewer's standalone page
     from qm_pin import StudyDefinition, run_study       # studies on Dask
-    from qm_pin.model import newton_euler, dynamics           # the paper's hand-derived model
+    from qm_pin.model import newton_euler, dynamics     # the paper's hand-derived model
 
 Errors a user can fix are :class:`QmPinError` (its subclasses below).  Trajectory
 optimisation and MPC are the package ``ocp``.  Every other module of the package
@@ -40,7 +40,7 @@ _HOME = {
                      "ModelError", "SimulationError", "InfeasibleReferenceError"), ".infra.errors"),
 }
 #: Public modules.
-_MODULES = ("dynamics", "newton_euler", "sim", "studies", "viewer")
+_MODULES = ("model", "sim", "studies", "viewer")
 
 __all__ = [
     "Gains", "PID", "Params", "TABLE_II", "TABLE_III",                      # parameters
@@ -51,12 +51,11 @@ __all__ = [
     "StudyDefinition", "load_results", "run_study",                         # studies
     "QmPinError", "InputError", "InputTypeError", "ParameterError", "ModelError",
     "SimulationError", "InfeasibleReferenceError",                          # errors
-    "dynamics", "newton_euler", "sim", "studies", "viewer",                 # public modules
+    "model", "sim", "studies", "viewer",                                    # public modules
 ]
 
 if TYPE_CHECKING:  # the same names, for type checkers and readers of the import graph
-    from .model import dynamics, newton_euler
-    from . import sim, studies, viewer
+    from . import model, sim, studies, viewer
     from .infra.errors import (InfeasibleReferenceError, InputError, InputTypeError, ModelError,
                                ParameterError, QmPinError, SimulationError)
     from .model.params import PID, TABLE_II, TABLE_III, Gains, Params
