@@ -1,6 +1,7 @@
-"""Clean layering (issue 10): every module imports alone, no import cycle (not even one hidden in
-a function), no import of another module's private names, and code and docs cite the project's
-own pages (docs/conventions.md), never a file outside the repository.
+"""Layering: the packages form layers and every import goes down them (or stays inside its
+layer); every module imports alone; no import cycle (not even one hidden in a function); no
+import of another module's private names; code and docs cite the project's own pages
+(docs/conventions.md), never a file outside the repository.
 
 The import graph is read with :mod:`ast` from the sources of ``qm_pin`` and ``ocp``: an edge for
 every ``import`` / ``from ... import`` of a project module, at module level, inside a function or
@@ -72,14 +73,18 @@ def _owner(target: str) -> str | None:
     return target or None
 
 
+def module_edges(module: str, path: Path) -> dict[str, int]:
+    """{project module imported by ``module``: first line}."""
+    edges: dict[str, int] = {}
+    for target, _, line in _imports(module, path):
+        owner = _owner(target)
+        if owner and owner != module:
+            edges.setdefault(owner, line)
+    return edges
+
+
 def import_graph() -> dict[str, dict[str, int]]:
-    graph: dict[str, dict[str, int]] = {m: {} for m in MODULES}
-    for module, path in MODULES.items():
-        for target, _, line in _imports(module, path):
-            owner = _owner(target)
-            if owner and owner != module:
-                graph[module].setdefault(owner, line)
-    return graph
+    return {module: module_edges(module, path) for module, path in MODULES.items()}
 
 
 def cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
@@ -118,8 +123,9 @@ def test_the_graph_reader_sees_imports_inside_functions(tmp_path):
     """The checker itself: a cycle through a function-level import is found."""
     graph = {"a": {"b": 3}, "b": {"a": 9}, "c": {"a": 1}}
     assert cycles(graph) == [["a", "b"]]
-    edges = {t for t, _, _ in _imports("qm_pin.validation.hand_model", MODULES["qm_pin.validation.hand_model"])}
-    assert "qm_pin.sim.controller" in edges  # imported inside errata()
+    probe = tmp_path / "probe.py"
+    probe.write_text("def f():\n    from ..infra import atomic\n    import ocp.run\n")
+    assert module_edges("qm_pin.sim.probe", probe) == {"qm_pin.infra.atomic": 2, "ocp.run": 3}
 
 
 def test_no_import_cycles_between_project_modules():
@@ -128,6 +134,88 @@ def test_no_import_cycles_between_project_modules():
     detail = [" ; ".join(f"{a} -> {b} (line {graph[a][b]})" for a in comp for b in graph[a]
                          if b in comp) for comp in found]
     assert not found, detail
+
+
+# --- layers ---------------------------------------------------------------------------------
+
+#: The layers, lowest first: layer -> (rank, its packages).  A module may import its own layer
+#: and any layer of a lower rank; layers of the same rank are independent of each other.
+#: ``qm_pin`` itself (its ``__init__``, the facade) is only that one module.
+LAYERS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "infrastructure": (0, ("qm_pin.infra",)),
+    "model": (1, ("qm_pin.model",)),
+    "viewer": (2, ("qm_pin.viewer",)),
+    "simulation": (3, ("qm_pin.sim",)),
+    "validation": (4, ("qm_pin.validation",)),
+    "optimisation": (4, ("ocp",)),
+    "application": (5, ("qm_pin", "qm_pin.cli", "qm_pin.commands", "qm_pin.studies")),
+}
+
+
+def layer_of(module: str) -> str | None:
+    """The layer of ``module``: the one of the longest package of LAYERS that holds it."""
+    best, length = None, -1
+    for layer, (_, packages) in LAYERS.items():
+        for pkg in packages:
+            inside = module == pkg or (pkg != "qm_pin" and module.startswith(pkg + "."))
+            if inside and len(pkg) > length:
+                best, length = layer, len(pkg)
+    return best
+
+
+def back_edges(graph: dict[str, dict[str, int]]) -> list[str]:
+    """Every import that does not go down the layers, as ``a (layer) -> b (layer), line n``."""
+    out = []
+    for a, targets in sorted(graph.items()):
+        la = layer_of(a)
+        for b, line in sorted(targets.items()):
+            lb = layer_of(b)
+            if la is None or lb is None or la == lb or LAYERS[la][0] > LAYERS[lb][0]:
+                continue
+            out.append(f"{a} ({la}, rank {LAYERS[la][0]}) imports {b} ({lb}, rank "
+                       f"{LAYERS[lb][0]}) at line {line}")
+    return out
+
+
+def test_every_module_is_in_a_layer_and_every_package_of_the_table_exists():
+    outside = sorted(m for m in MODULES if layer_of(m) is None)
+    assert not outside, f"put these modules in a package of LAYERS: {outside}"
+    for layer, (_, packages) in LAYERS.items():
+        for pkg in packages:
+            assert pkg in MODULES, f"{layer}: {pkg} is not a module of the project"
+
+
+def test_imports_go_down_the_layers():
+    found = back_edges(import_graph())
+    assert not found, "\n".join(found)
+
+
+def test_the_layer_check_catches_a_back_edge(tmp_path):
+    """The checker itself, on a synthetic graph and on a module read from a file: an import
+    upwards (module level, inside a function, under TYPE_CHECKING) and one between two layers
+    of the same rank are caught and named; downward and same-layer imports are not."""
+    graph = {"qm_pin.model.params": {"qm_pin.infra.errors": 3, "qm_pin.model.lie": 4,
+                                     "qm_pin.sim.api": 5},
+             "ocp.run": {"qm_pin.sim": 2, "qm_pin.validation.hand_model": 7},
+             "qm_pin.cli": {"qm_pin.commands.options": 1, "ocp": 2, "qm_pin": 3}}
+    assert back_edges(graph) == [
+        "ocp.run (optimisation, rank 4) imports qm_pin.validation.hand_model (validation, "
+        "rank 4) at line 7",
+        "qm_pin.model.params (model, rank 1) imports qm_pin.sim.api (simulation, rank 3) at "
+        "line 5"]
+    probe = tmp_path / "probe.py"
+    probe.write_text("from typing import TYPE_CHECKING\n"
+                     "from ..infra import checks\n"
+                     "from ..commands import options\n"
+                     "if TYPE_CHECKING:\n"
+                     "    from qm_pin.viewer import scene\n"
+                     "def f():\n"
+                     "    import ocp.run\n")
+    found = back_edges({"qm_pin.model.probe": module_edges("qm_pin.model.probe", probe)})
+    assert [f.split(" imports ")[1].split(" (")[0] for f in found] == [
+        "ocp.run", "qm_pin.commands.options", "qm_pin.viewer.scene"]
+    assert all(f.startswith("qm_pin.model.probe (model, rank 1)") for f in found)
+    assert {f.rsplit(" ", 1)[1] for f in found} == {"3", "5", "7"}
 
 
 def test_no_imports_of_another_modules_private_names():

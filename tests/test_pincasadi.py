@@ -124,7 +124,8 @@ def test_bad_optimisation_level_is_a_user_error(monkeypatch):
 
 
 def test_default_paths_never_import_the_generator():
-    code = ("import sys, qm_pin.cli, qm_pin.validation.hand_model, qm_pin.model.dynamics, qm_pin.model.robot; "
+    code = ("import sys, qm_pin.cli, qm_pin.validation.hand_model, qm_pin.model.dynamics, "
+            "qm_pin.model.robot; "
             "print(any(m.startswith('qm_pin.model.pincasadi') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
