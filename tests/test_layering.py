@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import json
+import re
 import subprocess
 import sys
 import textwrap
@@ -216,6 +217,40 @@ def test_the_layer_check_catches_a_back_edge(tmp_path):
         "ocp.run", "qm_pin.commands.options", "qm_pin.viewer.scene"]
     assert all(f.startswith("qm_pin.model.probe (model, rank 1)") for f in found)
     assert {f.rsplit(" ", 1)[1] for f in found} == {"3", "5", "7"}
+
+
+def _package_path(pkg: str) -> str:
+    """The file or folder of a package of LAYERS, as the README writes it."""
+    path = MODULES[pkg].relative_to(REPO)
+    return f"{path.parent}/" if path.name == "__init__.py" and pkg != "qm_pin" else str(path)
+
+
+def _layout_rows(text: str) -> list[tuple[list[str], list[str]]]:
+    """(layers, paths) of each row of the table under the README's "## Code layout"."""
+    section = text.split("\n## Code layout\n", 1)[1].split("\n## ", 1)[0]
+    rows = []
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and len(cells) >= 3 and cells[0] not in ("layer", "---"):
+            rows.append(([n.strip() for n in cells[0].split(",")],
+                         re.findall(r"`([^`]+)`", cells[1])))
+    return rows
+
+
+def test_the_readme_layout_is_the_layer_table():
+    """The README's "Code layout" names every package of LAYERS, each in its own layer's row,
+    and no path that does not exist."""
+    rows = _layout_rows((REPO / "README.md").read_text(encoding="utf-8"))
+    expected = {_package_path(pkg): layer for layer, (_, pkgs) in LAYERS.items() for pkg in pkgs}
+    shown = {path: layers for layers, paths in rows for path in paths}
+    assert set(shown) == set(expected), (sorted(set(shown) ^ set(expected)))
+    wrong = {p: (shown[p], expected[p]) for p in shown if expected[p] not in shown[p]}
+    assert not wrong, wrong
+    # and the table of every module (docs/model.md) names only paths that exist
+    model_page = (REPO / "docs" / "model.md").read_text(encoding="utf-8")
+    for _, paths in _layout_rows(model_page):
+        for path in paths:
+            assert (REPO / path).exists(), f"docs/model.md names {path}"
 
 
 def test_no_imports_of_another_modules_private_names():
