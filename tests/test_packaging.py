@@ -112,7 +112,7 @@ def test_installed_wheel_validates_from_another_folder(dists, tmp_path):
     work.mkdir()
     where = _run([str(py), "-c", "import qm_pin, ocp, importlib.resources as r, sys; "
                   "print(qm_pin.__file__); print(r.files('ocp').joinpath('riccati.c').is_file());"
-                  "print(r.files('qm_pin').joinpath('pincasadi/generator.cpp').is_file());"
+                  "print(r.files('qm_pin').joinpath('model/pincasadi/generator.cpp').is_file());"
                   "from qm_pin.model.urdf import shipped_urdf_path; print(shipped_urdf_path())"],
                  cwd=work, env=env).stdout.split()
     assert where[0].startswith(str(venv)), where  # the installed wheel, not the checkout
