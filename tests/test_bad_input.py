@@ -2,8 +2,8 @@
 
 Two parts (docs/reliability.md, "Bad input"):
 
-* one explicit test per case of issue 9's list, each of which failed before the validation
-  layer (traceback, hang, silent acceptance or silent change of the physics);
+* one explicit test per case of a list of known bad inputs (a traceback, a hang, a silent
+  acceptance or a silent change of the physics without the validation layer);
 * property-based tests (hypothesis, derandomized, bounded examples) that drive the CLI's
   parser with generated bad values for each option of each command, and the public API with
   generated bad values of each field.  The heavy engines (simulation, solver, cross-
@@ -113,7 +113,7 @@ def motion_npz(tmp_path):
     return path
 
 
-# ============================================================================ issue 9's list
+# ======================================================================= the known bad inputs
 @pytest.mark.parametrize("argv,words", [
     (["validate", "--samples", "1e9"], ["--samples", "<= 1000000"]),
     (["validate", "--samples", "1000000000"], ["--samples", "<= 1000000"]),

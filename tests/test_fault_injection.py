@@ -275,7 +275,7 @@ def _kill_during_compiler_runs(tmp_path, folder, backup, args, names, timing, ol
             assert time.monotonic() < deadline, "no compiler started"
             time.sleep(0.005)
         if proc.poll() is not None:
-            pytest.skip("no C compiler run (no compiler on this machine?)")
+            pytest.skip("no C compiler run (no C compiler found?)")
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 128 + signum, err.decode()

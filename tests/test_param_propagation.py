@@ -1,5 +1,5 @@
-"""Every parameter reaches every model built from it (issue: a custom gravity never reached
-the physics).
+"""Every parameter reaches every model built from it (a custom gravity that never reached
+the physics is the kind of fault it catches).
 
 For each field of :class:`~qm_pin.model.params.Params` the test perturbs it and evaluates each model
 built from the parameter set at fixed seeded states: the URDF text, the Pinocchio model

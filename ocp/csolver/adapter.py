@@ -82,7 +82,7 @@ class KeepOut:
     """A sphere that a frame's origin must stay out of: |p_I - center| >= radius (m).
 
     ``frame``: 'ee' (end effector) or 'body' (B's origin).  A user path constraint on a
-    frame position (issue 11), one row per knot: radius^2 - |p - center|^2 <= 0.
+    frame position, one row per knot: radius^2 - |p - center|^2 <= 0.
     """
 
     center: tuple[float, float, float]
