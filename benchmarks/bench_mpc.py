@@ -17,7 +17,16 @@ shift, reference window, iteration), and its thread CPU time (what the machine's
 not inflate).  Then the demining optimum (csolver; thrust 1.0-1.8 N planned, tilt <= 30 deg,
 body and end-effector floors): the smallest margin of every bound over the plant's motion.
 
-    python benchmarks/bench_mpc.py [--json FILE] [--quick]
+Then, per URDF vehicle (``--vehicles``, default Borinot and the tilted hexarotor of
+benchmarks/hextilt_thrusters.toml on example-robot-data's hextilt_flying_arm_5, the vehicle of
+bench_cold_start.py): a reach with a via-point (the canonical problem on that vehicle, the end
+effector at VIA at t = 1 s and at the canonical target at T = 2 s; solver auto), tracked by
+``qm-pin mpc --vehicle ...``'s defaults (the URDF vehicles' weights,
+``MpcWeights.for_vehicle``) on the plant of the same URDF and thruster file, nominal and with
+every mass +10 % (``--mass-scale 1.1``).  ``--skip-paper`` leaves out the paper's rows.
+
+    python benchmarks/bench_mpc.py [--json FILE] [--quick] [--skip-paper]
+                                   [--vehicles borinot hextilt]
 """
 
 from __future__ import annotations
@@ -35,6 +44,8 @@ from ocp.csolver import solve_csolver  # noqa: E402
 from ocp.gauss_newton import solve_gn  # noqa: E402
 from ocp.mpc import MpcConfig, Noise, PlantError, run_mpc  # noqa: E402
 from ocp.mpc.compare import run_fl  # noqa: E402
+from ocp.problem import EndEffectorTarget  # noqa: E402
+from ocp.vehicles import from_files, vehicle_named  # noqa: E402
 
 PLANTS = {
     "nominal": PlantError(),
@@ -45,6 +56,38 @@ PLANTS = {
     "motor lag 20 ms": PlantError(motor_lag=0.02),
 }
 NOISE = Noise(position=2e-4, attitude=2e-4, joints=2e-4, velocity=2e-3, seed=0)
+#: The via-point of the URDF vehicles' reach (m in I, at t = 1 s of the 2 s canonical reach).
+VIA = (0.3, 0.0, 0.2)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def vehicle(name: str):
+    """(vehicle, actuation) of a case: 'borinot' or 'hextilt' (as bench_cold_start.py)."""
+    if name == "borinot":
+        return vehicle_named("borinot")
+    from bench_cold_start import _hextilt_urdf
+
+    return from_files(_hextilt_urdf(), ROOT / "benchmarks" / "hextilt_thrusters.toml",
+                      "flying_arm_5__gripper")
+
+
+def vehicle_rows(names) -> list[dict]:
+    """The via-point reach of each vehicle tracked by the MPC, nominal and mass +10 %."""
+    from ocp import solve
+
+    rows = []
+    for name in names:
+        veh, act = vehicle(name)
+        pb = canonical(vehicle=veh, actuation=act)
+        pb = pb.with_(targets=(EndEffectorTarget(VIA, time=1.0),) + pb.targets)
+        sol = solve(pb, "auto")
+        run_mpc(sol, config=MpcConfig(duration=0.05))      # build / load the C code
+        for plant, err in (("nominal", PlantError()), ("mass +10 %", PlantError(mass_scale=1.1))):
+            r = row(f"{name}, {plant}", None, run_mpc(sol, plant_error=err))
+            r.update(vehicle=veh.name, reference=f"{sol.solver} {sol.status}",
+                     nq=veh.nq, thrusters=act.n_thrusters)
+            rows.append(r)
+    return rows
 
 
 def mm(x):
@@ -73,9 +116,32 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the rows as JSON")
     ap.add_argument("--quick", action="store_true", help="nominal and mass & payload only")
+    ap.add_argument("--skip-paper", action="store_true", help="the URDF vehicles' rows only")
+    ap.add_argument("--vehicles", nargs="*", default=["borinot", "hextilt"],
+                    choices=("borinot", "hextilt"), help="URDF vehicles' via-point reaches")
     args = ap.parse_args()
     head = machine()
     print(f"machine: {head}")
+    veh_rows = vehicle_rows(args.vehicles)
+    if veh_rows:
+        print(f"\nvia-point reach (via {VIA} m at 1 s, canonical target at 2 s), end-effector "
+              f"error against the optimal path over [0, T] (mm); controller step (ms, 10 ms "
+              f"period)\n")
+        print("| vehicle, plant | reference | MPC max | MPC rms | MPC at T | hold final | "
+              "step mean | step p99 | step max | CPU mean | misses |")
+        print("|---|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|")
+        for r in veh_rows:
+            print(f"| {r['plant']} | {r['reference']} | {r['mpc_ee_max_mm']:.2f} | "
+                  f"{r['mpc_ee_rms_mm']:.2f} | {r['mpc_ee_at_T_mm']:.2f} | "
+                  f"{r['mpc_hold_final_mm']:.3f} | {r['step_mean_ms']:.3f} | "
+                  f"{r['step_p99_ms']:.3f} | {r['step_max_ms']:.2f} | {r['cpu_mean_ms']:.3f} | "
+                  f"{r['deadline_misses']}/{r['steps']} |")
+    if args.skip_paper:
+        if args.json:
+            from qm_pin.atomic import save_json
+
+            save_json(args.json, {"machine": head, "vehicles": veh_rows})
+        return 0
     sol = solve_gn(canonical())
     cfg = MpcConfig()
     run_mpc(sol, config=MpcConfig(duration=0.05))          # build / load the C code
@@ -132,7 +198,8 @@ def main() -> int:
     if args.json:
         from qm_pin.atomic import save_json
 
-        save_json(args.json, {"machine": head, "canonical": rows, "demining": dem_rows})
+        save_json(args.json, {"machine": head, "canonical": rows, "demining": dem_rows,
+                              "vehicles": veh_rows})
     return 0
 
 

@@ -154,7 +154,7 @@ def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path, capsys):
     assert err.count("\n") == 1 and "--period must be at least" in err
     assert main(["mpc", "--problem", "demining", "--target", "0", "0", "-1.5",
                  "--out", str(out)]) == 2
-    assert "infeasible reference" in capsys.readouterr().err
+    assert "below the floor (-1.000 m): unreachable" in capsys.readouterr().err
 
 
 def test_cli_tracks_a_trajectory_file_and_compares_with_fl(optimum, tmp_path, capsys):

@@ -65,7 +65,7 @@ def figure(arrays: dict, summary: dict, paths: list[Path], fl: dict | None = Non
     ax[1, 0].set_yscale("log")
     ax[1, 0].legend(fontsize=8)
     ax[1, 0].grid(alpha=0.3)
-    ax[1, 1].plot(tc, arrays["control"][:, :4])
+    ax[1, 1].plot(tc, arrays["control"][:, :arrays["rotor_speed"].shape[1]])
     ax[1, 1].set_ylabel("thrusts (N)")
     ax[1, 1].set_xlabel("t (s)")
     ax[1, 1].grid(alpha=0.3)

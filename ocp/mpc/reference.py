@@ -161,9 +161,9 @@ def load_trajectory(path: str | Path, problem: Problem) -> TrajectoryReference:
     veh, act = problem.vehicle, problem.actuation
     name = str(data.get("vehicle", veh.name))
     sha = str(data.get("urdf_sha256", veh.urdf_sha256))
-    if name != veh.name or sha != veh.urdf_sha256 or "urdf_xml" in data:
+    if name != veh.name or sha != veh.urdf_sha256:
         raise InputError(f"{path} is a trajectory of vehicle '{name}', not of "
-                         f"'{veh.name}' (the MPC runs the paper's vehicle)")
+                         f"'{veh.name}' (give the vehicle it was optimised for)")
     t, q, v = data["t"], data["q"], data["v"]
     K = len(t)
     if K < 2 or q.shape != (K, veh.nq) or v.shape != (K, veh.nv) or \

@@ -1,5 +1,9 @@
 """One closed-loop MPC episode on the Pinocchio plant: :func:`run_mpc` (what ``qm-pin mpc`` runs).
 
+Any vehicle of :mod:`ocp.vehicles` (the paper's, Borinot, a URDF and thruster file): every
+size (nq, nv, thrusters, joints, the tracking channels) is the problem's vehicle's, and the
+plant is built from the same model (:func:`ocp.mpc.plant.make_plant`).
+
 Every control period: measure the plant's state (plus seeded noise), update the disturbance
 estimate (:mod:`ocp.mpc.estimator`), shift the plan, one or two Gauss-Newton Riccati
 iterations (:class:`ocp.mpc.solver.RecedingHorizon`), apply u_0 to the plant as rotor speeds
@@ -12,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -24,7 +28,7 @@ from qm_pin.status import run_status
 from ..problem import Problem
 from . import model as Mo
 from .estimator import DisturbanceEstimator
-from .plant import Noise, Plant, PlantError
+from .plant import Noise, PlantError, check_plant, make_plant
 from .reference import QuinticReference, RegulationReference, TrajectoryReference
 from .solver import RecedingHorizon
 
@@ -60,6 +64,17 @@ class MpcWeights:
     def __post_init__(self) -> None:
         for f in self.__dataclass_fields__:
             C.number(f, getattr(self, f), 0.0, 1e9)
+
+    @staticmethod
+    def for_vehicle(vehicle) -> "MpcWeights":
+        """The default weights of ``vehicle``: the paper's vehicle the class defaults; a URDF
+        vehicle a 10x stiffer end effector (1e6 along the motion, 1e7 at x_N) and a 10x
+        lighter thrust weight (0.1 per N^2: Borinot's and the hexarotor's rotors carry 2-5 N
+        each against the paper's 1.2, so the paper's weight holds their thrusts 10x harder).
+        Tuned on benchmarks/bench_mpc.py's via-point reaches (docs/mpc.md)."""
+        if vehicle.params is not None:
+            return MpcWeights()
+        return MpcWeights(ee=1e6, ee_terminal=1e7, thrust=0.1)
 
     def state_vector(self, n_joints: int) -> np.ndarray:
         return np.r_[[self.position] * 3, [self.attitude] * 3, [self.joints] * n_joints,
@@ -99,7 +114,8 @@ class MpcConfig:
     barrier_delta: float = 0.005
     floor_margin: float = 0.003
     control_box: str = "actuator"
-    weights: MpcWeights = field(default_factory=MpcWeights)
+    #: None: :meth:`MpcWeights.for_vehicle` of the problem's vehicle
+    weights: MpcWeights | None = None
     compile_c: bool = True
 
     def __post_init__(self) -> None:
@@ -129,7 +145,8 @@ class MpcConfig:
         C.number("barrier_mu", self.barrier_mu, 0.0, 1e3, lo_open=True)
         C.number("barrier_delta", self.barrier_delta, 0.0, 1.0, lo_open=True)
         C.number("floor_margin", self.floor_margin, 0.0, 1.0, unit="m")
-        C.instance("weights", self.weights, MpcWeights)
+        if self.weights is not None:
+            C.instance("weights", self.weights, MpcWeights)
         C.choice("control_box", self.control_box, CONTROL_BOXES)
 
     @property
@@ -246,9 +263,12 @@ def run_mpc(reference, problem: Problem | None = None, config: MpcConfig | None 
         target = C.vector("reference", reference, 3)
         reference = RegulationReference(problem or canonical(), target)
     pb = problem or reference.problem
-    if pb.vehicle.params is None:
-        raise InputError(f"the MPC plant is the paper's vehicle; '{pb.vehicle.name}' has no "
-                         f"plant in qm_pin.sim")
+    if isinstance(reference, QuinticReference) and pb.vehicle.params is None:
+        raise InputError(f"the paper's quintic scenario drives the paper's vehicle's two "
+                         f"joints; '{pb.vehicle.name}' needs another reference")
+    check_plant(pb, plant_error)
+    if config.weights is None:
+        config = replace(config, weights=MpcWeights.for_vehicle(pb.vehicle))
     kinds = _kinds(pb)
     st = Mo.MpcStructure(pb.with_(targets=pb.targets), config.knots, config.step, kinds,
                          config.substeps, config.fine_knots)
@@ -269,8 +289,7 @@ class _Episode:
         self.solver = RecedingHorizon(st, G, cfg.compile_c)
         self.estimator = DisturbanceEstimator(veh, act, cfg.period, cfg.estimator_gain,
                                               compile_c=cfg.compile_c)
-        self.plant = Plant(veh.params, err, cfg.n_sub, cfg.plant_dt, cfg.compile_c)
-        self.b_nominal = veh.params.b
+        self.plant = make_plant(pb, err, cfg.n_sub, cfg.plant_dt, cfg.compile_c)
         self.rng = np.random.default_rng(noise.seed)
         self.rows = Mo.rows_function(st)
         self.ee_one = Mo.ee_function(veh)
@@ -300,8 +319,7 @@ class _Episode:
         return x
 
     def _speeds(self, u: np.ndarray) -> np.ndarray:
-        F = np.maximum(u[self.act.thrust], 0.0)
-        return np.sqrt(F / self.b_nominal)
+        return self.plant.speeds(u[self.act.thrust])
 
     def run(self, progress=None) -> MpcResult:
         cfg, veh, act = self.cfg, self.veh, self.act
@@ -312,7 +330,9 @@ class _Episode:
         K = self.n_steps
         states = np.zeros((K * n_sub + 1, self.plant.s.size))
         states[0] = self.plant.s
-        W_rec, tau_rec = np.zeros((K * n_sub, 4)), np.zeros((K * n_sub, act.n_joints))
+        W_rec = np.zeros((K * n_sub, act.n_thrusters))
+        tau_rec = np.zeros((K * n_sub, act.n_joints))
+        rotors = self.plant.rotors
         u_rec = np.zeros((K, act.nu))
         d_rec = np.zeros((K, Mo.disturbance_size(veh)))
         solve_t, ok_rec, cost = np.zeros(K), np.zeros(K, bool), np.zeros(K)
@@ -349,7 +369,7 @@ class _Episode:
             states[k * n_sub + 1:(k + 1) * n_sub + 1] = traj
             W_applied = np.minimum(W, self.plant.W_max)
             if self.err.motor_lag is not None:
-                W_rec[rows] = np.vstack([states[k * n_sub, 17:21], traj[:-1, 17:21]])
+                W_rec[rows] = np.vstack([states[k * n_sub, rotors], traj[:-1, rotors]])
             else:
                 W_rec[rows] = W_applied
             tau_rec[rows] = u[act.torque]
@@ -389,7 +409,7 @@ class _Episode:
         euler = np.radians(euler_zyx_deg(q)) if n else np.zeros((0, 3))
         euler_r = np.radians(euler_zyx_deg(Xr)) if n else np.zeros((0, 3))
         desired = np.column_stack([Xr[:, 0:3], euler_r[:, 2], Xr[:, 7:nq]]) if n else \
-            np.zeros((0, 6))
+            np.zeros((0, 4 + veh.n_joints))
         t_c = np.arange(len(solve_t)) * cfg.period
         arrays = {
             "t": t, "q": q, "v": v, "rotor_speed": W, "joint_torque": tau,
@@ -402,6 +422,11 @@ class _Episode:
             "horizon_t": np.array(snaps_t), "horizon_ee": np.array(snaps_ee)
             if snaps_ee else np.zeros((0, cfg.knots + 1, 3)),
         }
+        if veh.params is None:          # another vehicle: what the viewer needs to draw it
+            layout = self.act.layout
+            arrays.update(urdf_xml=np.array(veh.urdf_xml),
+                          thruster_position_B=np.array([t.position_B for t in layout.thrusters]),
+                          thruster_axis_B=np.array([t.axis_B for t in layout.thrusters]))
         summary = self._summary(arrays, bad, log)
         return MpcResult(arrays, summary, log)
 
@@ -412,9 +437,11 @@ class _Episode:
         t = a["t"]
         err = np.linalg.norm(a["ee_position"] - a["ee_desired"], axis=1)
         channels = {}
-        actual = np.column_stack([a["q"][:, 0:3], a["euler"][:, 2], a["q"][:, 7:9]]) \
-            if len(t) else np.zeros((0, 6))
-        for j, name in enumerate(("x", "y", "z", "psi", "th1", "th2")):
+        nq = self.veh.nq
+        names = ("x", "y", "z", "psi") + joint_channels(self.veh)
+        actual = np.column_stack([a["q"][:, 0:3], a["euler"][:, 2], a["q"][:, 7:nq]]) \
+            if len(t) else np.zeros((0, len(names)))
+        for j, name in enumerate(names):
             e = actual[:, j] - a["desired"][:, j]
             if name == "psi":
                 e = (e + np.pi) % (2 * np.pi) - np.pi
@@ -479,6 +506,14 @@ class _Episode:
             out[k] = {"min_margin": m, "violated": bool(m < 0),
                       "at_s": float(a["t"][int(np.argmin(rows[:, j]))])}
         return out
+
+
+def joint_channels(vehicle) -> tuple[str, ...]:
+    """Names of the joint channels of summary.json's "tracking": th1, th2, ... for the paper's
+    vehicle, the URDF's joint names for another."""
+    if vehicle.pin_model is None:
+        return tuple(f"th{i + 1}" for i in range(vehicle.n_joints))
+    return tuple(vehicle.pin_model.names[2:])
 
 
 def _perturbed_quaternion(quat: np.ndarray, w_B: np.ndarray) -> np.ndarray:

@@ -11,13 +11,19 @@ that diverged, saturated or did not track (docs/reliability.md, "Run status") wr
 results under their own names and exits 3.  ``--compare-fl`` runs the paper's controller on
 the same reference and plant errors too and prints a table (also in summary.json under
 "comparison").
+
+The vehicle: the paper's quadrotor, or ``--vehicle borinot``, or ``--urdf FILE --thrusters
+TOML --ee FRAME`` (as ``qm-pin optimize``): the controller's model is the vehicle's
+(:mod:`qm_pin.multibody` for a URDF) and the plant is built from the same URDF and thruster
+file (Pinocchio's pin.aba, RK4, rotor lag and saturation per thruster: ocp.mpc.plant).  The
+paper's quintics, ``--compare-fl`` and ``--plant-params`` are the paper's vehicle's.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from ..checks import arg_float, arg_int, as_option, output_dir
+from ..checks import MAX_LENGTH, arg_float, arg_int, as_option, number, output_dir
 from ..errors import InputError, QmPinError, RunFailed
 from . import options as O
 
@@ -52,10 +58,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     mpc.add_argument("--estimator-gain", type=arg_float(), default=0.3,
                      help="disturbance estimate: fraction of the prediction error per period "
                           "(0: off)")
-    mpc.add_argument("--ee-weight", type=arg_float(), default=1e5,
+    mpc.add_argument("--ee-weight", type=arg_float(),
                      help="end-effector weight per knot along a motion, 1/m^2 (x10 at the "
                           "last knot; 1e4 while holding a point); 1e4 is more robust to an "
-                          "unmodelled motor lag (docs/mpc.md)")
+                          "unmodelled motor lag (docs/mpc.md) (default: 1e5 for the paper's "
+                          "vehicle, 1e6 for a URDF vehicle, with its thrust weight 0.1)")
     mpc.add_argument("--control-box", choices=("actuator", "problem"), default="actuator",
                      help="thrust/torque limits: the actuators' own, or the problem's bounds")
     t_final = O.add(mpc, "--t-final", default_text="the reference's end + --hold")
@@ -84,6 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     O.add(plant, "--seed", default=0, detail="of the measurement noise")
     p.add_argument("--compare-fl", action="store_true",
                    help="also run the paper's FL controller on the same reference and plant")
+    O.add_vehicle(p, "the vehicle (default: the paper's quadrotor on its hand-derived model)")
     O.add(p, "--out", default="mpc_out", detail="a folder")
     O.add(p, "--no-html")
     O.add(p, "--json", default_text="none")
@@ -103,14 +111,20 @@ def _params(args):
     return Params.from_toml(args.params) if args.params else TABLE_II
 
 
-def _config(args):
+def _config(args, vehicle=None):
+    """(MpcConfig, PlantError, Noise) of the options; ``vehicle`` (None: the paper's) sets
+    the default weights (ocp.mpc.MpcWeights.for_vehicle)."""
+    from dataclasses import replace
+
     from ocp.mpc import MpcConfig, MpcWeights, Noise, PlantError
 
     from ..params import Params
 
     base = Params.from_toml(args.plant_params) if args.plant_params else None
     try:
-        weights = MpcWeights(ee=args.ee_weight, ee_terminal=10 * args.ee_weight)
+        weights = MpcWeights() if vehicle is None else MpcWeights.for_vehicle(vehicle)
+        if args.ee_weight is not None:
+            weights = replace(weights, ee=args.ee_weight, ee_terminal=10 * args.ee_weight)
         cfg = MpcConfig(weights=weights, period=args.period, horizon=args.prediction_horizon,
                         knots=args.prediction_knots, iterations=args.iterations,
                         step=args.step, duration=args.t_final,
@@ -139,8 +153,23 @@ def run(args: argparse.Namespace) -> int:
         raise QmPinError("--compare-fl needs an optimal trajectory (not --target or "
                          "--quintics; qm-pin simulate runs the paper's controller on the "
                          "quintics)")
-    cfg, err, noise = _config(args)
-    pb = PROBLEMS[args.problem](params=_params(args))
+    if O.other_vehicle(args):
+        for flag, given in (("--quintics", args.quintics), ("--compare-fl", args.compare_fl),
+                            ("--plant-params", args.plant_params)):
+            if given:
+                raise QmPinError(f"{flag} is the paper's vehicle's: drop it or "
+                                 f"--vehicle/--urdf")
+    for axis, value in zip("XYZ", args.target or ()):
+        number(f"--target {axis}", value, -MAX_LENGTH, MAX_LENGTH, unit="m")
+    chosen = O.chosen_vehicle(args)     # read and checked, nothing built yet
+    params = _params(args)
+    cfg, err, noise = _config(args, None if chosen is None else chosen[0])
+    model = {} if chosen is None else {"vehicle": chosen[0], "actuation": chosen[1]}
+    pb = PROBLEMS[args.problem](params=params, **model)
+    if args.target is not None:     # refused as the problem's target would be (workspace)
+        from ocp import EndEffectorTarget
+
+        pb.with_(targets=(EndEffectorTarget(tuple(args.target)),))
     sol = None
     if args.quintics:
         from ocp.mpc.reference import QuinticReference

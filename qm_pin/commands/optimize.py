@@ -69,43 +69,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "tracking)")
     O.add(p, "--xy-feedback", detail="with --track fl", default_text="none, open loop as in "
           "the paper")
-    other = p.add_argument_group(
-        "the vehicle (default: the paper's quadrotor on its hand-derived model); every option "
-        "above applies to every vehicle (its rigid-body dynamics in CasADi by "
-        "qm_pin.multibody)")
-    other.add_argument("--urdf", metavar="FILE",
-                       help="URDF of the vehicle (free-flyer root) (default: the paper's)")
-    other.add_argument("--thrusters", metavar="TOML",
-                       help="its thruster layout (see qm_pin.thrusters.layout_from_toml) "
-                            "(default: the paper's)")
-    other.add_argument("--ee", metavar="FRAME",
-                       help="end-effector frame of the URDF (default: the paper's)")
-    other.add_argument("--vehicle", choices=("borinot",),
-                       help="a vehicle of example-robot-data with a known layout "
-                            "(default: the paper's)")
+    O.add_vehicle(p, "the vehicle (default: the paper's quadrotor on its hand-derived model); "
+                  "every option above applies to every vehicle (its rigid-body dynamics in "
+                  "CasADi by qm_pin.multibody)")
     p.set_defaults(func=run)
 
 
 def build_vehicle(args: argparse.Namespace, params: Params):
     """(vehicle, actuation) chosen by --vehicle or --urdf/--thrusters/--ee, else None."""
-    from ocp.vehicles import from_files, vehicle_named
-
-    if args.vehicle and (args.urdf or args.thrusters or args.ee):
-        raise QmPinError("give either --vehicle or --urdf/--thrusters/--ee, not both")
-    if args.vehicle or args.urdf or args.thrusters or args.ee:
-        if args.params:
-            raise QmPinError("--params sets the paper's vehicle; with --urdf/--vehicle the URDF "
-                             "and the thruster layout define the vehicle")
-        if args.track:
-            raise QmPinError("--track needs the paper's vehicle (its controller and plant); "
-                             "drop --urdf/--vehicle or --track")
-    if args.vehicle:
-        return vehicle_named(args.vehicle, params)
-    if args.urdf or args.thrusters or args.ee:
-        if not (args.urdf and args.thrusters and args.ee):
-            raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
-        return from_files(args.urdf, args.thrusters, args.ee)
-    return None
+    if O.other_vehicle(args) and args.track:
+        raise QmPinError("--track needs the paper's vehicle (its controller and plant); "
+                         "drop --urdf/--vehicle or --track")
+    return O.chosen_vehicle(args)
 
 
 def build_problem(args: argparse.Namespace):

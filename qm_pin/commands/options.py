@@ -104,6 +104,14 @@ OPTIONS: dict[str, Option] = _options(
                                         "(qm_pin.pincasadi)",
                     "mujoco": "MuJoCo on the same URDF",
                     "casadi": "pin.aba's CasADi port, compiled (qm_pin.sim)"}),
+    # ---------------------------------------------------------------- the vehicle
+    Option(("--vehicle",), "a vehicle of example-robot-data with a known thruster layout",
+           choices={"borinot": "Borinot, the hexarotor flying arm "
+                               "(qm_pin.thrusters.borinot_layout)"}),
+    Option(("--urdf",), "URDF of the vehicle (free-flyer root)", metavar="FILE"),
+    Option(("--thrusters",), "thruster layout of the --urdf vehicle (see "
+           "qm_pin.thrusters.layout_from_toml)", metavar="TOML"),
+    Option(("--ee",), "end-effector frame of the --urdf vehicle", metavar="FRAME"),
     # ---------------------------------------------------------------- trajectory optimisation
     Option(("--horizon",), "final time T of the optimised trajectory, s", type=arg_float(),
            metavar="S"),
@@ -136,6 +144,49 @@ OPTIONS: dict[str, Option] = _options(
     Option(("--no-progress",), "no progress bar", action="store_true"),
     Option(("--quiet", "-q"), "print nothing but errors", action="store_true"),
 )
+
+#: The options that choose a vehicle other than the paper's (:func:`add_vehicle`).
+VEHICLE_OPTIONS = ("--vehicle", "--urdf", "--thrusters", "--ee")
+
+
+def add_vehicle(parser: argparse.ArgumentParser, title: str) -> argparse._ArgumentGroup:
+    """The group of :data:`VEHICLE_OPTIONS` (default: the paper's quadrotor)."""
+    group = parser.add_argument_group(title)
+    for name in VEHICLE_OPTIONS:
+        add(group, name, default_text="the paper's")
+    return group
+
+
+def other_vehicle(args: argparse.Namespace) -> bool:
+    """True if the command line chose a vehicle other than the paper's."""
+    return bool(args.vehicle or args.urdf or args.thrusters or args.ee)
+
+
+def chosen_vehicle(args: argparse.Namespace):
+    """(vehicle, actuation) chosen by --vehicle or --urdf/--thrusters/--ee, else None.
+
+    One-line :class:`~qm_pin.errors.QmPinError` for conflicting options, and the files'
+    own errors (a URDF that does not parse, an unknown frame, a malformed thruster file, a
+    layout that cannot hover): the vehicle is read, nothing is built (its CasADi functions
+    are made when a solver first needs them).
+    """
+    from ocp.vehicles import from_files, vehicle_named
+
+    from ..errors import QmPinError
+
+    if args.vehicle and (args.urdf or args.thrusters or args.ee):
+        raise QmPinError("give either --vehicle or --urdf/--thrusters/--ee, not both")
+    if other_vehicle(args) and args.params:
+        raise QmPinError("--params sets the paper's vehicle; with --urdf/--vehicle the URDF "
+                         "and the thruster layout define the vehicle")
+    if args.vehicle:
+        return vehicle_named(args.vehicle)
+    if other_vehicle(args):
+        if not (args.urdf and args.thrusters and args.ee):
+            raise QmPinError("another vehicle needs --urdf FILE, --thrusters TOML and --ee FRAME")
+        return from_files(args.urdf, args.thrusters, args.ee)
+    return None
+
 
 #: Spellings replaced so that one name means one thing, per command: old -> new.  Each old
 #: spelling still works for one release (a deprecated alias, one warning line on stderr).
