@@ -62,8 +62,8 @@ def test_urdf_plant_is_the_controllers_model_and_carries_the_plant_errors(vehicl
         W = plant.speeds(F)
         a_plant, _ = plant._rhs(q, v, W, W, tau_j)
         a_model = np.array(veh.fd(q, v, S @ np.r_[F, tau_j])).ravel()
-        # pin.aba on the URDF against qm_pin.multibody's ABA: 1e-13 measured
-        assert np.max(np.abs(a_plant - a_model)) < 1e-9 * max(1.0, np.abs(a_model).max())
+        # pin.aba on the URDF against qm_pin.multibody's ABA: 2e-16 relative, measured
+        assert np.max(np.abs(a_plant - a_model)) < 1e-12 * max(1.0, np.abs(a_model).max())
     # the plant's own masses: +10 % everywhere and 50 g at the end effector
     import pinocchio as pin
 

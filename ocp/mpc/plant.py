@@ -35,7 +35,7 @@ from qm_pin.compile import InPlaceCall, compiled
 from qm_pin.errors import InputError
 from qm_pin.params import Params
 from qm_pin.sim.layout import PLANT
-from qm_pin.sim.plant import PlantConfig, _rk4, plant_inputs, runtime_step
+from qm_pin.sim.plant import PlantConfig, plant_inputs, rk4_step, runtime_step
 from qm_pin.thrusters import ThrusterLayout, allocation_matrix, rotor_speeds
 
 #: Plant state of an episode of the paper's vehicle: q (9), v (8), rotor speeds W_m (4).
@@ -225,8 +225,8 @@ class UrdfPlant:
         integrate, model = self._pin.integrate, self.model
         rhs = lambda qs, vs, Ws: self._rhs(qs, vs, Ws, W_t, tau)    # noqa: E731
         for k in range(self.n_sub):
-            q, v, W_m = _rk4(rhs, lambda dq, q0=q: integrate(model, q0, dq), q, v, W_m,
-                             self.dt)
+            q, v, W_m = rk4_step(rhs, lambda dq, q0=q: integrate(model, q0, dq), q, v, W_m,
+                                 self.dt)
             self.traj[k] = np.r_[q, v, W_m]
         self.s[:] = self.traj[-1]
         return self.traj

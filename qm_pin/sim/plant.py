@@ -129,11 +129,11 @@ class PinocchioPlant:
              tau_joint: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One RK4 step of length dt (s) with the commands held: (q+, v+, W_m+)."""
         W_t = applied_speeds(self.p, self.cfg, W_cmd)
-        return _rk4(lambda qs, vs, Ws: self.rhs(qs, vs, Ws, W_t, tau_joint),
+        return rk4_step(lambda qs, vs, Ws: self.rhs(qs, vs, Ws, W_t, tau_joint),
                     lambda dq: pin.integrate(self.model, q, dq), q, v, W_m, dt)
 
 
-def _rk4(rhs, integ, q, v, W_m, dt: float):
+def rk4_step(rhs, integ, q, v, W_m, dt: float):
     """One classical RK4 step in the tangent space at q (``integ(dq) = q (+) dq``):
     ``rhs(q, v, W_m) -> (a, W_m_dot)``.  Returns (q+, v+, W_m+)."""
     a1, w1 = rhs(q, v, W_m)
@@ -168,7 +168,7 @@ def casadi_step(p: Params, cfg: PlantConfig, fd: ca.Function, q, v, W_m, W_cmd, 
             return a, Ws
         return a, (W_t - Ws) / cfg.motor_lag
 
-    return _rk4(rhs, lambda dq: integrate_casadi(q, dq), q, v, W_m, dt)
+    return rk4_step(rhs, lambda dq: integrate_casadi(q, dq), q, v, W_m, dt)
 
 
 def plant_inputs(p: Params, cfg: PlantConfig = PlantConfig()) -> np.ndarray:
@@ -221,4 +221,4 @@ def runtime_step(theta, q, v, W_m, W_cmd, tau_joint, dt: float):
         a = fd(qs, vs, generalized_input(P, vs, W, tau_joint), theta)
         return a, ca.if_else(P.lag_on, (W_t - Ws) / P.motor_lag, zero)
 
-    return _rk4(rhs, lambda dq: integrate_casadi(q, dq), q, v, W_m, dt)
+    return rk4_step(rhs, lambda dq: integrate_casadi(q, dq), q, v, W_m, dt)
