@@ -23,7 +23,9 @@ bench_cold_start.py): a reach with a via-point (the canonical problem on that ve
 effector at VIA at t = 1 s and at the canonical target at T = 2 s; solver auto), tracked by
 ``qm-pin mpc --vehicle ...``'s defaults (the URDF vehicles' weights,
 ``MpcWeights.for_vehicle``) on the plant of the same URDF and thruster file, nominal and with
-every mass +10 % (``--mass-scale 1.1``).  ``--skip-paper`` leaves out the paper's rows.
+every mass +10 % (``--mass-scale 1.1``); for the hexarotor also a shorter horizon (12 knots
+of 40 ms, RK4 on the first 3: ``--prediction-knots 12 --prediction-horizon 0.48
+--fine-knots 3``).  ``--skip-paper`` leaves out the paper's rows.
 
     python benchmarks/bench_mpc.py [--json FILE] [--quick] [--skip-paper]
                                    [--vehicles borinot hextilt]
@@ -59,6 +61,9 @@ NOISE = Noise(position=2e-4, attitude=2e-4, joints=2e-4, velocity=2e-3, seed=0)
 #: The via-point of the URDF vehicles' reach (m in I, at t = 1 s of the 2 s canonical reach).
 VIA = (0.3, 0.0, 0.2)
 ROOT = Path(__file__).resolve().parents[1]
+#: Options other than the defaults measured per vehicle: (label, MpcConfig fields).
+OTHER_CONFIGS = {"hextilt": (("12 knots of 40 ms, RK4 on 3",
+                              dict(knots=12, horizon=0.48, fine_knots=3)),)}
 
 
 def vehicle(name: str):
@@ -81,12 +86,15 @@ def vehicle_rows(names) -> list[dict]:
         pb = canonical(vehicle=veh, actuation=act)
         pb = pb.with_(targets=(EndEffectorTarget(VIA, time=1.0),) + pb.targets)
         sol = solve(pb, "auto")
-        run_mpc(sol, config=MpcConfig(duration=0.05))      # build / load the C code
-        for plant, err in (("nominal", PlantError()), ("mass +10 %", PlantError(mass_scale=1.1))):
-            r = row(f"{name}, {plant}", None, run_mpc(sol, plant_error=err))
-            r.update(vehicle=veh.name, reference=f"{sol.solver} {sol.status}",
-                     nq=veh.nq, thrusters=act.n_thrusters)
-            rows.append(r)
+        for label, fields in (("", {}),) + OTHER_CONFIGS.get(name, ()):
+            run_mpc(sol, config=MpcConfig(duration=0.05, **fields))   # build / load the C code
+            for plant, err in (("nominal", PlantError()),
+                               ("mass +10 %", PlantError(mass_scale=1.1))):
+                r = row(f"{name}, {plant}" + (f", {label}" if label else ""), None,
+                        run_mpc(sol, config=MpcConfig(**fields), plant_error=err))
+                r.update(vehicle=veh.name, reference=f"{sol.solver} {sol.status}",
+                         nq=veh.nq, thrusters=act.n_thrusters, config=fields)
+                rows.append(r)
     return rows
 
 

@@ -69,9 +69,10 @@ class MpcWeights:
     def for_vehicle(vehicle) -> "MpcWeights":
         """The default weights of ``vehicle``: the paper's vehicle the class defaults; a URDF
         vehicle a 10x stiffer end effector (1e6 along the motion, 1e7 at x_N) and a 10x
-        lighter thrust weight (0.1 per N^2: Borinot's and the hexarotor's rotors carry 2-5 N
-        each against the paper's 1.2, so the paper's weight holds their thrusts 10x harder).
-        Tuned on benchmarks/bench_mpc.py's via-point reaches (docs/mpc.md)."""
+        lighter thrust weight (0.1 per N^2: Borinot's rotors carry 4-6 N each and the tilted
+        hexarotor's about 3 N against the paper's 1.3-1.7 N at hover, so the paper's weight
+        holds their thrusts to the reference several times harder).  Tuned on those two
+        vehicles' via-point reaches of benchmarks/bench_mpc.py (docs/mpc.md)."""
         if vehicle.params is not None:
             return MpcWeights()
         return MpcWeights(ee=1e6, ee_terminal=1e7, thrust=0.1)
