@@ -11,6 +11,11 @@ The two generations differ (``--t-final 1.2`` vs ``1``, ``--knots 12`` vs ``10``
 mix of old and new files is detected.  SVG/PNG are made byte-reproducible with
 SOURCE_DATE_EPOCH and ``svg.hashsalt``; the HTML pages carry fresh Meshcat uuids, so a new
 page is checked by its length and its last bytes against a reference run.
+
+Every output set goes through the one commit of :class:`qm_pin.atomic.OutputSet`: a plain
+``pytest`` run kills ``simulate`` (the set with the most files, and its compiler runs) and
+``urdf`` (a single file); the other commands carry the ``slow`` mark (``pytest -m slow``, run
+by CI).
 """
 
 from __future__ import annotations
@@ -197,7 +202,16 @@ def _restore(backup: Path, folder: Path) -> None:
     shutil.copytree(backup, folder)
 
 
-@pytest.mark.parametrize("command", sorted(COMMANDS))
+#: The commands of the two matrices that a plain ``pytest`` run kills (module docstring).
+QUICK = ("simulate", "urdf")
+
+
+def _commands(names) -> list:
+    return [name if name in QUICK else pytest.param(name, marks=pytest.mark.slow)
+            for name in sorted(names)]
+
+
+@pytest.mark.parametrize("command", _commands(COMMANDS))
 def test_kills_never_corrupt_a_previous_result(command, tmp_path):
     old_args, new_args, names, timing = COMMANDS[command]
     token = uuid.uuid4().hex
@@ -379,7 +393,7 @@ def _is_commit(entry: list[str]) -> bool:
     return how != "replace" or not (is_temporary(Path(dst).name) or ".qm-pin-" in dst)
 
 
-@pytest.mark.parametrize("command", sorted(SETS))
+@pytest.mark.parametrize("command", _commands(SETS))
 def test_a_kill_at_every_rename_leaves_each_set_wholly_old_or_wholly_new(command, tmp_path):
     """SIGINT or SIGTERM at the renames of the output set (after each one from the first
     that commits on, and after a seeded sample of those before it; before the first one

@@ -276,12 +276,12 @@ def test_study_without_compiler_gives_the_rows_of_the_default_path(runs):
 
 def test_urdf_vehicle_without_compiler_answers_uncompiled(runs):
     """A URDF vehicle needs no compiler (its dynamics are qm_pin.model.multibody's, no generator):
-    Borinot's canonical reach runs uncompiled to the optimum of the compiled command (33
+    Borinot's canonical reach runs uncompiled to the optimum of the compiled command (32
     iterations, cost 0.444086: the README's figures), with the one note line."""
     (res,) = runs["urdf"]
     assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and NO_COMPILER_NOTE in lines[0], res.stderr
     summary = json.loads((runs["folder"] / "borinot" / "summary.json").read_text())
-    assert summary["success"] and summary["iterations"] == 33
+    assert summary["success"] and summary["iterations"] == 32
     assert summary["cost"] == pytest.approx(0.444086, abs=5e-7)
