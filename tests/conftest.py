@@ -23,16 +23,31 @@ def _needs_generator(item: pytest.Item) -> bool:
             or not GENERATOR_FIXTURES.isdisjoint(getattr(item, "fixturenames", ())))
 
 
+#: Modules whose module-scoped fixtures are expensive (a set of whole commands run without a
+#: compiler, a compiled MPC episode, a Dask cluster, Chromium, a wheel build, the site): with
+#: ``-n`` one worker runs each module, so that each fixture is built once, not once per
+#: worker.  Longest first (``pytest --durations``): the groups start before the single tests.
+GROUPED_MODULES = ("test_no_compiler", "test_ocp_vehicles", "test_studies", "test_mpc",
+                   "test_viewer_browser", "test_vehicle_viewer_browser", "test_packaging",
+                   "test_docs")
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Every test that needs the generator carries the ``generator`` mark (deselected by
     default, pyproject.toml; ``pytest -m generator`` runs them) and the xdist group of that
     name, so that with ``-n`` one worker runs them one after another instead of a second
-    worker waiting on the build's lock."""
+    worker waiting on the build's lock; the modules of GROUPED_MODULES form a group each.
+    Grouped tests come first (the order of GROUPED_MODULES), the rest in file order."""
+    rank = {name: i for i, name in enumerate(GROUPED_MODULES)}
     for item in items:
         if _needs_generator(item):
             item.add_marker(pytest.mark.generator)
             item.add_marker(pytest.mark.xdist_group("generator"))
+        elif item.module.__name__.rpartition(".")[2] in rank:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+    items.sort(key=lambda item: rank.get(item.module.__name__.rpartition(".")[2],
+                                         len(rank)))
 
 
 @pytest.fixture(scope="session")
